@@ -1,0 +1,287 @@
+"""Chains from Pinocchio models and URDF files, and the map between chain angles and Pinocchio's `q`.
+
+The chain is every joint on the path base -> tip. Joints off that path (other arms, fingers, a prismatic torso
+upstream of the base, ...) stay at a reference configuration `q_ref` (default `pinocchio.neutral`). Screw axes
+`(w, p)` are expressed in the base frame with the chain joints at their own zero, so chain angle 0 is the robot's
+joint zero (a continuous joint at angle 0 is Pinocchio's `(cos, sin) = (1, 0)`).
+
+Supported chain joints: revolute (`JointModelRX/RY/RZ`, `JointModelRevoluteUnaligned`) and continuous
+(`JointModelRUBX/RUBY/RUBZ`, `JointModelRevoluteUnboundedUnaligned`; limits ±pi, q stored as cos/sin). URDF fixed
+joints are frames in Pinocchio and fold into the screws and the tool pose.
+"""
+from __future__ import annotations
+
+import difflib
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Optional, Sequence
+
+import numpy as np
+
+from .errors import InvalidChain, UnknownFrame, UnsupportedJoint
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pinocchio
+
+    from .chain import Chain
+
+__all__ = ["PinocchioMap", "chain_from_pinocchio", "chain_from_urdf", "chain_joint_ids", "frame_id",
+           "REVOLUTE_JOINTS", "CONTINUOUS_JOINTS", "SUPPORTED_JOINT_TYPES"]
+
+REVOLUTE_JOINTS = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
+"""Pinocchio joint models imported as bounded revolute joints (limits from the model)."""
+CONTINUOUS_JOINTS = ("JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned")
+"""Pinocchio joint models imported as continuous joints: q is (cos, sin), limits become [-pi, pi]."""
+SUPPORTED_JOINT_TYPES = REVOLUTE_JOINTS + CONTINUOUS_JOINTS
+
+_KIND = {  # shortname -> human-readable joint kind, for error messages
+    "JointModelPX": "prismatic", "JointModelPY": "prismatic", "JointModelPZ": "prismatic",
+    "JointModelPrismaticUnaligned": "prismatic", "JointModelPlanar": "planar",
+    "JointModelSpherical": "spherical", "JointModelSphericalZYX": "spherical", "JointModelFreeFlyer": "free-flyer",
+    "JointModelTranslation": "translation", "JointModelMimic": "mimic", "JointModelHX": "helical",
+    "JointModelHY": "helical", "JointModelHZ": "helical", "JointModelHelicalUnaligned": "helical",
+    "JointModelUniversal": "universal", "JointModelComposite": "composite", "JointModelEllipsoid": "ellipsoid",
+}
+_SUPPORTED_TEXT = "revolute (RX, RY, RZ, RevoluteUnaligned) or continuous (RUBX, RUBY, RUBZ, RevoluteUnboundedUnaligned)"
+_AXIS_TOL = 1e-9
+
+
+@dataclass
+class PinocchioMap:
+    """How the n chain angles map onto the source model's configuration vector.
+
+    Attributes:
+        nq: the model's configuration size.
+        idx_q: (n,) index of each chain joint in q (the cos entry for continuous joints).
+        idx_v: (n,) index of each chain joint in the velocity vector (its Jacobian column).
+        continuous: (n,) whether each chain joint is continuous (q holds cos, sin).
+        q_ref: (nq,) the configuration of every joint off the chain.
+        joint_ids: (n,) Pinocchio joint ids of the chain joints, base to tip.
+        joint_names: the chain joints' names.
+    """
+
+    nq: int
+    idx_q: np.ndarray
+    idx_v: np.ndarray
+    continuous: np.ndarray
+    q_ref: np.ndarray = field(repr=False)
+    joint_ids: np.ndarray = field(default=None)
+    joint_names: Optional[list] = None
+
+    @property
+    def n(self) -> int:
+        """Number of chain joints."""
+        return int(self.idx_q.shape[0])
+
+    def to_pinocchio_q(self, q: Any) -> np.ndarray:
+        """Chain angles `(B,n)` or `(n,)` [rad] -> Pinocchio configurations `(B,nq)`: `q_ref` with the chain
+        joints written in (cos/sin for continuous joints)."""
+        q = _batch(q, self.n, "chain angles")
+        out = np.repeat(self.q_ref[None, :], q.shape[0], axis=0)
+        rev, con = ~self.continuous, self.continuous
+        out[:, self.idx_q[rev]] = q[:, rev]
+        out[:, self.idx_q[con]] = np.cos(q[:, con])
+        out[:, self.idx_q[con] + 1] = np.sin(q[:, con])
+        return out
+
+    def from_pinocchio_q(self, q: Any) -> np.ndarray:
+        """Pinocchio configurations `(B,nq)` or `(nq,)` -> chain angles `(B,n)` [rad] (atan2 for continuous
+        joints, so they come back in (-pi, pi])."""
+        q = _batch(q, self.nq, "Pinocchio configurations")
+        out = np.empty((q.shape[0], self.n))
+        rev, con = ~self.continuous, self.continuous
+        out[:, rev] = q[:, self.idx_q[rev]]
+        out[:, con] = np.arctan2(q[:, self.idx_q[con] + 1], q[:, self.idx_q[con]])
+        return out
+
+
+def _batch(q: Any, n: int, what: str) -> np.ndarray:
+    q = np.asarray(q, dtype=np.float64)
+    if q.ndim == 1:
+        q = q[None, :]
+    if q.ndim != 2 or q.shape[1] != n:
+        raise ValueError(f"{what} must have shape (B, {n}) or ({n},), got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise ValueError(f"{what} contain NaN or inf")
+    return q
+
+
+# frames and paths ---------------------------------------------------------------------------------------
+def frame_id(model: "pinocchio.Model", name: str, role: str = "frame") -> int:
+    """The id of frame `name` (any frame type); `UnknownFrame` listing the closest names if it is missing."""
+    if not isinstance(name, str):
+        raise UnknownFrame(f"{role} must be a frame name (str), got {type(name).__name__} {name!r}")
+    if model.existFrame(name):
+        return int(model.getFrameId(name))
+    names = sorted({f.name for f in model.frames})
+    close = difflib.get_close_matches(name, names, n=6, cutoff=0.4)
+    hint = f"closest frame names: {', '.join(close)}" if close else f"frame names: {', '.join(names[:40])}" + (
+        " ..." if len(names) > 40 else "")
+    raise UnknownFrame(f"{role} frame '{name}' does not exist in model '{model.name}'; {hint}")
+
+
+def chain_joint_ids(model: "pinocchio.Model", tip: str, base: Optional[str] = None) -> list[int]:
+    """Pinocchio joint ids on the path base -> tip, base side first (no type checks)."""
+    return _path(model, frame_id(model, tip, "tip"), 0 if base is None else frame_id(model, base, "base"), tip, base)
+
+
+def _path(model, tip_id: int, base_id: int, tip: str, base: Optional[str]) -> list[int]:
+    jb = int(model.frames[base_id].parentJoint)
+    j = int(model.frames[tip_id].parentJoint)
+    ids = []
+    while j != jb:
+        if j == 0:
+            # which joint does the base hang on, to say why
+            raise InvalidChain(
+                f"base frame '{base}' is not an ancestor of tip frame '{tip}' in model '{model.name}' "
+                f"(base moves with joint '{model.names[jb]}', which is not on the path from the root to the tip); "
+                f"valid bases are frames on that path: {', '.join(_ancestor_bodies(model, tip_id))}")
+        ids.append(j)
+        j = int(model.parents[j])
+    return ids[::-1]
+
+
+def _ancestor_bodies(model, tip_id: int, limit: int = 12) -> list[str]:
+    joints, j = set(), int(model.frames[tip_id].parentJoint)
+    while True:
+        joints.add(j)
+        if j == 0:
+            break
+        j = int(model.parents[j])
+    import pinocchio as pin
+
+    names = [f.name for f in model.frames if int(f.parentJoint) in joints and f.type == pin.FrameType.BODY]
+    return names[:limit] + (["..."] if len(names) > limit else [])
+
+
+def _joint_kind(shortname: str) -> str:
+    if shortname in REVOLUTE_JOINTS:
+        return "revolute"
+    if shortname in CONTINUOUS_JOINTS:
+        return "continuous"
+    if shortname.startswith("JointModelMimic"):
+        return "mimic"
+    return _KIND.get(shortname, shortname)
+
+
+# import -------------------------------------------------------------------------------------------------
+def chain_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str] = None,
+                         q_ref: Optional[np.ndarray] = None, *, name: Optional[str] = None,
+                         mimic_joints: Sequence[str] = ()) -> "Chain":
+    """The chain of every joint on the path base -> tip of a Pinocchio model.
+
+    Args:
+        model: the robot.
+        tip: name of the tool frame (a body, a URDF fixed joint, an operational frame, ...).
+        base: name of the frame the chain is expressed in; default the model root ("universe").
+        q_ref: (nq,) configuration of the joints off the chain; default `pinocchio.neutral(model)`.
+            Its values for the chain joints are ignored (the chain's zero is the robot's joint zero).
+        name: a label for the chain; default "<model>:<base>-><tip>".
+        mimic_joints: joint names to treat as mimic joints (a URDF read without Pinocchio's mimic option
+            turns them into ordinary joints; `chain_from_urdf` passes them from the file).
+
+    Returns:
+        A `Chain` with `joint_names` and a `PinocchioMap` (`chain.to_pinocchio_q` / `from_pinocchio_q`).
+
+    Raises:
+        UnknownFrame: tip or base is not a frame of the model.
+        InvalidChain: the base is not an ancestor of the tip, or there is no joint between them.
+        UnsupportedJoint: a chain joint is not revolute or continuous (prismatic, planar, spherical, ...).
+    """
+    import pinocchio as pin
+
+    from .chain import Chain
+
+    tip_id = frame_id(model, tip, "tip")
+    base_id = 0 if base is None else frame_id(model, base, "base")
+    base_name = model.frames[base_id].name
+    ids = _path(model, tip_id, base_id, tip, base_name)
+    if not ids:
+        raise InvalidChain(f"no joint between base frame '{base_name}' and tip frame '{tip}' in model '{model.name}' "
+                           f"(both move with joint '{model.names[int(model.frames[tip_id].parentJoint)]}'); "
+                           f"choose a base further up, e.g. one of: {', '.join(_ancestor_bodies(model, tip_id))}")
+    mimic = set(mimic_joints)
+    for j in ids:
+        sn = model.joints[j].shortname()
+        kind = "mimic" if model.names[j] in mimic else _joint_kind(sn)
+        if kind not in ("revolute", "continuous"):
+            raise UnsupportedJoint(
+                f"joint '{model.names[j]}' ({kind}, {sn}) lies on the chain '{base_name}' -> '{tip}' of model "
+                f"'{model.name}'; chain joints must be {_SUPPORTED_TEXT}. Choose a base below it or a tip above it "
+                f"(joints off the chain are held at q_ref)")
+
+    if q_ref is None:
+        q_ref = pin.neutral(model)
+    q_ref = np.array(q_ref, dtype=np.float64).reshape(-1)
+    if q_ref.shape[0] != model.nq:
+        raise ValueError(f"q_ref must have shape ({model.nq},) for model '{model.name}', got {q_ref.shape}")
+    if not np.all(np.isfinite(q_ref)):
+        raise ValueError("q_ref contains NaN or inf")
+
+    n = len(ids)
+    idx_q = np.array([model.joints[j].idx_q for j in ids], dtype=np.int64)
+    idx_v = np.array([model.joints[j].idx_v for j in ids], dtype=np.int64)
+    continuous = np.array([_joint_kind(model.joints[j].shortname()) == "continuous" for j in ids], dtype=bool)
+    q0 = q_ref.copy()
+    q0[idx_q[~continuous]] = 0.0
+    q0[idx_q[continuous]] = 1.0
+    q0[idx_q[continuous] + 1] = 0.0
+
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q0)
+    oMb = data.oMf[base_id]
+    Rb, tb = oMb.rotation, oMb.translation
+    w, p = np.zeros((n, 3)), np.zeros((n, 3))
+    lower, upper = np.zeros(n), np.zeros(n)
+    for k, j in enumerate(ids):
+        jm = model.joints[j]
+        jd = jm.createData()
+        jm.calc(jd, q0[jm.idx_q:jm.idx_q + jm.nq])
+        S = np.asarray(jd.S).reshape(6, -1)[:, 0]  # motion subspace in the joint frame: [v; omega]
+        axis = S[3:6]
+        if np.linalg.norm(axis) < _AXIS_TOL or np.linalg.norm(S[0:3]) > _AXIS_TOL:
+            raise UnsupportedJoint(f"joint '{model.names[j]}' ({jm.shortname()}) is not a pure rotation about its "
+                                   f"origin; chain joints must be {_SUPPORTED_TEXT}")
+        oMi = data.oMi[j]
+        w[k] = Rb.T @ (oMi.rotation @ (axis / np.linalg.norm(axis)))
+        p[k] = Rb.T @ (oMi.translation - tb)
+        if continuous[k]:
+            lower[k], upper[k] = -np.pi, np.pi
+        else:
+            lo, hi = float(model.lowerPositionLimit[jm.idx_q]), float(model.upperPositionLimit[jm.idx_q])
+            if not (np.isfinite(lo) and np.isfinite(hi)) or lo > hi:
+                lo, hi = -np.pi, np.pi  # unlimited revolute joint: treat like a continuous one
+            lower[k], upper[k] = lo, hi
+    M = (oMb.actInv(data.oMf[tip_id])).homogeneous
+
+    names = [model.names[j] for j in ids]
+    pmap = PinocchioMap(nq=int(model.nq), idx_q=idx_q, idx_v=idx_v, continuous=continuous, q_ref=q_ref,
+                        joint_ids=np.array(ids, dtype=np.int64), joint_names=names)
+    label = name if name is not None else f"{model.name}:{base_name}->{tip}"
+    return Chain(w, p, lower, upper, M, name=label, joint_names=names, pinocchio_map=pmap)
+
+
+def mimic_joint_names(path: str) -> list[str]:
+    """Names of the joints of a URDF file that carry a `<mimic>` element ([] if the file is not parseable XML)."""
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError):
+        return []
+    return [j.get("name") for j in root.iter("joint") if j.find("mimic") is not None]
+
+
+def chain_from_urdf(path: str, tip: str, base: Optional[str] = None) -> "Chain":
+    """The chain base -> tip of a URDF file, read with `pinocchio.buildModelFromUrdf` (fixed base, mimic joints
+    as ordinary joints, so `to_pinocchio_q` matches that model's q). Joints off the chain stay at neutral.
+
+    Raises the errors of `chain_from_pinocchio`; a joint with a `<mimic>` tag on the chain is `UnsupportedJoint`.
+    """
+    import pinocchio as pin
+
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"URDF file '{path}' does not exist")
+    model = pin.buildModelFromUrdf(path)
+    label = f"{os.path.splitext(os.path.basename(path))[0]}:{base or 'universe'}->{tip}"
+    return chain_from_pinocchio(model, tip, base=base, name=label, mimic_joints=mimic_joint_names(path))
