@@ -161,11 +161,12 @@ class Chain:
 
     # polishing and collisions --------------------------------------------------------------------
     def polish(self, q0: Any, targets: Any, steps: int = 3, damping: float = DEFAULT_DAMPING,
-               pos_weight: float = 1.0, rot_weight: float = 1.0) -> DLSResult:
+               pos_weight: float = 1.0, rot_weight: float = 1.0, adaptive: bool = True) -> DLSResult:
         """Damped least squares from `q0 (B,n)` towards `targets (B,4,4)`; one step is one linear solve.
 
         Each step solves dq = J^T (J J^T + damping^2 I)^-1 W e with the 6-D error e = [dp; R log3(R^T R*)]
-        (W = diag(pos_weight, rot_weight)), then clamps to the joint limits.
+        (W = diag(pos_weight, rot_weight)), then clamps to the joint limits. With `adaptive`, damping^2 is
+        scaled by min(1, |e| / 0.1): plain DLS far from the target, Gauss-Newton-fast convergence near it.
         """
         q0 = _as_batch(q0, self.n, "q0")
         T = _as_poses(targets)
@@ -174,7 +175,7 @@ class Chain:
         if steps < 0:
             raise ValueError("steps must be >= 0")
         q, ep, eo = _core.dls(self.w, self.p, self.M, self.lower, self.upper, q0, T, int(steps),
-                              float(damping), float(pos_weight), float(rot_weight))
+                              float(damping), float(pos_weight), float(rot_weight), bool(adaptive))
         return DLSResult(q, ep, eo)
 
     def self_collision(self, q: Any, radii: Optional[np.ndarray] = None, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

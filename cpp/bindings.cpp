@@ -1,0 +1,283 @@
+// The one pybind11 file: numpy in, numpy out, shapes and finiteness checked here, GIL released in batches.
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+
+#include <cmath>
+#include <string>
+
+#include "morphik/canonical.hpp"
+#include "morphik/capsules.hpp"
+#include "morphik/dls.hpp"
+#include "morphik/kinematics.hpp"
+#include "morphik/parallel.hpp"
+
+namespace py = pybind11;
+using namespace morphik;
+using Arr = py::array_t<double, py::array::c_style | py::array::forcecast>;
+using IntArr = py::array_t<long long, py::array::c_style | py::array::forcecast>;
+
+namespace {
+
+void require(bool ok, const std::string& msg) {
+  if (!ok) throw py::value_error(msg);
+}
+
+void require_shape(const Arr& a, std::initializer_list<py::ssize_t> shape, const char* name) {
+  bool ok = a.ndim() == (py::ssize_t)shape.size();
+  int k = 0;
+  std::string want = "(";
+  for (auto s : shape) {
+    if (ok && s >= 0 && a.shape(k) != s) ok = false;
+    want += (s < 0 ? std::string("*") : std::to_string(s)) + (k + 1 < (int)shape.size() ? "," : "");
+    ++k;
+  }
+  want += ")";
+  if (!ok) {
+    std::string got = "(";
+    for (int i = 0; i < a.ndim(); ++i) got += std::to_string(a.shape(i)) + (i + 1 < a.ndim() ? "," : "");
+    throw py::value_error(std::string(name) + " must have shape " + want + ", got " + got + ")");
+  }
+}
+
+void require_finite(const Arr& a, const char* name) {
+  const double* d = a.data();
+  for (py::ssize_t i = 0; i < a.size(); ++i)
+    if (!std::isfinite(d[i])) throw py::value_error(std::string(name) + " contains NaN or inf");
+}
+
+ChainView chain_of(const Arr& w, const Arr& p, const Arr& M) {
+  require_shape(w, {-1, 3}, "w");
+  const int n = (int)w.shape(0);
+  require(n >= 1 && n <= kMaxJoints, "a chain needs 1 to " + std::to_string(kMaxJoints) + " joints, got " + std::to_string(n));
+  require_shape(p, {n, 3}, "p");
+  require_shape(M, {4, 4}, "M");
+  require_finite(w, "w");
+  require_finite(p, "p");
+  require_finite(M, "M");
+  return ChainView{n, w.data(), p.data(), M.data()};
+}
+
+py::ssize_t batch_of(const Arr& q, int n, const char* name = "q") {
+  require_shape(q, {-1, n}, name);
+  require_finite(q, name);
+  return q.shape(0);
+}
+
+// Packed chains: item b is the chain of dof[b] joints in slot rows of w (B,N,3), p (B,N,3), M (B,4,4).
+struct Packed {
+  py::ssize_t B;
+  int N;
+  const double *w, *p, *M;
+  const long long* dof;
+  ChainView view(py::ssize_t b) const { return ChainView{(int)dof[b], w + b * N * 3, p + b * N * 3, M + b * 16}; }
+};
+
+Packed packed_of(const Arr& w, const Arr& p, const Arr& M, const IntArr& dof) {
+  require(w.ndim() == 3 && w.shape(2) == 3, "w must have shape (B, N, 3)");
+  const py::ssize_t B = w.shape(0);
+  const int N = (int)w.shape(1);
+  require_shape(p, {B, N, 3}, "p");
+  require_shape(M, {B, 4, 4}, "M");
+  require(dof.ndim() == 1 && dof.shape(0) == B, "dof must have shape (B,)");
+  require_finite(w, "w");
+  require_finite(p, "p");
+  require_finite(M, "M");
+  for (py::ssize_t b = 0; b < B; ++b)
+    require(dof.data()[b] >= 1 && dof.data()[b] <= N, "dof entries must lie in [1, N]");
+  return Packed{B, N, w.data(), p.data(), M.data(), dof.data()};
+}
+
+py::array_t<double> poses_out(py::ssize_t B) { return py::array_t<double>({B, (py::ssize_t)4, (py::ssize_t)4}); }
+
+py::tuple run_dls(const Packed* packed, const ChainView* single, const Arr& lower, const Arr& upper, const Arr& q0,
+                  const Arr& targets, int steps, double damping, double pos_weight, double rot_weight, bool adaptive) {
+  require(steps >= 0, "steps must be >= 0");
+  require(damping >= 0, "damping must be >= 0");
+  const py::ssize_t B = q0.shape(0);
+  const int N = (int)q0.shape(1);
+  require_shape(targets, {B, 4, 4}, "targets");
+  require_finite(targets, "targets");
+  require_finite(q0, "q0");
+  const bool per_item_limits = packed != nullptr;
+  if (per_item_limits) {
+    require_shape(lower, {B, N}, "lower");
+    require_shape(upper, {B, N}, "upper");
+  } else {
+    require_shape(lower, {N}, "lower");
+    require_shape(upper, {N}, "upper");
+  }
+  py::array_t<double> q({B, (py::ssize_t)N}), ep({B, (py::ssize_t)steps + 1}), eo({B, (py::ssize_t)steps + 1});
+  std::copy(q0.data(), q0.data() + B * N, q.mutable_data());
+  double *qd = q.mutable_data(), *epd = ep.mutable_data(), *eod = eo.mutable_data();
+  const double *lo = lower.data(), *hi = upper.data(), *Td = targets.data();
+  DLSOptions opt{steps, damping, pos_weight, rot_weight, adaptive};
+  {
+    py::gil_scoped_release release;
+    parallel_for(B, [&](long b) {
+      const ChainView c = packed ? packed->view(b) : *single;
+      const long off = per_item_limits ? b * N : 0;
+      dls(c, lo + off, hi + off, qd + b * N, pose_from(Td + 16 * b), opt, epd + b * (steps + 1), eod + b * (steps + 1));
+    }, 64);
+  }
+  return py::make_tuple(q, ep, eo);
+}
+
+py::tuple run_collision(const Packed* packed, const ChainView* single, const Arr& q, const Arr& radii, double margin) {
+  const py::ssize_t B = q.shape(0);
+  const int N = (int)q.shape(1);
+  if (packed) require_shape(radii, {B, N}, "radii");
+  else require_shape(radii, {N}, "radii");
+  require_finite(radii, "radii");
+  py::array_t<bool> hit(B);
+  py::array_t<double> dist(B);
+  bool* h = hit.mutable_data();
+  double* d = dist.mutable_data();
+  const double *qd = q.data(), *rd = radii.data();
+  {
+    py::gil_scoped_release release;
+    parallel_for(B, [&](long b) {
+      const ChainView c = packed ? packed->view(b) : *single;
+      d[b] = self_collision_distance(c, qd + b * N, rd + (packed ? b * N : 0));
+      h[b] = d[b] < margin;
+    });
+  }
+  return py::make_tuple(hit, dist);
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "morphik's C++ core: POE kinematics, canonical form, DLS polishing, capsule self-collision";
+
+  m.def("set_num_threads", &set_num_threads, py::arg("n"), "Threads used by batched calls (default: all cores).");
+  m.def("get_num_threads", &num_threads);
+
+  m.def("fk", [](const Arr& w, const Arr& p, const Arr& M, const Arr& q) {
+    const ChainView c = chain_of(w, p, M);
+    const py::ssize_t B = batch_of(q, c.n);
+    auto out = poses_out(B);
+    double* o = out.mutable_data();
+    const double* qd = q.data();
+    py::gil_scoped_release release;
+    parallel_for(B, [&](long b) { pose_to(fk(c, qd + b * c.n), o + 16 * b); }, 2048);
+    return out;
+  }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("q"), "Tool poses (B,4,4) for q (B,n).");
+
+  m.def("fk_jacobian", [](const Arr& w, const Arr& p, const Arr& M, const Arr& q) {
+    const ChainView c = chain_of(w, p, M);
+    const py::ssize_t B = batch_of(q, c.n);
+    auto T = poses_out(B);
+    py::array_t<double> J({B, (py::ssize_t)6, (py::ssize_t)c.n});
+    double *To = T.mutable_data(), *Jo = J.mutable_data();
+    const double* qd = q.data();
+    {
+      py::gil_scoped_release release;
+      parallel_for(B, [&](long b) { pose_to(fk_jacobian(c, qd + b * c.n, Jo + b * 6 * c.n), To + 16 * b); }, 2048);
+    }
+    return py::make_tuple(T, J);
+  }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("q"),
+     "(T (B,4,4), J (B,6,n)); J rows [v; omega] of the tool point in the base frame (LOCAL_WORLD_ALIGNED).");
+
+  m.def("link_points", [](const Arr& w, const Arr& p, const Arr& M, const Arr& q) {
+    const ChainView c = chain_of(w, p, M);
+    const py::ssize_t B = batch_of(q, c.n);
+    py::array_t<double> out({B, (py::ssize_t)c.n + 1, (py::ssize_t)3});
+    double* o = out.mutable_data();
+    const double* qd = q.data();
+    py::gil_scoped_release release;
+    parallel_for(B, [&](long b) { link_points(c, qd + b * c.n, o + b * 3 * (c.n + 1)); }, 2048);
+    return out;
+  }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("q"), "Moved axis points then the tool: (B, n+1, 3).");
+
+  m.def("dls", [](const Arr& w, const Arr& p, const Arr& M, const Arr& lower, const Arr& upper, const Arr& q0,
+                  const Arr& targets, int steps, double damping, double pos_weight, double rot_weight, bool adaptive) {
+    const ChainView c = chain_of(w, p, M);
+    batch_of(q0, c.n, "q0");
+    return run_dls(nullptr, &c, lower, upper, q0, targets, steps, damping, pos_weight, rot_weight, adaptive);
+  }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("lower"), py::arg("upper"), py::arg("q0"), py::arg("targets"),
+     py::arg("steps") = 3, py::arg("damping") = 0.05, py::arg("pos_weight") = 1.0, py::arg("rot_weight") = 1.0,
+     py::arg("adaptive") = true, "Damped least squares: (q (B,n), pos_err (B,steps+1), rot_err (B,steps+1)).");
+
+  m.def("self_collision", [](const Arr& w, const Arr& p, const Arr& M, const Arr& q, const Arr& radii, double margin) {
+    const ChainView c = chain_of(w, p, M);
+    batch_of(q, c.n);
+    return run_collision(nullptr, &c, q, radii, margin);
+  }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("q"), py::arg("radii"), py::arg("margin") = 0.0,
+     "Capsule self-collision: (collides (B,) bool, min_distance (B,)).");
+
+  m.def("segment_distance", [](const Arr& a0, const Arr& a1, const Arr& b0, const Arr& b1) {
+    auto v = [](const Arr& a) { return Vec3(a.data()[0], a.data()[1], a.data()[2]); };
+    return segment_distance(v(a0), v(a1), v(b0), v(b1));
+  }, "Distance between segments [a0,a1] and [b0,b1].");
+
+  m.def("canonicalize", [](const Arr& w, const Arr& p, const Arr& lower, const Arr& upper, const Arr& M) {
+    const ChainView c = chain_of(w, p, M);
+    require_shape(lower, {c.n}, "lower");
+    require_shape(upper, {c.n}, "upper");
+    require_finite(lower, "lower");
+    require_finite(upper, "upper");
+    CanonicalResult r;
+    try {
+      r = canonicalize(c, lower.data(), upper.data());
+    } catch (const std::invalid_argument& e) {
+      throw py::value_error(e.what());
+    }
+    const py::ssize_t n = r.n;
+    auto vec = [](const std::vector<double>& v, std::vector<py::ssize_t> shape) {
+      py::array_t<double> a(shape);
+      std::copy(v.begin(), v.end(), a.mutable_data());
+      return a;
+    };
+    auto mat = [](const double* d) {
+      py::array_t<double> a({(py::ssize_t)4, (py::ssize_t)4});
+      std::copy(d, d + 16, a.mutable_data());
+      return a;
+    };
+    py::dict out;
+    out["w"] = vec(r.w, {n, 3});
+    out["p"] = vec(r.p, {n, 3});
+    out["lower"] = vec(r.lower, {n});
+    out["upper"] = vec(r.upper, {n});
+    out["M"] = mat(r.M);
+    out["base"] = mat(r.base);
+    out["flips"] = vec(r.flips, {n});
+    out["offsets"] = vec(r.offsets, {n});
+    out["scale"] = r.scale;
+    return out;
+  }, py::arg("w"), py::arg("p"), py::arg("lower"), py::arg("upper"), py::arg("M"),
+     "Canonical form: dict(w, p, lower, upper, M, base, flips, offsets, scale).");
+
+  m.def("reach", [](const Arr& w, const Arr& p, const Arr& M) { return reach(chain_of(w, p, M)); },
+        py::arg("w"), py::arg("p"), py::arg("M"), "Canonical path length (axis points then tool).");
+
+  m.def("fk_packed", [](const Arr& w, const Arr& p, const Arr& M, const IntArr& dof, const Arr& q) {
+    const Packed pk = packed_of(w, p, M, dof);
+    require_shape(q, {pk.B, pk.N}, "q");
+    require_finite(q, "q");
+    auto out = poses_out(pk.B);
+    double* o = out.mutable_data();
+    const double* qd = q.data();
+    py::gil_scoped_release release;
+    parallel_for(pk.B, [&](long b) { pose_to(fk(pk.view(b), qd + b * pk.N), o + 16 * b); }, 2048);
+    return out;
+  }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("dof"), py::arg("q"), "FK of packed chains, one q each.");
+
+  m.def("dls_packed", [](const Arr& w, const Arr& p, const Arr& M, const IntArr& dof, const Arr& lower,
+                         const Arr& upper, const Arr& q0, const Arr& targets, int steps, double damping,
+                         double pos_weight, double rot_weight, bool adaptive) {
+    const Packed pk = packed_of(w, p, M, dof);
+    require_shape(q0, {pk.B, pk.N}, "q0");
+    return run_dls(&pk, nullptr, lower, upper, q0, targets, steps, damping, pos_weight, rot_weight, adaptive);
+  }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("dof"), py::arg("lower"), py::arg("upper"), py::arg("q0"),
+     py::arg("targets"), py::arg("steps") = 3, py::arg("damping") = 0.05, py::arg("pos_weight") = 1.0,
+     py::arg("rot_weight") = 1.0, py::arg("adaptive") = true, "DLS of packed chains, one start and target each.");
+
+  m.def("self_collision_packed", [](const Arr& w, const Arr& p, const Arr& M, const IntArr& dof, const Arr& q,
+                                    const Arr& radii, double margin) {
+    const Packed pk = packed_of(w, p, M, dof);
+    require_shape(q, {pk.B, pk.N}, "q");
+    require_finite(q, "q");
+    return run_collision(&pk, nullptr, q, radii, margin);
+  }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("dof"), py::arg("q"), py::arg("radii"), py::arg("margin") = 0.0,
+     "Capsule self-collision of packed chains, one q each.");
+}

@@ -1,0 +1,26 @@
+// Product-of-exponentials forward kinematics, Jacobians and link points of one chain.
+#pragma once
+#include "morphik/types.hpp"
+
+namespace morphik {
+
+// Rotation by angle q about the unit axis w (Rodrigues).
+Mat3 axis_rotation(const Vec3& w, double q);
+
+// Tool pose T(q) = exp([S_1] q_1) ... exp([S_n] q_n) M.
+Pose fk(const ChainView& c, const double* q);
+
+// Tool pose and the 6 x n Jacobian (rows v then omega; tool-point velocity and angular velocity, both in
+// the base frame: Pinocchio's LOCAL_WORLD_ALIGNED). J is row-major with row stride n.
+Pose fk_jacobian(const ChainView& c, const double* q, double* J);
+
+// The n axis points moved by the joints before them, then the tool position: (n+1) x 3 row-major.
+void link_points(const ChainView& c, const double* q, double* out);
+
+// Rotation vector log(R) (angle in [0, pi]), robust near 0 and pi.
+Vec3 log3(const Mat3& R);
+
+// 6-D pose error [t* - t; R log3(R^T R*)] of `current` towards `target`, both in the base frame.
+Vec6 pose_error(const Pose& current, const Pose& target);
+
+}  // namespace morphik

@@ -1,0 +1,38 @@
+#include "morphik/dls.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+
+#include "morphik/kinematics.hpp"
+
+namespace morphik {
+
+void dls(const ChainView& c, const double* lower, const double* upper, double* q, const Pose& target,
+         const DLSOptions& opt, double* pos_err, double* rot_err) {
+  const int n = c.n;
+  double Jbuf[6 * kMaxJoints];
+  const double lam2 = opt.damping * opt.damping;
+  for (int step = 0;; ++step) {
+    const Pose T = fk_jacobian(c, q, Jbuf);
+    Vec6 e = pose_error(T, target);
+    pos_err[step] = e.head<3>().norm();
+    rot_err[step] = log3(T.R.transpose() * target.R).norm();
+    if (step == opt.steps) break;
+    Eigen::Map<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> J(Jbuf, 6, n);
+    J.topRows<3>() *= opt.pos_weight;
+    J.bottomRows<3>() *= opt.rot_weight;
+    e.head<3>() *= opt.pos_weight;
+    e.tail<3>() *= opt.rot_weight;
+    Mat6 A = J * J.transpose();
+    const double scale = opt.adaptive ? std::min(1.0, e.norm() / kAdaptiveRef) : 1.0;
+    A.diagonal().array() += lam2 * scale + 1e-18;
+    const Vec6 y = A.llt().solve(e);
+    for (int i = 0; i < n; ++i) {
+      double dq = 0.0;
+      for (int r = 0; r < 6; ++r) dq += J(r, i) * y(r);
+      q[i] = std::min(upper[i], std::max(lower[i], q[i] + dq));
+    }
+  }
+}
+
+}  // namespace morphik
