@@ -133,6 +133,8 @@ class Solver:
         geometry_model: optional `pinocchio.GeometryModel` with collision pairs: solutions in self-collision
             (`pinocchio.computeCollisions`) are never selected and count as not converged.
         q_ref: configuration of the joints off the chain (default: neutral).
+        adapt: use this robot's fine-tuned weights from the cache (keyed by the canonical fingerprint), or
+            fine-tune for `morphik.finetune.ADAPT_STEPS` steps first and cache them.
     """
 
     def __init__(self, model: Any, tip: str, base: Optional[str] = None, checkpoint: Any = None,
@@ -221,11 +223,12 @@ class Solver:
         theta, ep, eo = self._polish_canonical(theta, Tk, polish_steps)
         return theta.reshape(B, samples, n), ep.reshape(B, samples), eo.reshape(B, samples), T, Tc
 
-    def _refine(self, theta, ep, eo, Tc):
-        """More DLS steps on the best few seeds of targets that no seed reached yet (in place)."""
+    def _refine(self, theta, ep, eo, Tc, polish_steps):
+        """More DLS steps on the best few seeds of targets that no seed reached yet (in place). Never with
+        `polish_steps=0`, which returns the raw model samples."""
         opt = self.options
         failing = np.flatnonzero(~self._in_spec(ep, eo).any(axis=1))
-        if opt.refine_steps <= 0 or failing.size == 0:
+        if opt.refine_steps <= 0 or polish_steps <= 0 or failing.size == 0:
             return
         k = min(opt.refine_candidates, theta.shape[1])
         score = ep / opt.position_tolerance + eo / opt.orientation_tolerance
@@ -245,10 +248,11 @@ class Solver:
 
         Unreachable targets come back with `converged=False` and the best effort.
         With `closest_to` (a Pinocchio q `(nq,)` or `(B,nq)`), the converged sample nearest to it in joint
-        space is chosen instead of the most accurate one (continuity for control).
+        space is chosen instead of the most accurate one (continuity for control). `polish_steps=0` gives the
+        raw best-of-`samples` model output (no DLS, no refinement).
         """
         theta, ep, eo, T, Tc = self._candidates(targets, samples, polish_steps)
-        self._refine(theta, ep, eo, Tc)
+        self._refine(theta, ep, eo, Tc, polish_steps)
         B, S, n = theta.shape
         ok = self._in_spec(ep, eo)
         angles, q_pin = self._to_user(theta.reshape(B * S, n))
@@ -297,6 +301,16 @@ class Solver:
         angles, q_pin = self._to_user(theta)
         return IKResult(q=q_pin, joint_angles=angles, position_error=ep, orientation_error=eo,
                         converged=self._in_spec(ep, eo))
+
+    def finetune(self, steps: int = 1000, batch_size: int = 256, lr: float = 3e-4, progress: bool = True,
+                 save: Optional[Union[str, os.PathLike]] = None, seed: int = 0) -> dict:
+        """Continue training the model on this robot alone (same loss, online samples, EMA), in place.
+
+        Interrupting keeps the last good weights; `save` writes a checkpoint that `Solver(..., checkpoint=save)`
+        loads. Returns a summary (steps, seconds, final loss)."""
+        from .finetune import finetune_solver
+
+        return finetune_solver(self, steps=steps, batch_size=batch_size, lr=lr, progress=progress, save=save, seed=seed)
 
     def forward(self, q: Any) -> np.ndarray:
         """Tip poses `(B,4,4)` in the base frame for Pinocchio configurations `q (B,nq)`."""
