@@ -143,16 +143,22 @@ def _path(model, tip_id: int, base_id: int, tip: str, base: Optional[str]) -> li
 
 
 def _ancestor_bodies(model, tip_id: int, limit: int = 12) -> list[str]:
-    joints, j = set(), int(model.frames[tip_id].parentJoint)
-    while True:
-        joints.add(j)
-        if j == 0:
-            break
-        j = int(model.parents[j])
+    """Links (body frames) on the path from the root to the tip frame that a joint separates from the tip, root
+    first; the `limit` nearest the tip."""
     import pinocchio as pin
 
-    names = [f.name for f in model.frames if int(f.parentJoint) in joints and f.type == pin.FrameType.BODY]
-    return names[:limit] + (["..."] if len(names) > limit else [])
+    names, f, seen = [], tip_id, set()
+    tip_joint = int(model.frames[tip_id].parentJoint)
+    while f not in seen:
+        seen.add(f)
+        fr = model.frames[f]
+        if fr.type == pin.FrameType.BODY and int(fr.parentJoint) != tip_joint:
+            names.append(fr.name)
+        if f == 0:
+            break
+        f = int(fr.parentFrame)
+    names = names[::-1]
+    return (["..."] if len(names) > limit else []) + names[-limit:]
 
 
 def _joint_kind(shortname: str) -> str:
