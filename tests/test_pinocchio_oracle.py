@@ -59,9 +59,9 @@ def loaded(name):
 
 def pin_pose_and_jacobian(model, data, q, base_id, tip_id, chain):
     """Pinocchio's tip pose in the base frame and its LOCAL_WORLD_ALIGNED Jacobian rotated into the base frame."""
-    pin.computeJointJacobians(model, data, q)
-    pin.updateFramePlacements(model, data)
+    pin.framesForwardKinematics(model, data, q)
     oMb, oMt = data.oMf[base_id], data.oMf[tip_id]
+    pin.computeJointJacobians(model, data, q)
     J = pin.getFrameJacobian(model, data, tip_id, pin.LOCAL_WORLD_ALIGNED)[:, chain.pinocchio_map.idx_v]
     Rb = oMb.rotation
     return oMb.actInv(oMt).homogeneous, np.vstack([Rb.T @ J[:3], Rb.T @ J[3:]])

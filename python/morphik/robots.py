@@ -9,9 +9,13 @@ Sources (the `source` field of each entry):
 - ``robot_descriptions``: a few arms of the `robot_descriptions` package, only when it and its cached
   repositories are present (never downloads).
 
-    >>> from morphik import robots
-    >>> [e.name for e in robots.catalogue(dofs=(8,))][:3]
-    >>> chain = robots.get("panda").chain()
+Usage::
+
+    from morphik import robots
+    for entry in robots.catalogue(dofs=(8, 9)):
+        chain = entry.chain()                # morphik.Chain, cached
+        model = entry.pinocchio_model()      # the full pinocchio.Model of entry.urdf
+    panda = robots.get("panda")
 """
 from __future__ import annotations
 
