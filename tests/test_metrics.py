@@ -76,6 +76,13 @@ def test_link_lengths_and_reach():
     assert metrics.longest_link(big) == pytest.approx(5.0)  # in the chain's own unit
 
 
+def test_joint_range_capped_at_a_turn():
+    """Joint ranges are upper - lower, capped at 2 pi for continuous joints."""
+    c = chain([Z, X, Y], [[0, 0, 0], [1, 0, 0], [2, 0, 0]], [3, 0, 0])
+    c.lower[:], c.upper[:] = [-1.0, -2 * np.pi, -0.2], [1.0, 2 * np.pi, 0.1]
+    np.testing.assert_allclose(metrics.joint_ranges(c), [2.0, 2 * np.pi, 0.3])
+
+
 def test_collision_rate_known():
     """A chain folded back onto its first link always collides; a straight one never does."""
     zero = 0.0

@@ -7,7 +7,8 @@ Definitions, used everywhere in morphik:
   parallel to it), then the last axis point to the tool point. Their lengths sum to the **reach**
   (`Chain.reach`); the **longest link** is the longest of them. Both are in the chain's own length unit
   (metres for real robots, fractions of the reach for canonical ones).
-- **Joint range** is `upper - lower` of each joint, pooled over every joint of every robot.
+- **Joint range** is `upper - lower` of each joint, at most a full turn (2 pi: a continuous joint's wider
+  limits reach no new pose), pooled over every joint of every robot.
 - **Manipulability** (Yoshikawa) at a configuration is the product of the singular values of the 6 x n
   Jacobian (`Chain.jacobian`: tool-point linear velocity and angular velocity, base frame) -- for n >= 6
   this is sqrt(det(J J^T)). The **condition number** is the largest over the smallest of those singular
@@ -29,7 +30,7 @@ import numpy as np
 from .chain import Chain
 
 __all__ = [
-    "N_CONFIGS", "PARALLEL_TOL", "MEETING_TOL", "link_lengths", "longest_link", "singular_values",
+    "N_CONFIGS", "PARALLEL_TOL", "MEETING_TOL", "joint_ranges", "link_lengths", "longest_link", "singular_values",
     "manipulability", "condition_number", "three_parallel", "three_meeting", "robot_metrics",
     "collision_rate", "Summary", "DatasetMetrics", "dataset_metrics",
 ]
@@ -46,6 +47,11 @@ def link_lengths(chain: Chain) -> np.ndarray:
     c = chain.canonical()
     pts = np.vstack([c.chain.p, c.chain.M[:3, 3]])
     return np.linalg.norm(np.diff(pts, axis=0), axis=1) / c.scale
+
+
+def joint_ranges(chain: Chain) -> np.ndarray:
+    """`(n,)` each joint's range `upper - lower` [rad], capped at a full turn."""
+    return np.minimum(chain.upper - chain.lower, 2 * np.pi)
 
 
 def longest_link(chain: Chain) -> float:
@@ -105,7 +111,7 @@ def robot_metrics(chain: Chain, rng: np.random.Generator, n_configs: int = N_CON
     q = chain.random_q(n_configs, rng)
     s = singular_values(chain, q)
     cond = _condition(s)
-    return dict(joint_range=chain.upper - chain.lower, longest_link=longest_link(chain),
+    return dict(joint_range=joint_ranges(chain), longest_link=longest_link(chain),
                 manipulability=float(np.median(np.prod(s, axis=1))), condition_number=float(np.median(cond)),
                 three_parallel=three_parallel(chain), three_meeting=three_meeting(chain))
 

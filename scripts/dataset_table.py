@@ -1,0 +1,152 @@
+#!/usr/bin/env python3
+"""The paper's Table I (dataset metrics) for the zoo's training robots and the real-robot catalogue,
+with the paper's values beside ours and the capsule model's rejection rate of uniform configurations.
+
+    python scripts/dataset_table.py                    # all 99,800 training robots per class (a few minutes)
+    python scripts/dataset_table.py --sample 5000      # the first 5,000 training robots per class
+    python scripts/dataset_table.py --no-real          # synthetic classes only
+
+Definitions (longest link, reach, manipulability, Pieper triples) are those of `morphik.metrics`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from morphik import metrics, zoo
+
+PAPER_TABLES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "paper", "tables.json")
+GAP = 0.20
+COLUMNS = ["joint range (rad)", "longest link", "manipulability ×1e-3", "condition number", "3 parallel", "3 meeting"]
+
+
+def load_paper(path: str) -> dict:
+    """The paper's Table I keyed like ours ("synthetic_6dof", "real_7dof", ...), or {} when not found."""
+    try:
+        with open(path) as f:
+            return json.load(f)["table1_dataset"]
+    except (OSError, KeyError, ValueError):
+        return {}
+
+
+def ours_cells(m: metrics.DatasetMetrics) -> dict:
+    s = metrics.Summary
+    man = s(m.manipulability.median * 1e3, m.manipulability.p5 * 1e3, m.manipulability.p95 * 1e3)
+    return {"robots": m.robots, "joint range (rad)": m.joint_range, "longest link": m.longest_link,
+            "manipulability ×1e-3": man, "condition number": m.condition_number,
+            "3 parallel": m.three_parallel_pct, "3 meeting": m.three_meeting_pct}
+
+
+def paper_cells(p: dict) -> dict:
+    def s(key):
+        return metrics.Summary(p[key]["median"], p[key]["p5"], p[key]["p95"])
+
+    return {"robots": p["robots"], "joint range (rad)": s("joint_range_rad"), "longest link": s("longest_link_m"),
+            "manipulability ×1e-3": s("manipulability_x1e3"), "condition number": s("condition_number"),
+            "3 parallel": p["three_parallel_pct"], "3 meeting": p["three_meeting_pct"]}
+
+
+def fmt(v) -> str:
+    if isinstance(v, metrics.Summary):
+        return v.format()
+    if isinstance(v, float):
+        return f"{v:.0f}%"
+    return str(v)
+
+
+def gaps(label: str, ours: dict, paper: dict) -> list[str]:
+    """Columns where our median (or share) is more than GAP away from the paper's, relative to the paper's."""
+    out = []
+    for col in COLUMNS:
+        a, b = ours[col], paper[col]
+        a, b = (a.median, b.median) if isinstance(a, metrics.Summary) else (a, b)
+        if b and abs(a - b) / abs(b) > GAP:
+            out.append(f"{label} {col}: ours {a:.3g} vs paper {b:.3g} ({(a - b) / b * 100:+.0f}%)")
+    return out
+
+
+def synthetic_chains(dof: int, sample: int, seed: int) -> list:
+    """The first `sample` training robots of class `dof` (all of them with sample 0, from the cache)."""
+    n_train = zoo.DEFAULT_PER_CLASS - zoo.HELDOUT_PER_CLASS
+    if sample <= 0 or sample >= n_train:
+        pk = zoo.load_zoo("train", dofs=(dof,), seed=seed)
+        return [pk.chain(i) for i in range(len(pk))]
+    return zoo.generate(dof, sample, seed=seed, start=zoo.HELDOUT_PER_CLASS)
+
+
+def real_classes() -> dict:
+    """{dof: [Chain]} of the real-robot catalogue, or {} (with a notice) when it is not available."""
+    try:
+        from morphik import robots
+        entries = robots.catalogue()
+    except Exception as exc:  # noqa: BLE001 -- the catalogue is optional here
+        print(f"(real robots skipped: {type(exc).__name__}: {exc})", file=sys.stderr)
+        return {}
+    out: dict = {}
+    for e in entries:
+        try:
+            c = e.chain() if callable(e.chain) else e.chain
+        except Exception as exc:  # noqa: BLE001
+            print(f"(real robot {e.name} skipped: {type(exc).__name__}: {exc})", file=sys.stderr)
+            continue
+        out.setdefault(int(e.dof), []).append(c)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sample", type=int, default=0, help="synthetic robots per class (0: all 99,800 training robots)")
+    ap.add_argument("--configs", type=int, default=metrics.N_CONFIGS, help="random configurations per robot")
+    ap.add_argument("--collision-samples", type=int, default=64, help="configurations per robot for the rejection rate")
+    ap.add_argument("--seed", type=int, default=0, help="zoo seed")
+    ap.add_argument("--no-real", action="store_true", help="skip the real-robot catalogue")
+    ap.add_argument("--paper", default=PAPER_TABLES, help="the paper's tables.json")
+    args = ap.parse_args(argv)
+
+    t0 = time.time()
+    paper = load_paper(args.paper)
+    rows, notes = [], []
+    classes = [("synthetic", d, None) for d in zoo.DOFS]
+    if not args.no_real:
+        real = real_classes()
+        classes += [("real", d, real[d]) for d in zoo.DOFS if d in real]
+    for kind, dof, chains in classes:
+        t = time.time()
+        if chains is None:
+            chains = synthetic_chains(dof, args.sample, args.seed)
+        m = metrics.dataset_metrics(chains, np.random.default_rng([args.seed, dof, kind == "real"]),
+                                    n_configs=args.configs, collision_samples=args.collision_samples)
+        label = f"{'' if kind == 'synthetic' else 'real '}{dof}-DoF"
+        ours = ours_cells(m)
+        rows.append((label, "ours", ours, f"{m.collision_pct:.1f}%"))
+        key = f"{kind}_{dof}dof"
+        if key in paper:
+            pc = paper_cells(paper[key])
+            rows.append((label, "paper", pc, "—"))
+            notes += gaps(label, ours, pc)
+        print(f"({label}: {m.robots} robots in {time.time() - t:.0f} s)", file=sys.stderr)
+
+    head = ["", "", "robots"] + COLUMNS + ["collisions rejected"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|")
+    for label, who, cells, col in rows:
+        print("| " + " | ".join([label, who, fmt(cells["robots"])] + [fmt(cells[c]) for c in COLUMNS] + [col]) + " |")
+    print()
+    print("Values are median [5th, 95th percentile]; manipulability and condition number per robot are medians over "
+          f"{args.configs} uniform configurations; 'collisions rejected' is the share of {args.collision_samples} uniform "
+          "configurations per robot that the capsule model rejects.")
+    if notes:
+        print(f"\nGaps over {GAP:.0%} against the paper (medians / shares):")
+        for line in notes:
+            print(f"- {line}")
+    print(f"\n({time.time() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
