@@ -163,10 +163,11 @@ class Solver:
         self._pin_data = model.createData()
         self.net = self._load_net(checkpoint)
         self.checkpoint = checkpoint
+        self.adapt_cache_hit: Optional[bool] = None  # set by adapt=True: whether cached weights were found
         if adapt:
             from .finetune import adapt_solver
 
-            adapt_solver(self)
+            self.adapt_cache_hit = adapt_solver(self)
 
     # model --------------------------------------------------------------------------------------
     def _load_net(self, checkpoint: Any):

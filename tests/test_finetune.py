@@ -1,0 +1,75 @@
+"""Fine-tuning one robot: it learns, it saves and reloads exactly, and the cache keys on the robot itself."""
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+import torch
+
+from morphik import finetune, robots
+from morphik.model import ModelConfig, MorphIK
+from morphik.solver import Solver, SolverOptions
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    return robots.get("ur5")
+
+
+def tiny_net():
+    torch.manual_seed(0)
+    return MorphIK(ModelConfig.tiny())
+
+
+def raw_error(solver, T):
+    r = solver.solve(T, samples=16, polish_steps=0)
+    return float(np.mean(r.position_error)) / solver.chain.reach
+
+
+def test_finetuning_lowers_raw_error(ur5):
+    """100 fine-tuning steps lower the raw best-of-16 error on that robot (same targets, same sampling seed)."""
+    s = Solver(ur5.pinocchio_model(), ur5.tip, base=ur5.base, checkpoint=tiny_net(), options=SolverOptions(seed=0))
+    T = s.chain.fk(s.chain.random_q(64, np.random.default_rng(0)))
+    before = raw_error(s, T)
+    info = s.finetune(steps=100, batch_size=128, lr=2e-3, progress=False)
+    after = raw_error(s, T)
+    assert info["finetune_steps"] == 100
+    assert after < 0.85 * before, (before, after)
+
+
+def test_saved_finetuned_checkpoint_reloads_identically(ur5, tmp_path):
+    """A saved fine-tuned checkpoint loads into a new Solver with bit-identical outputs."""
+    opts = SolverOptions(seed=3)
+    s = Solver(ur5.pinocchio_model(), ur5.tip, base=ur5.base, checkpoint=tiny_net(), options=opts)
+    path = tmp_path / "ft.pt"
+    s.finetune(steps=5, batch_size=32, progress=False, save=path)
+    s2 = Solver(ur5.pinocchio_model(), ur5.tip, base=ur5.base, checkpoint=str(path), options=opts)
+    T = s.chain.fk(s.chain.random_q(8, np.random.default_rng(1)))
+    assert np.array_equal(s.solve(T, polish_steps=0).q, s2.solve(T, polish_steps=0).q)
+
+
+def remounted_urdf(path, base, tmp_path):
+    """The same robot under a new root link, mounted through a rigid transform (another base frame)."""
+    tree = ET.parse(path)
+    root = tree.getroot()
+    root.append(ET.Element("link", name="mount_world"))
+    j = ET.SubElement(root, "joint", name="mount_fixed", type="fixed")
+    ET.SubElement(j, "parent", link="mount_world")
+    ET.SubElement(j, "child", link=base)
+    ET.SubElement(j, "origin", xyz="0.3 -0.2 0.5", rpy="0.4 -1.1 2.0")
+    out = tmp_path / "remounted.urdf"
+    tree.write(out)
+    return str(out)
+
+
+def test_adapt_cache_hit_in_another_base_frame_and_miss_for_another_robot(ur5, tmp_path, monkeypatch):
+    """adapt=True caches by canonical fingerprint: hit for the robot remounted elsewhere, miss for another robot."""
+    monkeypatch.setenv("MORPHIK_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(finetune, "ADAPT_STEPS", 3)
+    net = tiny_net()
+    first = Solver(ur5.pinocchio_model(), ur5.tip, base=ur5.base, checkpoint=net, adapt=True)
+    assert first.adapt_cache_hit is False
+    moved = Solver(remounted_urdf(ur5.urdf, ur5.base, tmp_path), ur5.tip, checkpoint=net, adapt=True)
+    assert moved.adapt_cache_hit is True
+    panda = robots.get("panda")
+    other = Solver(panda.pinocchio_model(), panda.tip, base=panda.base, checkpoint=net, adapt=True)
+    assert other.adapt_cache_hit is False
