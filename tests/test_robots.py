@@ -142,3 +142,56 @@ def test_composite_urdf_is_cached_by_content(monkeypatch, tmp_path):
     assert pin.buildModelFromUrdf(path).existFrame("wrist2_tip")
     e2 = robots.RobotEntry("z1_test_wrist2", 8, "composite", arm.base, "wrist2_tip", arm=arm)
     assert e2.urdf == path
+
+
+def test_variants_point_at_entries_of_the_same_geometry():
+    """Each variant names an entry with the same screw axes and tool pose; distinct=True leaves the variants out."""
+    for e in CATALOGUE:
+        if e.variant_of:
+            a, b = e.chain(), robots.get(e.variant_of).chain()
+            assert a.n == b.n
+            for key in ("w", "p", "M"):
+                np.testing.assert_allclose(getattr(a, key), getattr(b, key), rtol=0, atol=1e-9)
+    distinct = robots.catalogue(distinct=True)
+    assert distinct and not any(e.variant_of for e in distinct)
+    assert len(distinct) < len(CATALOGUE)
+
+
+def test_chain_pickles():
+    """Catalogue chains (with their Pinocchio q map) survive pickling, for worker processes."""
+    import pickle
+
+    c = robots.get("pr2_left_arm").chain()
+    c2 = pickle.loads(pickle.dumps(c))
+    th = c.random_q(3, np.random.default_rng(0))
+    np.testing.assert_array_equal(c2.fk(th), c.fk(th))
+    np.testing.assert_array_equal(c2.to_pinocchio_q(th), c.to_pinocchio_q(th))
+
+
+def test_robot_descriptions_offline_is_skipped_with_a_notice(monkeypatch, tmp_path, caplog):
+    """With robot_descriptions installed but its repositories not cached, no module is imported (no download) and one notice is logged."""
+    import importlib
+    import logging
+    import sys
+
+    pkg = tmp_path / "site" / "robot_descriptions"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "_repositories.py").write_text(
+        "class _R:\n    cache_path = 'fake_repo'\nREPOSITORIES = {'fake': _R()}\n")
+    (pkg / "iiwa14_description.py").write_text(
+        "raise RuntimeError('would download')\nREPOSITORY_PATH = _clone_to_cache(\n    \"fake\")\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "site"))
+    monkeypatch.setenv("ROBOT_DESCRIPTIONS_CACHE", str(tmp_path / "empty_cache"))
+    for mod in [m for m in sys.modules if m.startswith("robot_descriptions")]:
+        monkeypatch.delitem(sys.modules, mod)
+    importlib.invalidate_caches()
+    try:
+        with caplog.at_level(logging.INFO, logger="morphik.robots"):
+            assert robots._rd_entries() == []
+    finally:  # forget the fake package
+        for mod in [m for m in sys.modules if m.startswith("robot_descriptions")]:
+            del sys.modules[mod]
+    notices = [r for r in caplog.records if r.levelno >= logging.WARNING]
+    assert len(notices) == 1 and "not cached" in notices[0].getMessage()
+    assert "robot_descriptions.iiwa14_description" not in sys.modules

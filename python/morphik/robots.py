@@ -189,6 +189,7 @@ class RobotEntry:
         arm: for composites, the 6- or 7-DoF entry the wrist is attached to.
         reference_fk: manifest entries only: [{q, xyz, quat_xyzw}] poses of tip in base.
         chain_joints: joint names in chain order, when the source lists them.
+        variant_of: the entry this one repeats with other limits or on another platform (same geometry), if any.
     """
 
     name: str
@@ -200,6 +201,7 @@ class RobotEntry:
     arm: Optional["RobotEntry"] = field(default=None, repr=False)
     reference_fk: Optional[list] = field(default=None, repr=False)
     chain_joints: Optional[list] = field(default=None, repr=False)
+    variant_of: Optional[str] = None
     _urdf: Optional[str] = field(default=None, repr=False)
     _chain: Any = field(default=None, repr=False, compare=False)
     _model: Any = field(default=None, repr=False, compare=False)
@@ -351,13 +353,19 @@ _ERD = [
 ]
 
 
+_VARIANTS = {"ur3_joint_limited": "ur3", "ur5_joint_limited": "ur5", "ur10_joint_limited": "ur10",
+             "kinova_j2s6s200_anymal": "kinova_jaco2_j2s6s200", "unitree_z1_b1": "unitree_z1"}
+"""Entries that repeat another's geometry (other joint limits, or the same arm on another platform)."""
+
+
 def _erd_entries() -> list[RobotEntry]:
     root = example_robot_data_dir()
     out = []
     for name, dof, rel, base, tip, desc in _ERD:
         path = root / rel
         if path.is_file():
-            out.append(RobotEntry(name, dof, "example-robot-data", base, tip, desc, _urdf=str(path)))
+            out.append(RobotEntry(name, dof, "example-robot-data", base, tip, desc, variant_of=_VARIANTS.get(name),
+                                  _urdf=str(path)))
         else:
             log.info("morphik.robots: %s missing from example-robot-data (%s); skipped", rel, root)
     return out
@@ -365,7 +373,8 @@ def _erd_entries() -> list[RobotEntry]:
 
 def _composites(arms: list[RobotEntry]) -> list[RobotEntry]:
     return [RobotEntry(f"{a.name}_wrist2", a.dof + 2, "composite", a.base, "wrist2_tip",
-                       f"{a.description} + 2-DoF Shadow-Hand-like wrist", arm=a) for a in arms if a.dof in (6, 7)]
+                       f"{a.description} + 2-DoF Shadow-Hand-like wrist", arm=a,
+                       variant_of=a.variant_of and f"{a.variant_of}_wrist2") for a in arms if a.dof in (6, 7)]
 
 
 # ../shared/robots manifest ----------------------------------------------------------------------------
@@ -471,15 +480,18 @@ def _all() -> tuple[RobotEntry, ...]:
     return tuple(sorted(out, key=lambda e: e.dof))  # stable: sources stay in order within a DoF class
 
 
-def catalogue(dofs: Iterable[int] = (6, 7, 8, 9), sources: Optional[Iterable[str]] = None) -> list[RobotEntry]:
-    """The catalogue's entries with `dof` in `dofs` (and `source` in `sources`, if given), by DoF then source.
+def catalogue(dofs: Iterable[int] = (6, 7, 8, 9), sources: Optional[Iterable[str]] = None,
+              distinct: bool = False) -> list[RobotEntry]:
+    """The catalogue's entries with `dof` in `dofs` (and `source` in `sources`, if given), by DoF then source;
+    `distinct=True` leaves out the variants (`variant_of` set: same geometry as another entry).
 
     Raises:
         RobotDataNotFound: example-robot-data is not installed.
     """
     dofs = set(int(d) for d in dofs)
     srcs = None if sources is None else set(sources)
-    return [e for e in _all() if e.dof in dofs and (srcs is None or e.source in srcs)]
+    return [e for e in _all() if e.dof in dofs and (srcs is None or e.source in srcs)
+            and not (distinct and e.variant_of)]
 
 
 def names(dofs: Iterable[int] = (6, 7, 8, 9)) -> list[str]:
