@@ -32,11 +32,14 @@ def test_planar_chain_parallel_triple():
 
 
 def test_spherical_wrist_meeting_triple():
-    """Three consecutive axes through one point meet; offset by 1% of the reach they do not."""
+    """Three consecutive axes through one point meet; 0.1% of the reach apart still do, 5% apart they do not."""
     c = wrist_at_tool()
     assert metrics.three_meeting(c) and not metrics.three_parallel(c)
-    off = chain([Z, X, Y, X, Y, Z], [[-1, 0, 0], [0, -2, 0], [0, 0, -3], [0, 0, 0], [0, 0.05, 0], [0.05, 0, 0.05]], [0, 0, 0])
-    assert not metrics.three_meeting(off)
+    reach = c.reach
+    for gap, meets in ((0.001, True), (0.05, False)):
+        e = gap * reach
+        off = chain([Z, X, Y, X, Y, Z], [[-1, 0, 0], [0, -2, 0], [0, 0, -3], [0, 0, 0], [0, e, 0], [e, 0, e]], [0, 0, 0])
+        assert metrics.three_meeting(off) == meets
 
 
 def test_parallel_triple_needs_three():
@@ -100,14 +103,14 @@ def test_collision_rate_known():
 
 @pytest.mark.parametrize("d", (6, 9))
 def test_pieper_flags_agree_with_generator_labels(d):
-    """On zoo robots: a parallel triple iff two consecutive parallel relations, a meeting triple iff two consecutive zero links."""
+    """On zoo robots: a parallel triple iff two consecutive parallel relations, an exact meeting triple iff two consecutive zero links."""
     raw = zoo.sample_raw(d, range(400))
     chains = zoo.generate(d, 400)
     rel, zero = raw["relation"], raw["zero_link"][:, :d - 1]
     par = (rel[:, 1:-1] == zoo.PARALLEL) & (rel[:, 2:] == zoo.PARALLEL)
     meet = zero[:, :-1] & zero[:, 1:]
     assert [metrics.three_parallel(c) for c in chains] == list(np.any(par, axis=1))
-    assert [metrics.three_meeting(c) for c in chains] == list(np.any(meet, axis=1))
+    assert [metrics.three_meeting(c, tol=1e-9) for c in chains] == list(np.any(meet, axis=1))  # exact zeros
 
 
 def test_dataset_metrics_row():
@@ -119,3 +122,17 @@ def test_dataset_metrics_row():
     assert m.three_parallel_pct == 50.0 and m.three_meeting_pct == 50.0
     assert 0.0 <= m.collision_pct <= 100.0
     assert m.longest_link.p5 <= m.longest_link.median <= m.longest_link.p95
+
+
+def test_dataset_table_script_smoke():
+    """scripts/dataset_table.py prints one markdown table with our rows beside the paper's."""
+    import os
+    import subprocess
+    import sys
+
+    script = os.path.join(os.path.dirname(__file__), "..", "scripts", "dataset_table.py")
+    out = subprocess.run([sys.executable, script, "--sample", "30", "--no-real", "--configs", "4",
+                          "--collision-samples", "4"], capture_output=True, text=True, check=True).stdout
+    rows = [line for line in out.splitlines() if line.startswith("| ")]
+    assert len(rows) == 1 + 4 * 2  # header, then ours + paper per synthetic class
+    assert "| 6-DoF | ours | 30 |" in out and "| 9-DoF | paper | 99800 |" in out

@@ -38,8 +38,10 @@ __all__ = [
 N_CONFIGS = 32
 PARALLEL_TOL = 1e-6
 """Axes with 1 - |w_i . w_j| below this count as parallel (about 0.08 degrees: URDF round-off passes)."""
-MEETING_TOL = 1e-5
-"""Three axes meet when a point lies within this fraction of the reach of all three."""
+MEETING_TOL = 1e-2
+"""Three axes meet when a point lies within this fraction of the reach of all three (1 cm on a 1 m arm:
+real wrists whose axes miss each other by a few millimetres count as spherical, as the paper's real rows
+suggest; the zoo's intersecting axes are exact and insensitive to it)."""
 
 
 def link_lengths(chain: Chain) -> np.ndarray:
