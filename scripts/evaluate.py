@@ -133,7 +133,8 @@ def main(argv=None) -> int:
         header = (f"# Table V — inference time by batch ({args.t5_robot}, {args.samples} samples per pose, "
                   f"{args.flow_steps} flow steps, 3 DLS steps)\n\n{info}\n\n"
                   "Stages of `Solver.solve` with refinement off (model -> DLS -> select); select = the rest of "
-                  "solve() (target mapping, scoring, argmin, Pinocchio q). Medians of repeated runs.")
+                  "solve() (target mapping, scoring, argmin, Pinocchio q). Medians of repeated runs; batches below 64 poses "
+                  "on one thread, larger ones on all.")
         write(args.out, "table5.md", header, ev.timing_markdown(rows, device_name(args.device)))
 
     print(f"\ndone in {time.time() - t_start:.0f} s")

@@ -34,7 +34,7 @@ from .errors import CheckpointError
 __all__ = [
     "RobotSet", "heldout_set", "real_set", "load_model", "random_targets", "model_seeds", "uniform_seeds",
     "packed_errors", "best_of", "dls_curve", "summarize", "distinct_counts", "table3", "table2", "timing",
-    "PAPER_TABLES", "paper_tables", "markdown_table", "figure5",
+    "PAPER_TABLES", "paper_tables", "markdown_table", "figure5", "threads",
 ]
 
 DOFS = (6, 7, 8, 9)
@@ -429,9 +429,11 @@ def table2_markdown(results: Sequence[Table2Result]) -> str:
 
 # Table V -------------------------------------------------------------------------------------------
 def timing(solver, batches: Sequence[int] = (1, 8, 64, 512), samples: int = 16, polish_steps: int = 3,
-           repeats: Optional[Callable[[int], int]] = None, rng: Optional[np.random.Generator] = None) -> list[dict]:
+           repeats: Optional[Callable[[int], int]] = None, rng: Optional[np.random.Generator] = None,
+           single_thread_below: int = 64) -> list[dict]:
     """Median wall times [ms] of the stages of `Solver.solve` per batch of poses (refinement off, as in the
-    paper's pipeline: model -> DLS -> select): model, +DLS, select (the rest of `solve`), total."""
+    paper's pipeline: model -> DLS -> select): model, +DLS, select (the rest of `solve`), total.
+    Batches below `single_thread_below` poses run on one thread (torch and C++)."""
     import copy
     import dataclasses
 
@@ -445,23 +447,28 @@ def timing(solver, batches: Sequence[int] = (1, 8, 64, 512), samples: int = 16, 
         T = chain.fk(chain.random_q(B, rng))
         Tc = s.canonical.to_canonical_pose(T)
         Tk = np.repeat(Tc, samples, axis=0)
-        s.solve(T, samples=samples, polish_steps=polish_steps)  # warm-up
-        tm, td, tt = [], [], []
-        for _ in range(repeats(B)):
-            t0 = time.perf_counter()
-            with torch.inference_mode():
-                th = s._seeds(Tc, samples).reshape(B * samples, -1)
-            t1 = time.perf_counter()
-            s._polish_canonical(th, Tk, polish_steps)
-            t2 = time.perf_counter()
-            with torch.inference_mode():
-                s.solve(T, samples=samples, polish_steps=polish_steps)
-            t3 = time.perf_counter()
-            tm.append(t1 - t0), td.append(t2 - t1), tt.append(t3 - t2)
-        m, d, t = (1e3 * float(np.median(x)) for x in (tm, td, tt))
-        rows.append(dict(poses=B, model_ms=m, model_per_pose_ms=m / B, dls_ms=d, select_ms=max(t - m - d, 0.0),
-                         total_ms=t, total_per_pose_ms=t / B))
+        with threads(1 if B < single_thread_below else 0):
+            rows.append(_time_batch(s, B, T, Tc, Tk, samples, polish_steps, repeats(B)))
     return rows
+
+
+def _time_batch(s, B, T, Tc, Tk, samples, polish_steps, n_rep) -> dict:
+    s.solve(T, samples=samples, polish_steps=polish_steps)  # warm-up
+    tm, td, tt = [], [], []
+    for _ in range(n_rep):
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            th = s._seeds(Tc, samples).reshape(B * samples, -1)
+        t1 = time.perf_counter()
+        s._polish_canonical(th, Tk, polish_steps)
+        t2 = time.perf_counter()
+        with torch.inference_mode():
+            s.solve(T, samples=samples, polish_steps=polish_steps)
+        t3 = time.perf_counter()
+        tm.append(t1 - t0), td.append(t2 - t1), tt.append(t3 - t2)
+    m, d, t = (1e3 * float(np.median(x)) for x in (tm, td, tt))
+    return dict(poses=B, model_ms=m, model_per_pose_ms=m / B, dls_ms=d, select_ms=max(t - m - d, 0.0),
+                total_ms=t, total_per_pose_ms=t / B)
 
 
 def timing_markdown(rows: Sequence[dict], device: str) -> str:
@@ -476,6 +483,28 @@ def timing_markdown(rows: Sequence[dict], device: str) -> str:
                     _cell(r["total_ms"], p.get("total_ms"), ".2f"),
                     _cell(r["total_per_pose_ms"], p.get("total_per_pose_ms"), ".3f")])
     return f"Ours on {device} (paper on one RTX 5080 in parentheses)\n\n" + markdown_table(head, out)
+
+
+class threads:
+    """Torch and C++ thread count inside a block (batch-1 calls run on one thread: no pool spin-up, and on a
+    busy machine no waiting for a second core)."""
+
+    def __init__(self, n):
+        self.n = n
+
+    def __enter__(self):
+        from morphik import _core
+
+        self.old = (torch.get_num_threads(), _core.get_num_threads())
+        if self.n:
+            torch.set_num_threads(self.n)
+            _core.set_num_threads(self.n)
+
+    def __exit__(self, *exc):
+        from morphik import _core
+
+        torch.set_num_threads(self.old[0])
+        _core.set_num_threads(self.old[1])
 
 
 # Figure 5 ------------------------------------------------------------------------------------------

@@ -1,0 +1,282 @@
+"""The `morphik` command.
+
+    morphik demo [--robots panda,ur5,...] [--targets 64] [--out morphik-demo.png]
+    morphik solve --urdf PATH --tip FRAME [--base FRAME] --xyz X Y Z --quat X Y Z W [--samples N]
+    morphik evaluate|compare|bench|train ...    (the repository's scripts/, when run from a checkout)
+
+Errors morphik raises on purpose (`MorphikError`) print as one line and exit with status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .errors import InvalidTarget, MorphikError
+
+DEMO_ROBOTS = ("panda", "ur5", "kinova_jaco2_j2s6s200", "talos_torso_left_arm")
+"""Franka Panda (7), UR5 (6), Kinova Jaco2 with continuous joints (6), TALOS torso + left arm (9)."""
+
+SCRIPTS = {"evaluate": "evaluate.py", "compare": "compare.py", "bench": "bench_core.py", "train": "train.py"}
+
+
+class ScriptNotFound(MorphikError):
+    """A subcommand that forwards to the repository's scripts/ folder, run outside a checkout."""
+
+
+def _model(checkpoint: Optional[str]):
+    """The shipped model (or `checkpoint`); an untrained tiny model with a warning when none is shipped."""
+    from .evaluation import load_model
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        net, label = load_model(checkpoint)
+    for w in caught:
+        print(f"morphik: warning: {w.message}", file=sys.stderr)
+    return net, label
+
+
+def pose_from_xyz_quat(xyz: Sequence[float], quat_xyzw: Sequence[float]) -> np.ndarray:
+    """A (4,4) pose from a position and a quaternion (x, y, z, w; normalised here)."""
+    q = np.asarray(quat_xyzw, dtype=np.float64)
+    t = np.asarray(xyz, dtype=np.float64)
+    if q.shape != (4,) or t.shape != (3,) or not (np.all(np.isfinite(q)) and np.all(np.isfinite(t))):
+        raise InvalidTarget("--xyz needs 3 finite numbers and --quat 4 (x y z w)")
+    nq = np.linalg.norm(q)
+    if nq < 1e-9:
+        raise InvalidTarget("--quat has zero norm")
+    x, y, z, w = q / nq
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+# solve -----------------------------------------------------------------------------------------
+def cmd_solve(args) -> int:
+    import torch
+
+    from .solver import Solver
+
+    if not os.path.isfile(args.urdf):
+        raise MorphikError(f"no URDF file at '{args.urdf}'")
+    T = pose_from_xyz_quat(args.xyz, args.quat)
+    import pinocchio as pin
+
+    try:
+        model = pin.buildModelFromUrdf(args.urdf)
+    except Exception as e:  # noqa: BLE001  (Pinocchio's parser errors are RuntimeError/ValueError)
+        raise MorphikError(f"cannot read '{args.urdf}': {e}") from e
+    from .evaluation import threads
+
+    net, label = _model(args.checkpoint)
+    solver = Solver(model, tip=args.tip, base=args.base, checkpoint=net)
+    names = solver.chain.joint_names or [f"j{i}" for i in range(solver.chain.n)]
+    with torch.inference_mode(), threads(1):
+        t0 = time.perf_counter()
+        best = solver.solve(T, samples=args.samples)
+        t_best = time.perf_counter() - t0
+        ss = solver.sample(T, n=max(args.samples, args.explore))
+    keep = ss.distinct(args.threshold)
+    keep = keep[np.argsort(ss.position_error[keep] + ss.orientation_error[keep])][: args.max_solutions]
+    sols = [dict(joint_angles=best.joint_angles[0].tolist(), q=best.q[0].tolist(),
+                 position_error_m=float(best.position_error[0]), orientation_error_rad=float(best.orientation_error[0]),
+                 converged=bool(best.converged[0]))]
+    for i in keep:
+        sols.append(dict(joint_angles=ss.joint_angles[i].tolist(), q=ss.q[i].tolist(),
+                         position_error_m=float(ss.position_error[i]),
+                         orientation_error_rad=float(ss.orientation_error[i]), converged=True))
+    if args.json:
+        print(json.dumps(dict(joints=names, model=label, solutions=sols), indent=1))
+        return 0 if best.converged[0] else 1
+    print(f"{solver.chain.n}-DoF chain {args.base or 'root'} -> {args.tip}: {', '.join(names)}  (model: {label})")
+    status = "converged" if best.converged[0] else "NOT converged (best effort)"
+    print(f"best of {args.samples} ({t_best * 1e3:.1f} ms): {status}, position error "
+          f"{best.position_error[0] * 1e3:.4f} mm, orientation error {np.degrees(best.orientation_error[0]):.4f} deg")
+    fmt = lambda v: "[" + ", ".join(f"{x:+.5f}" for x in v) + "]"  # noqa: E731
+    print(f"  joint angles [rad] {fmt(best.joint_angles[0])}")
+    print(f"  pinocchio q        {fmt(best.q[0])}")
+    print(f"{len(ss.distinct(args.threshold))} distinct solutions (>= {args.threshold} rad apart in a joint) of "
+          f"{int(ss.in_spec.sum())} in spec among {len(ss.in_spec)} samples" +
+          (f"; the {len(keep)} most accurate:" if len(keep) else ""))
+    for k, i in enumerate(keep):
+        print(f"  {k + 1:3d}: {fmt(ss.joint_angles[i])}  {ss.position_error[i] * 1e3:.4f} mm "
+              f"{np.degrees(ss.orientation_error[i]):.4f} deg")
+    return 0 if best.converged[0] else 1
+
+
+# demo ------------------------------------------------------------------------------------------
+def _figure1(solver, sample_set, target: np.ndarray, path: str, title: str, max_draw: int = 64) -> int:
+    """Overlay the link points of the distinct solutions of one pose in 3D (like the paper's Figure 1)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    idx = sample_set.distinct()[:max_draw]
+    pts = solver.chain.link_points(sample_set.joint_angles[idx]) if len(idx) else np.zeros((0, solver.chain.n + 1, 3))
+    fig = plt.figure(figsize=(7, 7))
+    ax = fig.add_subplot(projection="3d")
+    cmap = plt.get_cmap("viridis")
+    for k, P in enumerate(pts):
+        c = cmap(k / max(1, len(pts) - 1))
+        ax.plot(P[:, 0], P[:, 1], P[:, 2], "-o", color=c, alpha=0.55, lw=1.6, ms=2.5)
+    ax.scatter([0], [0], [0], color="k", s=60, marker="s", label="base")
+    ax.scatter(*target[:3, 3], color="r", s=90, marker="*", label="target")
+    L = 0.1 * solver.chain.reach
+    for j, col in enumerate("rgb"):
+        a = target[:3, 3] + L * target[:3, j]
+        ax.plot(*np.stack([target[:3, 3], a]).T, color=col, lw=2)
+    allp = np.concatenate([pts.reshape(-1, 3), target[None, :3, 3], np.zeros((1, 3))])
+    c, r = allp.mean(0), max(np.ptp(allp, axis=0).max() / 2, 1e-3)
+    ax.set_xlim(c[0] - r, c[0] + r), ax.set_ylim(c[1] - r, c[1] + r), ax.set_zlim(c[2] - r, c[2] + r)
+    ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
+    ax.set_title(title)
+    ax.legend(loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return len(idx)
+
+
+def cmd_demo(args) -> int:
+    import torch
+    from tqdm import tqdm
+
+    from . import robots
+    from .evaluation import threads
+    from .solver import Solver
+
+    net, label = _model(args.checkpoint)
+    names = args.robots.split(",") if args.robots else list(DEMO_ROBOTS)
+    rng = np.random.default_rng(args.seed)
+    print(f"morphik demo: {len(names)} robots from example-robot-data, {args.targets} random reachable targets each, "
+          f"best of {args.samples} + 3 DLS steps; model: {label}")
+    rows, fig_done = [], None
+    for name in tqdm(names, desc="robots", unit="robot", leave=False):
+        e = robots.get(name)
+        solver = Solver(e.pinocchio_model(), tip=e.tip, base=e.base, checkpoint=net)
+        chain = solver.chain
+        T = chain.fk(chain.random_q(args.targets, rng))
+        with torch.inference_mode():
+            solver.solve(T[:1], samples=args.samples)  # warm-up
+            t0 = time.perf_counter()
+            res = solver.solve(T, samples=args.samples)
+            t_batch = (time.perf_counter() - t0) / len(T)
+            t1 = []
+            with threads(1):
+                for X in T[: args.single]:
+                    t0 = time.perf_counter()
+                    solver.solve(X, samples=args.samples)
+                    t1.append(time.perf_counter() - t0)
+                sets = [solver.sample(X, n=128) for X in T[: args.distinct_targets]]
+        # judge with Pinocchio's own FK of the full model
+        import pinocchio as pin
+
+        m, d = solver.pin_model, solver.pin_model.createData()
+        fb, ft = m.getFrameId(e.base), m.getFrameId(e.tip)
+        ep = np.empty(len(T))
+        eo = np.empty(len(T))
+        for k, q in enumerate(res.q):
+            pin.framesForwardKinematics(m, d, q)
+            X = d.oMf[fb].actInv(d.oMf[ft])
+            ep[k] = np.linalg.norm(X.translation - T[k][:3, 3])
+            eo[k] = np.linalg.norm(pin.log3(X.rotation.T @ T[k][:3, :3]))
+        ok = (ep < 1e-3) & (eo < np.radians(1)) & chain.within_limits(res.joint_angles, 1e-6)
+        distinct = [len(s.distinct()) for s in sets]
+        rows.append((name, chain.n, 100 * ok.mean(), 1e3 * np.median(ep), np.degrees(np.median(eo)),
+                     1e3 * np.median(t1), 1e3 * t_batch, np.mean(distinct), np.mean([s.in_spec.sum() for s in sets])))
+        if fig_done is None and (args.figure_robot in (None, name)) and sets:
+            best_set = max(range(len(sets)), key=lambda i: distinct[i])
+            n_drawn = _figure1(solver, sets[best_set], T[best_set], args.out,
+                               f"{name}: {distinct[best_set]} distinct solutions for one pose (morphik)")
+            fig_done = (name, n_drawn)
+    head = (f"{'robot':26s} {'DoF':>3s} {'solved':>7s} {'med pos':>9s} {'med ori':>9s} {'1 target':>9s} "
+            f"{'batch':>9s} {'distinct':>8s} {'in spec':>8s}")
+    print(head)
+    print(f"{'':26s} {'':>3s} {'1mm/1°':>7s} {'[mm]':>9s} {'[deg]':>9s} {'[ms]':>9s} {'[ms/tgt]':>9s} {'/128':>8s} {'/128':>8s}")
+    for r in rows:
+        print(f"{r[0]:26s} {r[1]:3d} {r[2]:6.1f}% {r[3]:9.4f} {r[4]:9.4f} {r[5]:9.2f} {r[6]:9.3f} {r[7]:8.1f} {r[8]:8.1f}")
+    if fig_done:
+        print(f"wrote {args.out}: {fig_done[1]} distinct solutions of one pose of {fig_done[0]}")
+    return 0
+
+
+# forwarding to scripts/ -------------------------------------------------------------------------
+def _forward(name: str, argv: list) -> int:
+    import runpy
+
+    here = Path(__file__).resolve().parent
+    for d in (here.parent.parent / "scripts", Path.cwd() / "scripts"):
+        path = d / SCRIPTS[name]
+        if path.is_file():
+            sys.argv = [str(path)] + argv
+            try:
+                runpy.run_path(str(path), run_name="__main__")
+            except SystemExit as e:
+                return int(e.code or 0) if not isinstance(e.code, str) else 1
+            return 0
+    raise ScriptNotFound(f"'morphik {name}' runs scripts/{SCRIPTS[name]} of a morphik checkout; none found next to "
+                         f"the package or in the current directory")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="morphik", description="Neural IK for 6- to 9-DoF revolute arms.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("demo", help="solve random targets on several example-robot-data robots; write a Figure-1 PNG")
+    d.add_argument("--robots", default=None, help=f"comma list of catalogue names (default {','.join(DEMO_ROBOTS)})")
+    d.add_argument("--targets", type=int, default=64, help="random reachable targets per robot (one batch call)")
+    d.add_argument("--single", type=int, default=8, help="single-target calls per robot for the timing")
+    d.add_argument("--distinct-targets", type=int, default=4, help="targets per robot for the distinct count (128 samples)")
+    d.add_argument("--samples", type=int, default=16)
+    d.add_argument("--figure-robot", default=None, help="robot of the PNG (default: the first)")
+    d.add_argument("--out", default="morphik-demo.png", help="PNG path")
+    d.add_argument("--checkpoint", default=None)
+    d.add_argument("--seed", type=int, default=0)
+    s = sub.add_parser("solve", help="solve one target pose for a URDF chain and print the solutions")
+    s.add_argument("--urdf", required=True)
+    s.add_argument("--tip", required=True, help="tool frame")
+    s.add_argument("--base", default=None, help="base frame (default: the model's root)")
+    s.add_argument("--xyz", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"), help="target position in the base frame")
+    s.add_argument("--quat", type=float, nargs=4, required=True, metavar=("X", "Y", "Z", "W"), help="target orientation")
+    s.add_argument("--samples", type=int, default=16, help="model samples for the best solution")
+    s.add_argument("--explore", type=int, default=128, help="samples for the distinct solutions")
+    s.add_argument("--max-solutions", type=int, default=10, help="distinct solutions to print")
+    s.add_argument("--threshold", type=float, default=0.25, help="distinct: rad apart in at least one joint")
+    s.add_argument("--checkpoint", default=None)
+    s.add_argument("--json", action="store_true", help="print JSON")
+    for name, script in SCRIPTS.items():
+        sub.add_parser(name, help=f"run scripts/{script} (arguments forwarded)", add_help=False)
+    return ap
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in SCRIPTS:
+        try:
+            return _forward(argv[0], argv[1:])
+        except MorphikError as e:
+            print(f"morphik: error: {e}", file=sys.stderr)
+            return 2
+    args = build_parser().parse_args(argv)
+    try:
+        return {"demo": cmd_demo, "solve": cmd_solve}[args.command](args)
+    except MorphikError as e:
+        print(f"morphik: error: {type(e).__name__}: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("morphik: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
