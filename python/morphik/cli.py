@@ -79,7 +79,9 @@ def cmd_solve(args) -> int:
     from .evaluation import threads
 
     net, label = _model(args.checkpoint)
-    solver = Solver(model, tip=args.tip, base=args.base, checkpoint=net)
+    from .solver import SolverOptions
+
+    solver = Solver(model, tip=args.tip, base=args.base, checkpoint=net, options=SolverOptions(seed=args.seed))
     names = solver.chain.joint_names or [f"j{i}" for i in range(solver.chain.n)]
     with torch.inference_mode(), threads(1):
         t0 = time.perf_counter()
@@ -253,6 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--max-solutions", type=int, default=10, help="distinct solutions to print")
     s.add_argument("--threshold", type=float, default=0.25, help="distinct: rad apart in at least one joint")
     s.add_argument("--checkpoint", default=None)
+    s.add_argument("--seed", type=int, default=None, help="seed of the sampling noise (default: fresh)")
     s.add_argument("--json", action="store_true", help="print JSON")
     for name, script in SCRIPTS.items():
         sub.add_parser(name, help=f"run scripts/{script} (arguments forwarded)", add_help=False)

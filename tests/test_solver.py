@@ -1,0 +1,219 @@
+"""`morphik.Solver` end to end on example-robot-data robots, judged with Pinocchio's own FK.
+
+Uses the shipped checkpoint when present, else an untrained tiny model: the solver's DLS polish and refinement
+of failing targets must then still deliver (the properties below hold for any seeds)."""
+import os
+import tempfile
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import torch
+
+from morphik import InvalidChain, InvalidTarget, Solver, SolverOptions, UnknownFrame, UnsupportedJoint, robots
+from morphik.errors import CheckpointError
+
+ROBOTS = [("panda", 7), ("ur5", 6), ("talos_torso_left_arm", 9)]
+
+
+@pytest.fixture(scope="module")
+def net():
+    from morphik.checkpoint import load_checkpoint
+    from morphik.model import ModelConfig, MorphIK
+
+    try:
+        return load_checkpoint()
+    except CheckpointError:
+        torch.manual_seed(0)
+        return MorphIK(ModelConfig.tiny()).eval()
+
+
+@pytest.fixture(scope="module")
+def solvers(net):
+    out = {}
+    for name, _ in ROBOTS:
+        e = robots.get(name)
+        out[name] = (e, Solver(e.pinocchio_model(), tip=e.tip, base=e.base, checkpoint=net, options=SolverOptions(seed=0)))
+    return out
+
+
+def pin_pose(model, data, q, base, tip):
+    """Tip pose relative to base by Pinocchio's framesForwardKinematics on the full model."""
+    pin.framesForwardKinematics(model, data, np.asarray(q, dtype=np.float64))
+    return data.oMf[model.getFrameId(base)].actInv(data.oMf[model.getFrameId(tip)])
+
+
+def pin_targets(e, model, k, rng):
+    """k reachable targets: Pinocchio FK of random in-limit chain configurations (limits from the model)."""
+    data = model.createData()
+    chain = e.chain()
+    q = chain.to_pinocchio_q(chain.random_q(k, rng))
+    return np.stack([pin_pose(model, data, qq, e.base, e.tip).homogeneous for qq in q])
+
+
+def in_model_limits(model, solver, q, tol=1e-6):
+    """Revolute chain joints within the model's position limits; continuous ones on the unit circle."""
+    m = solver.chain.pinocchio_map
+    rev, con = ~m.continuous, m.continuous
+    iq = m.idx_q
+    ok = np.all((q[iq[rev]] >= model.lowerPositionLimit[iq[rev]] - tol) & (q[iq[rev]] <= model.upperPositionLimit[iq[rev]] + tol))
+    return ok and np.allclose(q[iq[con]] ** 2 + q[iq[con] + 1] ** 2, 1.0)
+
+
+@pytest.mark.parametrize("name,dof", ROBOTS)
+def test_converged_solutions_pass_pinocchio_fk_and_limits(solvers, name, dof):
+    """Every converged solution reaches its target under Pinocchio's FK of the full model and lies within limits."""
+    e, solver = solvers[name]
+    assert solver.chain.n == dof
+    model = e.pinocchio_model()
+    data = model.createData()
+    T = pin_targets(e, model, 24, np.random.default_rng(1))
+    res = solver.solve(T, samples=16)
+    assert res.q.shape == (24, model.nq)
+    assert res.converged.mean() >= 0.75, f"only {res.converged.mean():.0%} converged"
+    opt = solver.options
+    for q, X, ok in zip(res.q, T, res.converged):
+        if not ok:
+            continue
+        P = pin_pose(model, data, q, e.base, e.tip)
+        assert np.linalg.norm(P.translation - X[:3, 3]) < opt.position_tolerance * 1.001
+        assert np.linalg.norm(pin.log3(P.rotation.T @ X[:3, :3])) < opt.orientation_tolerance * 1.001
+        assert in_model_limits(model, solver, q)
+
+
+def test_closest_to_returns_nearest_converged_sample(solvers):
+    """With `closest_to`, solve() picks the converged sample nearest that configuration (same seeded samples)."""
+    e, solver = solvers["panda"]
+    model = e.pinocchio_model()
+    X = pin_targets(e, model, 1, np.random.default_rng(2))
+    ss = solver.sample(X, n=16, polish_steps=20)  # seeded: the same candidates as solve() draws
+    ok = np.flatnonzero(ss.in_spec)
+    assert len(ok) >= 2
+    far = [solver.chain.to_pinocchio_q(solver.chain.random_q(1, np.random.default_rng(s)))[0] for s in range(3)]
+    for ref in far + [ss.q[ok[-1]]]:
+        res = solver.solve(X, samples=16, polish_steps=20, closest_to=ref)
+        ref_angles = solver.chain.from_pinocchio_q(ref)[0]
+        d = np.linalg.norm(ss.joint_angles[ok] - ref_angles, axis=1)
+        assert res.converged[0]
+        np.testing.assert_allclose(res.joint_angles[0], ss.joint_angles[ok[np.argmin(d)]], atol=1e-9)
+    # the default choice is the most accurate converged one, not necessarily the nearest
+    best = solver.solve(X, samples=16, polish_steps=20)
+    assert best.converged[0]
+
+
+@pytest.fixture(scope="module")
+def panda_geometry():
+    e = robots.get("panda")
+    model = e.pinocchio_model()
+    share = robots.example_robot_data_dir().parent.parent
+    geom = pin.buildGeomFromUrdf(model, e.urdf, pin.COLLISION, package_dirs=[str(share)])
+    geom.addAllCollisionPairs()
+    pin.removeCollisionPairs(model, geom, str(robots.example_robot_data_dir() / "panda_description" / "srdf" / "panda.srdf"))
+    return e, model, geom
+
+
+def test_collision_filter_drops_self_colliding_configuration(net, panda_geometry):
+    """A target whose only candidate is in self-collision (Pinocchio/coal meshes) is unconverged with the
+    geometry model and converged without it; every converged solution of the filtered solver is collision-free."""
+    e, model, geom = panda_geometry
+    data, gdata = model.createData(), geom.createData()
+    assert not pin.computeCollisions(model, data, geom, gdata, pin.neutral(model), True)
+    chain = e.chain()
+    rng = np.random.default_rng(0)
+    bad = next(th for th in chain.random_q(500, rng)
+               if pin.computeCollisions(model, data, geom, gdata, chain.to_pinocchio_q(th)[0], True))
+    T = chain.fk(bad)
+    plain = Solver(model, tip=e.tip, base=e.base, checkpoint=net)
+    aware = Solver(model, tip=e.tip, base=e.base, checkpoint=net, geometry_model=geom)
+    for s in (plain, aware):  # every seed is the colliding configuration itself
+        theta = s.canonical.to_canonical_q(bad)
+        s._seeds = lambda Tc, k, th=theta: np.broadcast_to(th, (Tc.shape[0], k, th.shape[-1])).copy()
+    assert plain.solve(T).converged[0]
+    r = aware.solve(T)
+    assert not r.converged[0]
+    assert not aware.sample(T, n=8).in_spec.any()
+    # the real pipeline: converged solutions are collision-free
+    aware = Solver(model, tip=e.tip, base=e.base, checkpoint=net, geometry_model=geom, options=SolverOptions(seed=0))
+    targets = chain.fk(chain.random_q(16, np.random.default_rng(3)))
+    res = aware.solve(targets)
+    assert res.converged.any()
+    for q in res.q[res.converged]:
+        assert not pin.computeCollisions(model, data, geom, gdata, q, True)
+
+
+def test_nan_or_inf_target_raises_invalid_target(solvers):
+    """NaN or inf in a target raises InvalidTarget (and so does a non-rotation block)."""
+    _, solver = solvers["ur5"]
+    T = np.repeat(np.eye(4)[None], 2, 0)
+    for bad in (np.nan, np.inf, -np.inf):
+        X = T.copy()
+        X[1, 0, 3] = bad
+        with pytest.raises(InvalidTarget):
+            solver.solve(X)
+    X = T.copy()
+    X[0, :3, :3] *= 2
+    with pytest.raises(InvalidTarget):
+        solver.solve(X)
+
+
+def synthetic_urdf(n, prismatic_at=None):
+    """A URDF string of a serial chain of n joints (revolute; one prismatic at index `prismatic_at`)."""
+    links = "".join(f'<link name="l{i}"/>' for i in range(n + 1))
+    joints = ""
+    for i in range(n):
+        kind = "prismatic" if i == prismatic_at else "revolute"
+        axis = ["0 0 1", "0 1 0", "1 0 0"][i % 3]
+        joints += (f'<joint name="j{i}" type="{kind}"><parent link="l{i}"/><child link="l{i + 1}"/>'
+                   f'<origin xyz="0 0 0.1" rpy="0 0 0"/><axis xyz="{axis}"/>'
+                   f'<limit lower="-2" upper="2" effort="1" velocity="1"/></joint>')
+    return f'<?xml version="1.0"?><robot name="synthetic{n}">{links}{joints}</robot>'
+
+
+def model_of(text):
+    with tempfile.NamedTemporaryFile("w", suffix=".urdf", delete=False) as fh:
+        fh.write(text)
+    try:
+        return pin.buildModelFromUrdf(fh.name)
+    finally:
+        os.unlink(fh.name)
+
+
+@pytest.mark.parametrize("n", [5, 10])
+def test_chain_outside_6_to_9_dof_raises_invalid_chain(net, n):
+    """A 5- or 10-joint chain raises InvalidChain at construction."""
+    with pytest.raises(InvalidChain):
+        Solver(model_of(synthetic_urdf(n)), tip=f"l{n}", checkpoint=net)
+
+
+def test_real_5_dof_subchain_raises_invalid_chain(net):
+    """Panda base -> link5 (5 joints) raises InvalidChain."""
+    e = robots.get("panda")
+    with pytest.raises(InvalidChain):
+        Solver(e.pinocchio_model(), tip="panda_link5", base=e.base, checkpoint=net)
+
+
+def test_prismatic_joint_in_chain_raises_unsupported_joint(net):
+    """A prismatic joint on the base->tip path raises UnsupportedJoint."""
+    with pytest.raises(UnsupportedJoint):
+        Solver(model_of(synthetic_urdf(7, prismatic_at=3)), tip="l7", checkpoint=net)
+
+
+def test_unknown_tip_raises_unknown_frame(net):
+    """An unknown tip (or base) frame raises UnknownFrame."""
+    e = robots.get("panda")
+    with pytest.raises(UnknownFrame):
+        Solver(e.pinocchio_model(), tip="no_such_frame", checkpoint=net)
+    with pytest.raises(UnknownFrame):
+        Solver(e.pinocchio_model(), tip=e.tip, base="no_such_base", checkpoint=net)
+
+
+def test_unreachable_target_comes_back_unconverged(solvers):
+    """A target far outside the workspace returns converged=False with a finite best effort, no exception."""
+    e, solver = solvers["panda"]
+    X = np.eye(4)
+    X[:3, 3] = [5.0, 0.0, 0.5]
+    reach = pin_targets(e, e.pinocchio_model(), 1, np.random.default_rng(4))[0]
+    res = solver.solve(np.stack([X, reach]))
+    assert not res.converged[0] and res.converged[1]
+    assert np.isfinite(res.q).all() and res.position_error[0] > 3.0
+    assert solver.chain.within_limits(res.joint_angles).all()
