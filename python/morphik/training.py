@@ -62,7 +62,7 @@ class TrainConfig:
     name: str = "morphik-cpu-xs"
     run_dir: str = "runs/morphik-cpu-xs"
     export_path: Optional[str] = "models/morphik-cpu-xs.pt"
-    steps: int = 200_000
+    steps: int = 24_000                # sets the LR schedule; extend with --steps on --resume
     targets_per_step: int = 512       # per process; each gives `draws` flow samples
     draws: int = 4                    # (noise, t) pairs per encoded target
     lr: float = 5.4e-4
@@ -77,7 +77,7 @@ class TrainConfig:
     collision_margin: float = 0.0
     collision_filter: bool = True
     # curriculum: [pool size (0 = the whole train split), budget]; budget in `curriculum_unit`
-    curriculum: list = field(default_factory=lambda: [[64, 5.0], [512, 6.0], [5000, 12.0], [0, 0.0]])
+    curriculum: list = field(default_factory=lambda: [[64, 5.0], [512, 6.0], [5000, 12.0], [50000, 20.0], [0, 0.0]])
     curriculum_unit: str = "minutes"  # or "steps"
     widen_ratio: float = 0.45
     dofs: tuple = (6, 7, 8, 9)

@@ -1,0 +1,84 @@
+"""Benchmarks.
+
+    python scripts/bench.py train                          # flow samples/s per preset and option (training step)
+    python scripts/bench.py train --presets cpu-xs --draws 1 4 8 --bf16 0 1 --threads 2
+
+A training step = online batch (uniform q, capsule filter, torch FK) + forward + FM/FK loss + backward + AdamW.
+"Flow samples" counts (noise, t) draws: targets_per_step * draws per step.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "python"))
+
+import torch  # noqa: E402
+
+from morphik.model import MODEL_PRESETS, ModelConfig, MorphIK  # noqa: E402
+from morphik.training import LossConfig, OnlineData, flow_matching_loss, toy_chains  # noqa: E402
+
+
+def bench_train(a) -> None:
+    torch.set_num_threads(a.threads)
+    if a.zoo:
+        from morphik.zoo import load_zoo
+        pool = load_zoo("train").subset(slice(0, a.zoo))
+    else:
+        pool = toy_chains(512, seed=0)
+    data = OnlineData(pool)
+    print(f"threads {a.threads}, pool {len(pool)} robots ({'zoo' if a.zoo else 'toy'}), "
+          f"{a.targets} targets per step")
+    print("| preset | params | time_mode | draws | bf16 | steps/s | targets/s | flow samples/s |")
+    print("|---|---|---|---|---|---|---|---|")
+    for preset, tm, draws, bf16 in itertools.product(a.presets, a.time_mode, a.draws, a.bf16):
+        torch.manual_seed(0)
+        model = MorphIK(ModelConfig(**{**MODEL_PRESETS[preset], "time_mode": tm}))
+        opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
+        g = torch.Generator().manual_seed(0)
+        n_targets = max(1, a.targets * 4 // draws) if a.equal_samples else a.targets
+
+        def step():
+            ch, T, th = data.batch(n_targets, g)
+            loss, _ = flow_matching_loss(model, ch, T, th, LossConfig(), draws=draws, generator=g, bf16=bool(bf16))
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+
+        for _ in range(a.warmup):
+            step()
+        t0 = time.perf_counter()
+        n = 0
+        while time.perf_counter() - t0 < a.seconds:
+            step()
+            n += 1
+        dt = time.perf_counter() - t0
+        params = sum(p.numel() for p in model.parameters())
+        print(f"| {preset} | {params / 1e6:.2f}M | {tm} | {draws} | {bf16} | {n / dt:.2f} | {n * n_targets / dt:.0f} | "
+              f"{n * n_targets * draws / dt:.0f} |", flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    t = sub.add_parser("train", help="training throughput")
+    t.add_argument("--presets", nargs="+", default=["cpu-xs", "cpu-s"], choices=list(MODEL_PRESETS))
+    t.add_argument("--draws", nargs="+", type=int, default=[1, 4, 8])
+    t.add_argument("--bf16", nargs="+", type=int, default=[0, 1])
+    t.add_argument("--time-mode", nargs="+", default=["adaln"], choices=["adaln", "add"])
+    t.add_argument("--targets", type=int, default=512, help="targets per step")
+    t.add_argument("--equal-samples", action="store_true", help="scale targets so targets*draws = 4*targets")
+    t.add_argument("--threads", type=int, default=2)
+    t.add_argument("--seconds", type=float, default=6.0)
+    t.add_argument("--warmup", type=int, default=2)
+    t.add_argument("--zoo", type=int, default=0, help="use the first N zoo training robots instead of toy chains")
+    a = ap.parse_args()
+    if a.cmd == "train":
+        bench_train(a)
+
+
+if __name__ == "__main__":
+    main()
