@@ -101,9 +101,15 @@ def main(argv=None) -> int:
     ap.add_argument("--tracik-timeout", type=float, default=0.005)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--single-threads", type=int, default=1, help="threads for single-target calls (0: leave as is)")
+    ap.add_argument("--threads", type=int, default=1, help="threads for batch calls (default 1; 0 leaves the defaults)")
     ap.add_argument("--out", default=os.path.join(ROOT, "results", "compare.md"))
     args = ap.parse_args(argv)
 
+    if args.threads:
+        from morphik import _core
+
+        torch.set_num_threads(args.threads)
+        _core.set_num_threads(args.threads)
     try:
         from trac_ik import TracIK
     except ImportError:

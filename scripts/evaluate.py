@@ -63,7 +63,9 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=16, help="best-of-k for Table III")
     ap.add_argument("--flow-steps", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--threads", type=int, default=None, help="torch and C++ threads")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch and C++ threads (default 1: torch's thread pool collapses when another process, "
+                         "e.g. a training run, holds a core; 0 leaves the defaults)")
     ap.add_argument("--out", default=os.path.join(ROOT, "results"))
     args = ap.parse_args(argv)
 
@@ -133,8 +135,8 @@ def main(argv=None) -> int:
         header = (f"# Table V — inference time by batch ({args.t5_robot}, {args.samples} samples per pose, "
                   f"{args.flow_steps} flow steps, 3 DLS steps)\n\n{info}\n\n"
                   "Stages of `Solver.solve` with refinement off (model -> DLS -> select); select = the rest of "
-                  "solve() (target mapping, scoring, argmin, Pinocchio q). Medians of repeated runs; batches below 64 poses "
-                  "on one thread, larger ones on all.")
+                  "solve() (target mapping, scoring, argmin, Pinocchio q); total = a whole solve() call. Medians of repeated runs; batches below 64 poses "
+                  f"on one thread, larger ones on {torch.get_num_threads()}.")
         write(args.out, "table5.md", header, ev.timing_markdown(rows, device_name(args.device)))
 
     print(f"\ndone in {time.time() - t_start:.0f} s")

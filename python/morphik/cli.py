@@ -161,9 +161,10 @@ def cmd_demo(args) -> int:
     net, label = _model(args.checkpoint)
     names = args.robots.split(",") if args.robots else list(DEMO_ROBOTS)
     rng = np.random.default_rng(args.seed)
+    threads(args.threads).__enter__()  # for the whole command
     print(f"morphik demo: {len(names)} robots from example-robot-data, {args.targets} random reachable targets each, "
           f"best of {args.samples} + 3 DLS steps; model: {label}")
-    rows, fig_done = [], None
+    rows, fig = [], None
     for name in tqdm(names, desc="robots", unit="robot", leave=False):
         e = robots.get(name)
         solver = Solver(e.pinocchio_model(), tip=e.tip, base=e.base, checkpoint=net)
@@ -197,19 +198,20 @@ def cmd_demo(args) -> int:
         distinct = [len(s.distinct()) for s in sets]
         rows.append((name, chain.n, 100 * ok.mean(), 1e3 * np.median(ep), np.degrees(np.median(eo)),
                      1e3 * np.median(t1), 1e3 * t_batch, np.mean(distinct), np.mean([s.in_spec.sum() for s in sets])))
-        if fig_done is None and (args.figure_robot in (None, name)) and sets:
-            best_set = max(range(len(sets)), key=lambda i: distinct[i])
-            n_drawn = _figure1(solver, sets[best_set], T[best_set], args.out,
-                               f"{name}: {distinct[best_set]} distinct solutions for one pose (morphik)")
-            fig_done = (name, n_drawn)
+        if sets and args.figure_robot in (None, name):
+            k = int(np.argmax(distinct))  # the pose with the most distinct solutions
+            if fig is None or distinct[k] > fig[0]:
+                fig = (distinct[k], name, solver, sets[k], T[k])
     head = (f"{'robot':26s} {'DoF':>3s} {'solved':>7s} {'med pos':>9s} {'med ori':>9s} {'1 target':>9s} "
             f"{'batch':>9s} {'distinct':>8s} {'in spec':>8s}")
     print(head)
     print(f"{'':26s} {'':>3s} {'1mm/1°':>7s} {'[mm]':>9s} {'[deg]':>9s} {'[ms]':>9s} {'[ms/tgt]':>9s} {'/128':>8s} {'/128':>8s}")
     for r in rows:
         print(f"{r[0]:26s} {r[1]:3d} {r[2]:6.1f}% {r[3]:9.4f} {r[4]:9.4f} {r[5]:9.2f} {r[6]:9.3f} {r[7]:8.1f} {r[8]:8.1f}")
-    if fig_done:
-        print(f"wrote {args.out}: {fig_done[1]} distinct solutions of one pose of {fig_done[0]}")
+    if fig is not None:
+        n, name, solver, ss, X = fig
+        drawn = _figure1(solver, ss, X, args.out, f"{name}: {n} distinct solutions for one pose (morphik)")
+        print(f"wrote {args.out}: {drawn} distinct solutions of one pose of {name}")
     return 0
 
 
@@ -240,10 +242,11 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--single", type=int, default=8, help="single-target calls per robot for the timing")
     d.add_argument("--distinct-targets", type=int, default=4, help="targets per robot for the distinct count (128 samples)")
     d.add_argument("--samples", type=int, default=16)
-    d.add_argument("--figure-robot", default=None, help="robot of the PNG (default: the first)")
+    d.add_argument("--figure-robot", default=None, help="robot of the PNG (default: the pose with the most distinct solutions)")
     d.add_argument("--out", default="morphik-demo.png", help="PNG path")
     d.add_argument("--checkpoint", default=None)
     d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--threads", type=int, default=1, help="torch and C++ threads (0: their defaults)")
     s = sub.add_parser("solve", help="solve one target pose for a URDF chain and print the solutions")
     s.add_argument("--urdf", required=True)
     s.add_argument("--tip", required=True, help="tool frame")

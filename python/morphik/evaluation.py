@@ -432,7 +432,7 @@ def timing(solver, batches: Sequence[int] = (1, 8, 64, 512), samples: int = 16, 
            repeats: Optional[Callable[[int], int]] = None, rng: Optional[np.random.Generator] = None,
            single_thread_below: int = 64) -> list[dict]:
     """Median wall times [ms] of the stages of `Solver.solve` per batch of poses (refinement off, as in the
-    paper's pipeline: model -> DLS -> select): model, +DLS, select (the rest of `solve`), total.
+    paper's pipeline: model -> DLS -> select): model, +DLS, select (the rest of `solve`), total (`solve()`).
     Batches below `single_thread_below` poses run on one thread (torch and C++)."""
     import copy
     import dataclasses
@@ -453,22 +453,30 @@ def timing(solver, batches: Sequence[int] = (1, 8, 64, 512), samples: int = 16, 
 
 
 def _time_batch(s, B, T, Tc, Tk, samples, polish_steps, n_rep) -> dict:
+    """model = `_seeds`; dls = `_polish_canonical`; select = `solve()` with those two stages replaced by their
+    cached outputs (pose mapping, scoring, argmin, Pinocchio q); total = the real `solve()`."""
+    import copy
+
     s.solve(T, samples=samples, polish_steps=polish_steps)  # warm-up
-    tm, td, tt = [], [], []
+    tm, td, ts, tt = [], [], [], []
     for _ in range(n_rep):
-        t0 = time.perf_counter()
         with torch.inference_mode():
-            th = s._seeds(Tc, samples).reshape(B * samples, -1)
-        t1 = time.perf_counter()
-        s._polish_canonical(th, Tk, polish_steps)
-        t2 = time.perf_counter()
-        with torch.inference_mode():
+            t0 = time.perf_counter()
+            th = s._seeds(Tc, samples)
+            t1 = time.perf_counter()
+            pol = s._polish_canonical(th.reshape(B * samples, -1), Tk, polish_steps)
+            t2 = time.perf_counter()
+            cached = copy.copy(s)
+            cached._seeds = lambda Tc_, k, th=th: th
+            cached._polish_canonical = lambda *a, pol=pol: tuple(x.copy() for x in pol)
+            t3 = time.perf_counter()
+            cached.solve(T, samples=samples, polish_steps=polish_steps)
+            t4 = time.perf_counter()
             s.solve(T, samples=samples, polish_steps=polish_steps)
-        t3 = time.perf_counter()
-        tm.append(t1 - t0), td.append(t2 - t1), tt.append(t3 - t2)
-    m, d, t = (1e3 * float(np.median(x)) for x in (tm, td, tt))
-    return dict(poses=B, model_ms=m, model_per_pose_ms=m / B, dls_ms=d, select_ms=max(t - m - d, 0.0),
-                total_ms=t, total_per_pose_ms=t / B)
+            t5 = time.perf_counter()
+        tm.append(t1 - t0), td.append(t2 - t1), ts.append(t4 - t3), tt.append(t5 - t4)
+    m, d, sel, t = (1e3 * float(np.median(x)) for x in (tm, td, ts, tt))
+    return dict(poses=B, model_ms=m, model_per_pose_ms=m / B, dls_ms=d, select_ms=sel, total_ms=t, total_per_pose_ms=t / B)
 
 
 def timing_markdown(rows: Sequence[dict], device: str) -> str:
