@@ -74,6 +74,24 @@ class Judge:
         return self.chain.within_limits(angles, tol=1e-6)
 
 
+def tracik_urdf(path, cache={}):
+    """pytracik reads every joint limit as 0 when a joint has a `<safety_controller>` tag (Panda, TIAGo, ...):
+    give it a copy without those tags (the hard `<limit>`s are unchanged)."""
+    import re
+    import tempfile
+
+    if path not in cache:
+        text = open(path).read()
+        if "<safety_controller" not in text:
+            cache[path] = path
+        else:
+            fh = tempfile.NamedTemporaryFile("w", suffix=".urdf", delete=False)
+            fh.write(re.sub(r"<safety_controller[^>]*/>", "", text))
+            fh.close()
+            cache[path] = fh.name
+    return cache[path]
+
+
 def wrap_into_limits(chain, th):
     """TRAC-IK angles of continuous joints may leave (-pi, pi]: shift by turns into the chain's limits."""
     th = np.array(th, dtype=np.float64)
@@ -122,16 +140,23 @@ def main(argv=None) -> int:
         entries = [e for d in ev.DOFS for e in [x for x in entries if x.dof == d][:args.per_class]]
     methods = ["morphik", "TRAC-IK", "random DLS"] if TracIK else ["morphik", "random DLS"]
     acc = {m: dict(solved=[[] for _ in LEVELS], t1=[], tb=[], distinct=[], n_sol=[]) for m in methods}
-    ratios, skipped = [], []
+    ratios, skipped, notes = [], [], []
     t_start = time.time()
     for e in tqdm(entries, desc="robots", unit="robot"):
         model = e.pinocchio_model()
         try:
             ours = Solver(model, tip=e.tip, base=e.base, checkpoint=net)
             rand = RandomRestartSolver(model, tip=e.tip, base=e.base, checkpoint=net, rng=rng)
-            tr = TracIK(e.base, e.tip, e.urdf, timeout=args.tracik_timeout, epsilon=1e-5, solver_type="Speed") if TracIK else None
+            tr = TracIK(e.base, e.tip, tracik_urdf(e.urdf), timeout=args.tracik_timeout, epsilon=1e-5,
+                        solver_type="Speed") if TracIK else None
             if tr is not None and tr.dof != ours.chain.n:
                 raise RuntimeError(f"TRAC-IK chain has {tr.dof} joints, ours {ours.chain.n}")
+            if tr is not None:  # bounded joints must carry the same limits
+                lo, hi = tr.joint_limits
+                c = ours.chain
+                bounded = ~c.pinocchio_map.continuous
+                if np.abs(lo[bounded] - c.lower[bounded]).max(initial=0) > 1e-5 or np.abs(hi[bounded] - c.upper[bounded]).max(initial=0) > 1e-5:
+                    notes.append(f"{e.name}: TRAC-IK limits differ from the model's")
         except Exception as exc:  # noqa: BLE001
             skipped.append(f"{e.name}: {type(exc).__name__}: {exc}"[:160])
             continue
@@ -247,6 +272,10 @@ def main(argv=None) -> int:
             f"ratio of means {mean_ratio:.2f} (aim <= 1). {time.time() - t_start:.0f} s.\n")
     if skipped:
         text += "\nSkipped: " + "; ".join(skipped) + "\n"
+    if notes:
+        text += "\nNotes: " + "; ".join(notes) + "\n"
+    text += ("\nTRAC-IK gets each URDF without `<safety_controller>` tags: with them pytracik reads every joint "
+             "limit as 0 (Panda, TIAGo), and fails from mid-limit seeds.\n")
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as fh:
         fh.write(text)

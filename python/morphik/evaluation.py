@@ -126,13 +126,20 @@ def load_model(path: Optional[str] = None, device: str = "cpu", quiet: bool = Fa
     from .checkpoint import load_checkpoint
     from .model import ModelConfig, MorphIK
 
+    def labelled(p):
+        net = load_checkpoint(p, device=device)
+        prog = (getattr(net, "metadata", None) or {}).get("progress") or {}
+        extra = ", ".join(x for x in (f"step {prog['step']}" if "step" in prog else "",
+                                      f"{prog['samples']:,} samples" if "samples" in prog else "",
+                                      f"{prog['wall_s'] / 3600:.2f} h" if "wall_s" in prog else "") if x)
+        return net, os.path.basename(str(p)) + (f" ({extra})" if extra else "")
+
     if path is not None:
-        return load_checkpoint(path, device=device), os.path.basename(str(path))
+        return labelled(path)
     try:
         from .checkpoint import default_checkpoint_path
 
-        p = default_checkpoint_path()
-        return load_checkpoint(p, device=device), p.name
+        return labelled(default_checkpoint_path())
     except CheckpointError as e:
         if not quiet:
             warnings.warn(f"{e}; using an UNTRAINED tiny model (numbers are not the model's)", stacklevel=2)
