@@ -38,7 +38,7 @@ def main(argv=None) -> None:
     ap.add_argument("--lr", type=float, default=None)
     ap.add_argument("--bf16", type=int, choices=(0, 1), default=None, help="bf16 autocast (FK and output in fp32)")
     ap.add_argument("--curriculum", default=None, help='JSON list of [pool, budget], e.g. "[[64,5],[512,6],[0,0]]"')
-    ap.add_argument("--curriculum-unit", choices=("minutes", "steps"), default=None)
+    ap.add_argument("--curriculum-unit", choices=("minutes", "steps", "msamples"), default=None)
     ap.add_argument("--w-ori", type=float, default=None, help="orientation weight omega_o (omega_p stays 5)")
     ap.add_argument("--threads", type=int, default=None, help="torch threads per process")
     ap.add_argument("--max-minutes", type=float, default=0.0, help="stop and checkpoint after this long")

@@ -77,8 +77,8 @@ class TrainConfig:
     collision_margin: float = 0.0
     collision_filter: bool = True
     # curriculum: [pool size (0 = the whole train split), budget]; budget in `curriculum_unit`
-    curriculum: list = field(default_factory=lambda: [[64, 5.0], [512, 6.0], [5000, 12.0], [50000, 20.0], [0, 0.0]])
-    curriculum_unit: str = "minutes"  # or "steps"
+    curriculum: list = field(default_factory=lambda: [[64, 0.8], [512, 1.2], [5000, 2.5], [50000, 4.0], [0, 0.0]])
+    curriculum_unit: str = "msamples"  # millions of flow samples; or "minutes" (wall) or "steps"
     widen_ratio: float = 0.45
     dofs: tuple = (6, 7, 8, 9)
     eval_every_minutes: float = 2.5
@@ -380,14 +380,18 @@ def train(cfg: TrainConfig, model_cfg: Optional[ModelConfig] = None, resume: boo
     opt = torch.optim.AdamW([{"params": decay_params, "weight_decay": cfg.weight_decay},
                              {"params": other, "weight_decay": 0.0}], lr=cfg.lr, betas=(0.9, 0.99))
     gen = torch.Generator().manual_seed(cfg.seed * 1000 + rank)
-    prog = {"step": 0, "samples": 0, "wall_s": 0.0, "stage": 0, "stage_start_step": 0, "stage_start_wall": 0.0}
+    prog = {"step": 0, "samples": 0, "wall_s": 0.0, "stage": 0, "stage_start_step": 0, "stage_start_wall": 0.0,
+            "stage_start_samples": 0}
     history: list = []
     if state is not None:
         model.load_state_dict(state["model"])
         ema.load_state_dict(state["ema"])
         opt.load_state_dict(state["optimizer"])
         prog.update(state["progress"])
-        gen.set_state(state["rng"]["data"][rank] if rank < len(state["rng"]["data"]) else state["rng"]["data"][0])
+        if len(state["rng"]["data"]) == world:
+            gen.set_state(state["rng"]["data"][rank])
+        else:  # resumed on a different number of processes: fresh, distinct streams per rank
+            gen.manual_seed(cfg.seed * 1000 + rank + 7919 * prog["step"])
         torch.set_rng_state(state["rng"]["torch"])
         history = state.get("metrics", [])
     elif init_from:
@@ -452,6 +456,8 @@ def train(cfg: TrainConfig, model_cfg: Optional[ModelConfig] = None, resume: boo
         budget = float(cfg.curriculum[stage][1])
         if cfg.curriculum_unit == "steps":
             return prog["step"] - prog["stage_start_step"] >= budget
+        if cfg.curriculum_unit == "msamples":
+            return (prog["samples"] - prog.get("stage_start_samples", 0)) / 1e6 >= budget
         return (prog["wall_s"] - prog["stage_start_wall"]) / 60.0 >= budget
 
     def do_eval() -> dict:
@@ -531,6 +537,7 @@ def train(cfg: TrainConfig, model_cfg: Optional[ModelConfig] = None, resume: boo
             if widen:
                 prog["stage"] += 1
                 prog["stage_start_step"], prog["stage_start_wall"] = prog["step"], prog["wall_s"]
+                prog["stage_start_samples"] = prog["samples"]
                 data, pool = make_data(prog["stage"])
                 if is_main:
                     pool_eval = EvalSet.build(pool, cfg.eval_robots, cfg.eval_targets, seed=99,
