@@ -2,6 +2,7 @@
 
     python scripts/bench.py train                          # flow samples/s per preset and option (training step)
     python scripts/bench.py train --presets cpu-xs --draws 1 4 8 --bf16 0 1 --threads 2
+    python scripts/bench.py curve runs/<name>/metrics.jsonl models/<name>.png   # learning curve
 
 A training step = online batch (uniform q, capsule filter, torch FK) + forward + FM/FK loss + backward + AdamW.
 "Flow samples" counts (noise, t) draws: targets_per_step * draws per step.
@@ -61,6 +62,41 @@ def bench_train(a) -> None:
               f"{n * n_targets * draws / dt:.0f} |", flush=True)
 
 
+def plot_curve(a) -> None:
+    """Held-out (and own-pool) best-of-16 median errors vs flow samples seen, with the random-seed level."""
+    import json
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ev = [json.loads(x) for x in open(a.metrics)]
+    stages = [r for r in ev if r.get("kind") == "stage"]
+    ev = [r for r in ev if r.get("kind") == "eval"]
+    x = [r["samples"] / 1e6 for r in ev]
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    ax[0].plot(x, [r["pos_median"] for r in ev], "o-", label="model, held-out")
+    ax[0].plot(x, [r["pool_pos_median"] for r in ev], ".--", label="model, current training pool")
+    ax[0].plot(x, [r["rand_pos_median"] for r in ev], "k:", label="random seeds, held-out")
+    ax[0].set_ylabel("best-of-16 position error, median [% of reach]")
+    ax[1].plot(x, [r["ori_median"] for r in ev], "o-", label="model, held-out")
+    ax[1].plot(x, [r["rand_ori_median"] for r in ev], "k:", label="random seeds, held-out")
+    ax[1].set_ylabel("orientation error of that sample, median [deg]")
+    for axis in ax:
+        for s in stages:
+            sx = next((r["samples"] / 1e6 for r in ev if r["step"] >= s["step"]), None)
+            if sx is not None:
+                axis.axvline(sx, color="0.8", lw=0.8)
+        axis.set_xlabel("flow samples seen [millions]")
+        axis.legend(fontsize=8)
+        axis.grid(alpha=0.3)
+    hours = ev[-1]["wall_s"] / 3600 if ev else 0
+    fig.suptitle(f"{os.path.basename(os.path.dirname(a.metrics))}: {hours:.2f} h wall (grey lines: curriculum widens)")
+    fig.tight_layout()
+    fig.savefig(a.out, dpi=90)
+    print(f"wrote {a.out}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -75,9 +111,14 @@ def main() -> None:
     t.add_argument("--seconds", type=float, default=6.0)
     t.add_argument("--warmup", type=int, default=2)
     t.add_argument("--zoo", type=int, default=0, help="use the first N zoo training robots instead of toy chains")
+    c = sub.add_parser("curve", help="plot a run's held-out learning curve")
+    c.add_argument("metrics", help="runs/<name>/metrics.jsonl")
+    c.add_argument("out", help="PNG path, e.g. models/<name>.png")
     a = ap.parse_args()
     if a.cmd == "train":
         bench_train(a)
+    elif a.cmd == "curve":
+        plot_curve(a)
 
 
 if __name__ == "__main__":
