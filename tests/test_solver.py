@@ -217,3 +217,15 @@ def test_unreachable_target_comes_back_unconverged(solvers):
     assert not res.converged[0] and res.converged[1]
     assert np.isfinite(res.q).all() and res.position_error[0] > 3.0
     assert solver.chain.within_limits(res.joint_angles).all()
+
+
+def test_vectorised_distinct_count_matches_sample_set_rule():
+    """evaluation.distinct_counts (batched over poses) counts exactly what SampleSet.distinct keeps."""
+    from morphik.evaluation import distinct_counts
+    from morphik.solver import distinct_solutions
+
+    rng = np.random.default_rng(5)
+    A = rng.normal(scale=0.3, size=(20, 32, 7))
+    ok = rng.random((20, 32)) < 0.7
+    want = [len(distinct_solutions(A[p][ok[p]], 0.25)) for p in range(20)]
+    np.testing.assert_array_equal(distinct_counts(A, ok, 0.25), want)
