@@ -260,7 +260,7 @@ def main(argv=None) -> int:
     ratio = float(np.median(ratios)) if ratios else float("nan")
     mean_ratio = (np.mean(acc["morphik"]["t1"]) / np.mean(acc["TRAC-IK"]["t1"])) if TracIK else float("nan")
     cpu = f"{platform.processor() or platform.machine()} CPU, {torch.get_num_threads()} threads"
-    cmd = "python scripts/compare.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    cmd = ev.display_command("scripts/compare.py", argv if argv is not None else sys.argv[1:])
     text = (f"# morphik vs TRAC-IK vs random-restart DLS\n\nmodel: {label}; {cpu}; command: `{cmd}`\n\n"
             f"{n_rob} real robots ({', '.join(str(sum(e.dof == d for e in entries)) + ' x ' + str(d) + '-DoF' for d in ev.DOFS)}), "
             f"{args.batch} random reachable targets each (solve rates), {args.targets} single-target calls each (batch 1), "

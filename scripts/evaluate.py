@@ -81,7 +81,7 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(args.seed)
     t_start = time.time()
     info = (f"model: {label}; device: {device_name(args.device)}; seed {args.seed}; "
-            f"command: `python scripts/evaluate.py {' '.join(argv if argv is not None else sys.argv[1:])}`")
+            f"command: `{ev.display_command('scripts/evaluate.py', argv if argv is not None else sys.argv[1:])}`")
     print(info)
 
     held = ev.heldout_set(args.robots_per_class) if ("3" in tables or "2" in tables) else None

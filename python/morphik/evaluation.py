@@ -147,6 +147,11 @@ def load_model(path: Optional[str] = None, device: str = "cpu", quiet: bool = Fa
         return MorphIK(ModelConfig.tiny()).to(device).eval(), "untrained tiny model"
 
 
+def display_command(script: str, argv: Sequence[str]) -> str:
+    """The command line for a results file: absolute paths shortened to their file name (no machine paths)."""
+    return " ".join(["python", script] + [os.path.basename(a) if os.path.isabs(a) else a for a in argv])
+
+
 # targets, seeds, errors -----------------------------------------------------------------------------
 def random_targets(chains: PackedChains, per_robot: int, rng: np.random.Generator):
     """`per_robot` reachable targets per robot: (robot index (N,), configurations (N,9), poses (N,4,4))."""
