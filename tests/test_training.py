@@ -14,6 +14,15 @@ from morphik.training import (LossConfig, OnlineData, TrainConfig, flow_matching
                               train)
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """Single-threaded torch: small ops gain nothing from 2 threads and collapse when the CPU is shared."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 def _pool():
     return toy_chains(6, seed=7)
 
@@ -127,7 +136,6 @@ def test_ddp_two_processes_keep_params_identical(tmp_path):
 
 def test_tiny_model_learns_one_robot(tmp_path):
     """A tiny model trained briefly on one robot beats random best-of-16 seeds on that robot by 2x (position)."""
-    torch.set_num_threads(2)
     one = toy_chains(1, dofs=(6,), seed=11)
     cfg = _cfg(tmp_path, steps=250, targets_per_step=128, draws=4, lr=2e-3, warmup_steps=20, curriculum=[[0, 0]],
                eval_robots=1, eval_targets=64, log_every=50)
