@@ -142,3 +142,14 @@ def test_tiny_model_learns_one_robot(tmp_path):
     out = train(cfg, model_cfg=ModelConfig.tiny(), train_pool=lambda: one, eval_pool=lambda: one)
     m = out["metrics"]
     assert m["pos_median"] < 0.5 * m["rand_pos_median"], m
+
+
+def test_init_from_export_fresh_optimiser(tmp_path):
+    """--init-from starts from an export's EMA weights and progress with a fresh optimiser, and trains on."""
+    from morphik import checkpoint
+    a = train(_cfg(tmp_path / "a", steps=4, export_path=str(tmp_path / "m.pt")), model_cfg=ModelConfig.tiny(),
+              train_pool=_pool, eval_pool=_pool)
+    exported = checkpoint.load_checkpoint(tmp_path / "m.pt")
+    assert torch.equal(_params(exported), _params(a["ema"]).half().float())
+    b = train(_cfg(tmp_path / "b", steps=8), init_from=str(tmp_path / "m.pt"), train_pool=_pool, eval_pool=_pool)
+    assert b["progress"]["step"] == 8 and not torch.equal(_params(b["model"]), _params(exported))
