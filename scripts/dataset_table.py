@@ -2,7 +2,7 @@
 """The paper's Table I (dataset metrics) for the zoo's training robots and the real-robot catalogue,
 with the paper's values beside ours and the capsule model's rejection rate of uniform configurations.
 
-    python scripts/dataset_table.py                    # all 99,800 training robots per class (a few minutes)
+    python scripts/dataset_table.py                    # all 99,800 training robots per class (~4 min on 2 cores)
     python scripts/dataset_table.py --sample 5000      # the first 5,000 training robots per class
     python scripts/dataset_table.py --no-real          # synthetic classes only
 
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import sys
 import time
@@ -70,13 +71,35 @@ def gaps(label: str, ours: dict, paper: dict) -> list[str]:
     return out
 
 
-def synthetic_chains(dof: int, sample: int, seed: int) -> list:
-    """The first `sample` training robots of class `dof` (all of them with sample 0, from the cache)."""
+CHUNK = 2000
+
+
+def _synthetic_chunk(task: tuple) -> tuple[list, int, int]:
+    """Per-robot metrics and collision counts of zoo robots `start .. start+count-1` of class `dof`."""
+    dof, start, count, seed, n_configs, collision_samples = task
+    chains = zoo.generate(dof, count, seed=seed, start=start)
+    rng = np.random.default_rng([seed, dof, start])
+    rows = [metrics.robot_metrics(c, rng, n_configs) for c in chains]
+    hits = 0
+    for c in chains:
+        hits += int(np.count_nonzero(c.self_collision(c.random_q(collision_samples, rng))[0])) if collision_samples else 0
+    return rows, hits, count * collision_samples
+
+
+def synthetic_metrics(dof: int, sample: int, seed: int, n_configs: int, collision_samples: int, pool) -> metrics.DatasetMetrics:
+    """Table I's row for the first `sample` training robots of class `dof` (all 99,800 with sample 0):
+    the zoo's indices from HELDOUT_PER_CLASS on, exactly the robots of `zoo.load_zoo("train")`."""
     n_train = zoo.DEFAULT_PER_CLASS - zoo.HELDOUT_PER_CLASS
-    if sample <= 0 or sample >= n_train:
-        pk = zoo.load_zoo("train", dofs=(dof,), seed=seed)
-        return [pk.chain(i) for i in range(len(pk))]
-    return zoo.generate(dof, sample, seed=seed, start=zoo.HELDOUT_PER_CLASS)
+    count = n_train if sample <= 0 else min(sample, n_train)
+    first = zoo.HELDOUT_PER_CLASS
+    tasks = [(dof, s, min(CHUNK, first + count - s), seed, n_configs, collision_samples)
+             for s in range(first, first + count, CHUNK)]
+    rows, hits, total = [], 0, 0
+    for r, h, t in (pool.imap(_synthetic_chunk, tasks) if pool else map(_synthetic_chunk, tasks)):
+        rows += r
+        hits += h
+        total += t
+    return metrics.summarize(rows, 100.0 * hits / total if total else None)
 
 
 def real_classes() -> dict:
@@ -106,6 +129,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="zoo seed")
     ap.add_argument("--no-real", action="store_true", help="skip the real-robot catalogue")
     ap.add_argument("--paper", default=PAPER_TABLES, help="the paper's tables.json")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes for the synthetic classes")
     args = ap.parse_args(argv)
 
     t0 = time.time()
@@ -115,15 +139,17 @@ def main(argv=None) -> int:
     if not args.no_real:
         real = real_classes()
         classes += [("real", d, real[d]) for d in zoo.DOFS if d in real]
+    pool = multiprocessing.get_context("spawn").Pool(args.jobs) if args.jobs > 1 else None
     for kind, dof, chains in classes:
         t = time.time()
         if chains is None:
-            chains = synthetic_chains(dof, args.sample, args.seed)
-        m = metrics.dataset_metrics(chains, np.random.default_rng([args.seed, dof, kind == "real"]),
-                                    n_configs=args.configs, collision_samples=args.collision_samples)
+            m = synthetic_metrics(dof, args.sample, args.seed, args.configs, args.collision_samples, pool)
+        else:
+            m = metrics.dataset_metrics(chains, np.random.default_rng([args.seed, dof, 1]),
+                                        n_configs=args.configs, collision_samples=args.collision_samples)
         label = f"{'' if kind == 'synthetic' else 'real '}{dof}-DoF"
         ours = ours_cells(m)
-        rows.append((label, "ours", ours, f"{m.collision_pct:.1f}%"))
+        rows.append((label, "ours", ours, "—" if m.collision_pct is None else f"{m.collision_pct:.1f}%"))
         key = f"{kind}_{dof}dof"
         if key in paper:
             pc = paper_cells(paper[key])
@@ -131,6 +157,9 @@ def main(argv=None) -> int:
             notes += gaps(label, ours, pc)
         print(f"({label}: {m.robots} robots in {time.time() - t:.0f} s)", file=sys.stderr)
 
+    if pool:
+        pool.close()
+        pool.join()
     head = ["", "", "robots"] + COLUMNS + ["collisions rejected"]
     print("| " + " | ".join(head) + " |")
     print("|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|")

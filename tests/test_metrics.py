@@ -132,7 +132,7 @@ def test_dataset_table_script_smoke():
 
     script = os.path.join(os.path.dirname(__file__), "..", "scripts", "dataset_table.py")
     out = subprocess.run([sys.executable, script, "--sample", "30", "--no-real", "--configs", "4",
-                          "--collision-samples", "4"], capture_output=True, text=True, check=True).stdout
+                          "--collision-samples", "4", "--jobs", "1"], capture_output=True, text=True, check=True).stdout
     rows = [line for line in out.splitlines() if line.startswith("| ")]
     assert len(rows) == 1 + 4 * 2  # header, then ours + paper per synthetic class
     assert "| 6-DoF | ours | 30 |" in out and "| 9-DoF | paper | 99800 |" in out

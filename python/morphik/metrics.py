@@ -27,12 +27,13 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from . import _core
 from .chain import Chain
 
 __all__ = [
     "N_CONFIGS", "PARALLEL_TOL", "MEETING_TOL", "joint_ranges", "link_lengths", "longest_link", "singular_values",
     "manipulability", "condition_number", "three_parallel", "three_meeting", "robot_metrics",
-    "collision_rate", "Summary", "DatasetMetrics", "dataset_metrics",
+    "collision_rate", "Summary", "DatasetMetrics", "summarize", "dataset_metrics",
 ]
 
 N_CONFIGS = 32
@@ -46,9 +47,9 @@ suggest; the zoo's intersecting axes are exact and insensitive to it)."""
 
 def link_lengths(chain: Chain) -> np.ndarray:
     """`(n,)` lengths of the canonical path's segments in the chain's own unit; they sum to `chain.reach`."""
-    c = chain.canonical()
-    pts = np.vstack([c.chain.p, c.chain.M[:3, 3]])
-    return np.linalg.norm(np.diff(pts, axis=0), axis=1) / c.scale
+    c = _core.canonicalize(chain.w, chain.p, chain.lower, chain.upper, chain.M)  # what Chain.canonical() wraps
+    pts = np.vstack([np.asarray(c["p"]).reshape(-1, 3), np.asarray(c["M"])[:3, 3]])
+    return np.linalg.norm(np.diff(pts, axis=0), axis=1) / float(c["scale"])
 
 
 def joint_ranges(chain: Chain) -> np.ndarray:
@@ -81,30 +82,29 @@ def _condition(s: np.ndarray) -> np.ndarray:
     return np.where(ok, s[:, 0] / np.where(ok, s[:, -1], 1.0), np.inf)
 
 
-def _parallel(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
-    return 1.0 - abs(float(np.dot(a, b))) < tol
-
-
 def three_parallel(chain: Chain, tol: float = PARALLEL_TOL) -> bool:
     """Whether some three consecutive joint axes are pairwise parallel (Pieper's first case)."""
-    w = chain.w
-    return any(_parallel(w[i], w[i + 1], tol) and _parallel(w[i + 1], w[i + 2], tol) for i in range(chain.n - 2))
+    par = 1.0 - np.abs(np.sum(chain.w[1:] * chain.w[:-1], axis=1)) < tol
+    return bool(np.any(par[1:] & par[:-1]))
 
 
-def _lines_meet(w: np.ndarray, p: np.ndarray, tol: float) -> bool:
-    """Whether the lines (p_k, w_k), k = 0..2, not all parallel, pass through one point within `tol`."""
-    P = np.eye(3)[None] - w[:, :, None] * w[:, None, :]  # projectors onto each line's normal plane
-    A, b = P.sum(axis=0), np.einsum("kij,kj->i", P, p)
-    if np.linalg.eigvalsh(A)[0] < 1e-6:  # all three parallel: they meet only at infinity
-        return False
-    x = np.linalg.solve(A, b)
-    return bool(np.max(np.linalg.norm(np.einsum("kij,kj->ki", P, x[None] - p), axis=1)) < tol)
+def _lines_meet(w: np.ndarray, p: np.ndarray, tol: float) -> np.ndarray:
+    """`(T,)` whether each triple of lines `(p[t,k], w[t,k])`, k = 0..2, not all parallel, passes through one
+    point within `tol` (the least-squares point of the three lines)."""
+    P = np.eye(3) - w[..., :, None] * w[..., None, :]  # (T,3,3,3): projectors onto each line's normal plane
+    A, b = P.sum(axis=1), np.einsum("tkij,tkj->ti", P, p)
+    ok = np.linalg.eigvalsh(A)[:, 0] > 1e-6  # all three parallel: they meet only at infinity
+    x = np.linalg.solve(np.where(ok[:, None, None], A, np.eye(3)), b[..., None])[..., 0]
+    dist = np.linalg.norm(np.einsum("tkij,tkj->tki", P, x[:, None] - p), axis=2).max(axis=1)
+    return ok & (dist < tol)
 
 
 def three_meeting(chain: Chain, tol: float = MEETING_TOL) -> bool:
     """Whether some three consecutive joint axes meet in one point (Pieper's second case: a spherical wrist)."""
-    scale = max(chain.reach, 1e-300)
-    return any(_lines_meet(chain.w[i:i + 3], chain.p[i:i + 3], tol * scale) for i in range(chain.n - 2))
+    if chain.n < 3:
+        return False
+    idx = np.arange(chain.n - 2)[:, None] + np.arange(3)
+    return bool(np.any(_lines_meet(chain.w[idx], chain.p[idx], tol * max(chain.reach, 1e-300))))
 
 
 def robot_metrics(chain: Chain, rng: np.random.Generator, n_configs: int = N_CONFIGS) -> dict:
@@ -147,7 +147,11 @@ class Summary:
         return cls(float(med), float(p5), float(p95))
 
     def format(self, fmt: str = ".2f") -> str:
-        return f"{self.median:{fmt}} [{self.p5:{fmt}}, {self.p95:{fmt}}]"
+        """`median [p5, p95]`; values of 1e5 and more (near-singular robots) in scientific notation."""
+        def f(v: float) -> str:
+            return f"{v:.1e}" if np.isfinite(v) and abs(v) >= 1e5 else f"{v:{fmt}}"
+
+        return f"{f(self.median)} [{f(self.p5)}, {f(self.p95)}]"
 
 
 @dataclass
@@ -165,15 +169,11 @@ class DatasetMetrics:
     per_robot: list = field(default_factory=list, repr=False)
 
 
-def dataset_metrics(chains: Sequence[Chain], rng: Optional[np.random.Generator] = None, n_configs: int = N_CONFIGS,
-                    collision_samples: int = 0) -> DatasetMetrics:
-    """Table I's row for `chains`; with `collision_samples > 0` also the capsule rejection rate (in %)."""
-    rng = np.random.default_rng(0) if rng is None else rng
-    rows = [robot_metrics(c, rng, n_configs) for c in chains]
+def summarize(rows: Sequence[dict], collision_pct: Optional[float] = None) -> DatasetMetrics:
+    """Table I's row from per-robot entries (`robot_metrics` outputs, in any order)."""
     if not rows:
         nan = Summary(np.nan, np.nan, np.nan)
-        return DatasetMetrics(0, nan, nan, nan, nan, np.nan, np.nan)
-    col = 100.0 * collision_rate(chains, rng, collision_samples) if collision_samples > 0 else None
+        return DatasetMetrics(0, nan, nan, nan, nan, np.nan, np.nan, collision_pct)
     return DatasetMetrics(
         robots=len(rows),
         joint_range=Summary.of(np.concatenate([r["joint_range"] for r in rows])),
@@ -182,4 +182,13 @@ def dataset_metrics(chains: Sequence[Chain], rng: Optional[np.random.Generator] 
         condition_number=Summary.of([r["condition_number"] for r in rows]),
         three_parallel_pct=100.0 * float(np.mean([r["three_parallel"] for r in rows])),
         three_meeting_pct=100.0 * float(np.mean([r["three_meeting"] for r in rows])),
-        collision_pct=col, per_robot=rows)
+        collision_pct=collision_pct, per_robot=list(rows))
+
+
+def dataset_metrics(chains: Sequence[Chain], rng: Optional[np.random.Generator] = None, n_configs: int = N_CONFIGS,
+                    collision_samples: int = 0) -> DatasetMetrics:
+    """Table I's row for `chains`; with `collision_samples > 0` also the capsule rejection rate (in %)."""
+    rng = np.random.default_rng(0) if rng is None else rng
+    rows = [robot_metrics(c, rng, n_configs) for c in chains]
+    col = 100.0 * collision_rate(chains, rng, collision_samples) if collision_samples > 0 and rows else None
+    return summarize(rows, col)

@@ -329,7 +329,8 @@ def load_zoo(split: str = "train", dofs: Sequence[int] = DOFS, per_class: int = 
              cache: bool = True, progress: bool = False) -> PackedChains:
     """The zoo's `split` ("train" or "heldout") as PackedChains, ordered as `split_ids` says.
 
-    Generates each class once (about a minute for 100,000 robots) and caches it under `cache_dir()`.
+    Generates each class once (about 10 s per 100,000 robots) and caches it under `cache_dir()`; concurrent
+    processes (DDP ranks) may race on a miss, and each writes the same file atomically.
     The held-out robots are the same for every `per_class`; robot (dof, index) is the same in every split size.
     """
     dof_ids, index_ids = split_ids(split, dofs, per_class)
