@@ -53,7 +53,8 @@ DOFS = (6, 7, 8, 9)
 DEFAULT_PER_CLASS = 100_000
 HELDOUT_PER_CLASS = 200
 
-DIRICHLET_ALPHA = 2.0
+DIRICHLET_ALPHA = 2
+"""Fixed: the Gamma(2) draws behind the Dirichlet are sums of two exponentials of the robot's uniforms."""
 P_ZERO_LINK = 0.35
 P_PARALLEL, P_ORTHOGONAL, P_UNIFORM = 0.25, 0.55, 0.20
 P_WRIST = 0.30
@@ -143,8 +144,7 @@ def sample_raw(dof: int, indices: Iterable[int], seed: int = 0) -> dict:
     # link lengths ------------------------------------------------------------------------------
     zero = U[:, _U_ZERO:_U_ZERO + n] < P_ZERO_LINK
     ug = U[:, _U_GAMMA:_U_GAMMA + 2 * n].reshape(R, n, 2)
-    gamma = -np.log1p(-ug[..., 0]) - np.log1p(-ug[..., 1])  # Gamma(2, 1) = sum of two Exp(1)
-    assert DIRICHLET_ALPHA == 2.0, "the Gamma draw above is specific to alpha = 2"
+    gamma = -np.log1p(-ug[..., 0]) - np.log1p(-ug[..., 1])  # Gamma(DIRICHLET_ALPHA = 2) = sum of two Exp(1)
     arm_zero = zero & is_arm_link
     all_zero = ~np.any(is_arm_link & ~arm_zero, axis=1)
     if np.any(all_zero):  # at least one arm link must carry length: un-zero the largest draw
