@@ -207,7 +207,7 @@ def cmd_demo(args) -> int:
     print(head)
     print(f"{'':26s} {'':>3s} {'1mm/1°':>7s} {'[mm]':>9s} {'[deg]':>9s} {'[ms]':>9s} {'[ms/tgt]':>9s} {'/128':>8s} {'/128':>8s}")
     for r in rows:
-        print(f"{r[0]:26s} {r[1]:3d} {r[2]:6.1f}% {r[3]:9.4f} {r[4]:9.4f} {r[5]:9.2f} {r[6]:9.3f} {r[7]:8.1f} {r[8]:8.1f}")
+        print(f"{r[0]:26s} {r[1]:3d} {r[2]:6.1f}% {r[3]:9.2e} {r[4]:9.2e} {r[5]:9.2f} {r[6]:9.3f} {r[7]:8.1f} {r[8]:8.1f}")
     if fig is not None:
         n, name, solver, ss, X = fig
         drawn = _figure1(solver, ss, X, args.out, f"{name}: {n} distinct solutions for one pose (morphik)")
