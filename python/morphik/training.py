@@ -248,6 +248,7 @@ class EvalSet:
     targets: torch.Tensor
     random_pos: np.ndarray     # best-of-16 random-seed position error, % of reach, per target
     random_ori: np.ndarray     # orientation error [deg] of that seed
+    random_ori_best: np.ndarray = None  # best-of-16 orientation error [deg] (selected by orientation)
 
     @staticmethod
     def build(pool, robots: int = 64, targets: int = 4, seed: int = 1234, collision_filter: bool = True) -> "EvalSet":
@@ -268,7 +269,7 @@ class EvalSet:
         best = pos.argmin(1)
         ar = torch.arange(len(idx))
         return EvalSet(ch64.to(dtype=torch.float32), T.float(), (pos[ar, best] * 100).numpy(),
-                       np.degrees(ori[ar, best].numpy()))
+                       np.degrees(ori[ar, best].numpy()), np.degrees(ori.min(1).values.numpy()))
 
 
 def _errors(ch: ChainTensors, theta: torch.Tensor, T: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -282,7 +283,11 @@ def _errors(ch: ChainTensors, theta: torch.Tensor, T: torch.Tensor) -> tuple[tor
 
 @torch.no_grad()
 def evaluate(model: MorphIK, es: EvalSet, samples: int = 16, steps: int = 10, seed: int = 0) -> dict:
-    """Raw best-of-`samples` errors on `es`: position % of reach and orientation deg (median, mean), vs random."""
+    """Raw best-of-`samples` errors on `es`, vs random seeds.
+
+    The best sample is chosen by position (as the acceptance check does): its position error (% of reach) and
+    orientation error (deg); `ori_best_*` is the best orientation error over the samples (chosen by orientation).
+    """
     was = model.training
     model.eval()
     g = torch.Generator().manual_seed(seed)
@@ -293,11 +298,14 @@ def evaluate(model: MorphIK, es: EvalSet, samples: int = 16, steps: int = 10, se
     best = pos.argmin(1)
     ar = torch.arange(pos.shape[0])
     p, o = (pos[ar, best] * 100).numpy(), np.degrees(ori[ar, best].numpy())
+    o_best = np.degrees(ori.min(1).values.numpy())
     model.train(was)
     return {"pos_median": float(np.median(p)), "pos_mean": float(p.mean()), "ori_median": float(np.median(o)),
             "ori_mean": float(o.mean()), "rand_pos_median": float(np.median(es.random_pos)),
             "rand_pos_mean": float(es.random_pos.mean()), "rand_ori_median": float(np.median(es.random_ori)),
-            "ratio_pos_median": float(np.median(p) / max(1e-12, np.median(es.random_pos)))}
+            "ratio_pos_median": float(np.median(p) / max(1e-12, np.median(es.random_pos))),
+            "ori_best_median": float(np.median(o_best)),
+            "rand_ori_best_median": float(np.median(es.random_ori_best)) if es.random_ori_best is not None else None}
 
 
 # ------------------------------------------------------------------------------------------------
