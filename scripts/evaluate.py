@@ -61,6 +61,8 @@ def main(argv=None) -> int:
     ap.add_argument("--t5-robot", default="panda")
     ap.add_argument("--t5-batches", default="1,8,64,512")
     ap.add_argument("--samples", type=int, default=16, help="best-of-k for Table III")
+    ap.add_argument("--select", choices=["pose", "position"], default="pose",
+                    help="best-of-k by position/reach + orientation [rad] (default) or by position alone (as check.py)")
     ap.add_argument("--flow-steps", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1,
@@ -94,10 +96,10 @@ def main(argv=None) -> int:
         res = []
         if "3" in tables:
             t0 = time.time()
-            res.append(ev.table3(net, held, args.targets, rng, cols, args.samples, args.flow_steps))
+            res.append(ev.table3(net, held, args.targets, rng, cols, args.samples, args.flow_steps, select=args.select))
             print(f"held-out: {len(held)} robots x {args.targets} targets in {time.time() - t0:.0f} s")
         t0 = time.time()
-        t3_real = ev.table3(net, real, args.real_targets, rng, cols, args.samples, args.flow_steps)
+        t3_real = ev.table3(net, real, args.real_targets, rng, cols, args.samples, args.flow_steps, select=args.select)
         print(f"real: {len(real)} robots x {args.real_targets} targets in {time.time() - t0:.0f} s")
         res.append(t3_real)
         if "3" in tables:
@@ -106,6 +108,7 @@ def main(argv=None) -> int:
                       f"— best of {args.samples}, ours (paper)\n\n{info}\n\n"
                       f"Held-out: {args.robots_per_class} robots per class x {args.targets} targets; real: "
                       f"{len(real)} robots x {args.real_targets} targets. Position in % of reach, orientation in °. "
+                      f"Best of {args.samples} selected by {'position/reach + orientation [rad]' if args.select == 'pose' else 'position'}. "
                       "Random init: 16 uniform in-limit configurations, best of 16, same DLS.\n\n"
                       "Acceptance (random-init mean / ours mean):\n\n" + "\n".join(f"- {a}" for a in acc))
             write(args.out, "table3_raw.md" if args.raw else "table3.md", header, ev.table3_markdown(res, args.raw))

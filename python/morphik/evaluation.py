@@ -199,15 +199,20 @@ def packed_errors(chains: PackedChains, idx: np.ndarray, q: np.ndarray, T: np.nd
     return ep.reshape(shape), eo.reshape(shape)
 
 
-def raw_score(ep: np.ndarray, eo: np.ndarray) -> np.ndarray:
-    """Selection score of the best-of-k rule: position (reach units) + orientation (rad)."""
+def raw_score(ep: np.ndarray, eo: np.ndarray, select: str = "pose") -> np.ndarray:
+    """Selection score of the best-of-k rule: "pose" = position (reach units) + orientation (rad);
+    "position" = position only (as ../shared/acceptance/check.py and the training monitor select)."""
+    if select == "position":
+        return ep
+    if select != "pose":
+        raise ValueError(f"select must be 'pose' or 'position', got {select!r}")
     return ep + eo
 
 
-def best_of(chains: PackedChains, idx: np.ndarray, seeds: np.ndarray, T: np.ndarray) -> np.ndarray:
+def best_of(chains: PackedChains, idx: np.ndarray, seeds: np.ndarray, T: np.ndarray, select: str = "pose") -> np.ndarray:
     """Per target the seed of lowest raw score: `(N,9)`."""
     ep, eo = packed_errors(chains, idx, seeds, T)
-    pick = np.argmin(raw_score(ep, eo), axis=1)
+    pick = np.argmin(raw_score(ep, eo, select), axis=1)
     return seeds[np.arange(len(idx)), pick]
 
 
@@ -279,15 +284,15 @@ class Table3Result:
 
 def table3(net, robots: RobotSet, per_robot: int, rng: np.random.Generator, columns: Sequence[int] = DLS_COLUMNS,
            n_samples: int = 16, flow_steps: int = 10, damping: Optional[float] = None,
-           progress: bool = True) -> Table3Result:
+           progress: bool = True, select: str = "pose") -> Table3Result:
     """Best-of-`n_samples` model seeds and random seeds on `per_robot` random reachable targets per robot,
     errors after each number of DLS steps in `columns`."""
     idx, _, T = random_targets(robots.chains, per_robot, rng)
     steps = max(columns)
     seeds = model_seeds(net, robots.chains, idx, T, n_samples, flow_steps, seed=int(rng.integers(2**31)),
                         progress=f"{robots.group}: model" if progress else None)
-    best = best_of(robots.chains, idx, seeds, T)
-    rbest = best_of(robots.chains, idx, uniform_seeds(robots.chains, idx, n_samples, rng), T)
+    best = best_of(robots.chains, idx, seeds, T, select)
+    rbest = best_of(robots.chains, idx, uniform_seeds(robots.chains, idx, n_samples, rng), T, select)
     cols = list(columns)
 
     def curve(q):
