@@ -9,6 +9,7 @@ back to the robot's joint convention and Pinocchio's q.
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence, Union
 
@@ -34,6 +35,9 @@ class SolverOptions:
         refine_steps: extra DLS steps for targets that no seed reached after `polish_steps` (0 disables).
         refine_candidates: how many of a failing target's best seeds get those extra steps.
         seed: seed of the sampling noise (None: a fresh draw each call).
+        threads: torch threads for sampling; None: one thread for batches of at most `SMALL_BATCH` samples
+            (small matrix products gain nothing from more, and torch's thread pool stalls badly when another
+            process holds a core), torch's default above.
     """
 
     position_tolerance: float = 1e-3
@@ -43,6 +47,25 @@ class SolverOptions:
     refine_steps: int = 30
     refine_candidates: int = 4
     seed: Optional[int] = None
+    threads: Optional[int] = None
+
+
+SMALL_BATCH = 4096
+"""Sample batches up to this size run the model on one torch thread unless `SolverOptions.threads` says otherwise."""
+
+
+@contextmanager
+def torch_threads(n: Optional[int]):
+    """Run the block with `n` torch threads (None: leave the setting alone), restoring the previous setting."""
+    old = torch.get_num_threads()
+    if n is None or n == old:
+        yield
+        return
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
 
 
 @dataclass
@@ -189,7 +212,12 @@ class Solver:
         """Canonical joint angles `(B, S, n)` from the flow model for canonical targets `Tc (B,4,4)`."""
         B, n = Tc.shape[0], self.chain.n
         chains = self._packed.subset(np.zeros(B, dtype=np.int64))
-        theta = self.net.sample(chains, Tc, n_samples=samples, steps=self.options.flow_steps, generator=self._generator())
+        threads = self.options.threads
+        if threads is None and B * samples <= SMALL_BATCH:
+            threads = 1
+        with torch_threads(threads):
+            theta = self.net.sample(chains, Tc, n_samples=samples, steps=self.options.flow_steps,
+                                    generator=self._generator())
         return theta[..., :n].double().cpu().numpy()
 
     # core pipeline --------------------------------------------------------------------------------
