@@ -2,8 +2,8 @@
 """The paper's Table I (dataset metrics) for the zoo's training robots and the real-robot catalogue,
 with the paper's values beside ours and the capsule model's rejection rate of uniform configurations.
 
-    python scripts/dataset_table.py                    # all 99,800 training robots per class (~4 min on 2 cores)
-    python scripts/dataset_table.py --sample 5000      # the first 5,000 training robots per class
+    python scripts/dataset_table.py                    # the first 20,000 training robots per class (~1 min on 2 cores)
+    python scripts/dataset_table.py --sample 0         # all 99,800 training robots per class (~5 CPU-minutes)
     python scripts/dataset_table.py --no-real          # synthetic classes only
 
 Definitions (longest link, reach, manipulability, Pieper triples) are those of `morphik.metrics`.
@@ -123,7 +123,8 @@ def real_classes() -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--sample", type=int, default=0, help="synthetic robots per class (0: all 99,800 training robots)")
+    ap.add_argument("--sample", type=int, default=20_000,
+                    help="synthetic training robots per class, the first ones (0: all 99,800)")
     ap.add_argument("--configs", type=int, default=metrics.N_CONFIGS, help="random configurations per robot")
     ap.add_argument("--collision-samples", type=int, default=64, help="configurations per robot for the rejection rate")
     ap.add_argument("--seed", type=int, default=0, help="zoo seed")
