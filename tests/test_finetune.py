@@ -6,6 +6,8 @@ import pytest
 import torch
 
 from morphik import finetune, robots
+from morphik.checkpoint import load_checkpoint
+from morphik.errors import CheckpointError
 from morphik.model import ModelConfig, MorphIK
 from morphik.solver import Solver, SolverOptions
 
@@ -25,15 +27,24 @@ def raw_error(solver, T):
     return float(np.mean(r.position_error)) / solver.chain.reach
 
 
+def pretrained_or_tiny():
+    """The shipped checkpoint (the real use case); a tiny untrained model where none is shipped."""
+    try:
+        return load_checkpoint()
+    except CheckpointError:
+        return tiny_net()
+
+
 def test_finetuning_lowers_raw_error(ur5):
-    """100 fine-tuning steps lower the raw best-of-16 error on that robot (same targets, same sampling seed)."""
-    s = Solver(ur5.pinocchio_model(), ur5.tip, base=ur5.base, checkpoint=tiny_net(), options=SolverOptions(seed=0))
+    """100 fine-tuning steps lower the raw best-of-16 error of the pretrained model on that robot (same targets,
+    same sampling seed) by at least 20%."""
+    s = Solver(ur5.pinocchio_model(), ur5.tip, base=ur5.base, checkpoint=pretrained_or_tiny(), options=SolverOptions(seed=0))
     T = s.chain.fk(s.chain.random_q(64, np.random.default_rng(0)))
     before = raw_error(s, T)
-    info = s.finetune(steps=100, batch_size=128, lr=2e-3, progress=False)
+    info = s.finetune(steps=100, batch_size=128, lr=3e-4, progress=False)
     after = raw_error(s, T)
     assert info["finetune_steps"] == 100
-    assert after < 0.85 * before, (before, after)
+    assert after < 0.8 * before, (before, after)
 
 
 def test_saved_finetuned_checkpoint_reloads_identically(ur5, tmp_path):
@@ -47,14 +58,16 @@ def test_saved_finetuned_checkpoint_reloads_identically(ur5, tmp_path):
     assert np.array_equal(s.solve(T, polish_steps=0).q, s2.solve(T, polish_steps=0).q)
 
 
-def remounted_urdf(path, base, tmp_path):
+def remounted_urdf(path, tmp_path):
     """The same robot under a new root link, mounted through a rigid transform (another base frame)."""
     tree = ET.parse(path)
     root = tree.getroot()
+    children = {j.find("child").get("link") for j in root.findall("joint")}
+    old_root = next(link.get("name") for link in root.findall("link") if link.get("name") not in children)
     root.append(ET.Element("link", name="mount_world"))
     j = ET.SubElement(root, "joint", name="mount_fixed", type="fixed")
     ET.SubElement(j, "parent", link="mount_world")
-    ET.SubElement(j, "child", link=base)
+    ET.SubElement(j, "child", link=old_root)
     ET.SubElement(j, "origin", xyz="0.3 -0.2 0.5", rpy="0.4 -1.1 2.0")
     out = tmp_path / "remounted.urdf"
     tree.write(out)
@@ -68,7 +81,7 @@ def test_adapt_cache_hit_in_another_base_frame_and_miss_for_another_robot(ur5, t
     net = tiny_net()
     first = Solver(ur5.pinocchio_model(), ur5.tip, base=ur5.base, checkpoint=net, adapt=True)
     assert first.adapt_cache_hit is False
-    moved = Solver(remounted_urdf(ur5.urdf, ur5.base, tmp_path), ur5.tip, checkpoint=net, adapt=True)
+    moved = Solver(remounted_urdf(ur5.urdf, tmp_path), ur5.tip, checkpoint=net, adapt=True)
     assert moved.adapt_cache_hit is True
     panda = robots.get("panda")
     other = Solver(panda.pinocchio_model(), panda.tip, base=panda.base, checkpoint=net, adapt=True)
