@@ -1,10 +1,11 @@
 """`Solver`: Pinocchio model in, accurate and diverse Pinocchio configurations out.
 
 Pipeline, batched end to end: canonicalise the chain once; map targets into the canonical frame; draw
-`samples` seeds per target from the flow model; polish every seed with the C++ DLS; select per target the
-best converged seed (or the converged seed nearest `closest_to`); targets without a converged seed after
-`polish_steps` get `SolverOptions.refine_steps` more DLS steps on their best `refine_candidates` seeds; map
-back to the robot's joint convention and Pinocchio's q.
+`samples` seeds per target from the flow model; polish every seed with the C++ DLS; targets without a
+converged seed after `polish_steps` get `SolverOptions.refine_steps` more DLS steps on their best
+`refine_candidates` seeds, then `restarts` random restarts if still failing; select per target the best
+converged seed (or the converged seed nearest `closest_to`); map back to the robot's joint convention and
+Pinocchio's q.
 """
 from __future__ import annotations
 
@@ -34,6 +35,11 @@ class SolverOptions:
             canonical chain, so one value suits every robot size).
         refine_steps: extra DLS steps for targets that no seed reached after `polish_steps` (0 disables).
         refine_candidates: how many of a failing target's best seeds get those extra steps.
+        restarts: targets still failing after the refinement get this many fresh seeds, uniform within the
+            limits, polished `restart_steps` steps; they replace the target's worst samples (0 disables).
+            A last resort, as TRAC-IK's random restarts: it costs time only on hard targets.
+        final_steps: DLS steps on each selected solution (B of them, cheap), taking converged solutions from
+            the tolerance down to near machine precision (adaptive damping converges quadratically there).
         seed: seed of the sampling noise (None: a fresh draw each call).
         threads: torch threads for sampling; None: one thread for batches of at most `SMALL_BATCH` samples
             (small matrix products gain nothing from more, and torch's thread pool stalls badly when another
@@ -46,6 +52,9 @@ class SolverOptions:
     damping: float = 0.05
     refine_steps: int = 30
     refine_candidates: int = 4
+    restarts: int = 16
+    restart_steps: int = 60
+    final_steps: int = 5
     seed: Optional[int] = None
     threads: Optional[int] = None
 
@@ -253,19 +262,37 @@ class Solver:
         return theta.reshape(B, samples, n), ep.reshape(B, samples), eo.reshape(B, samples), T, Tc
 
     def _refine(self, theta, ep, eo, Tc, polish_steps):
-        """More DLS steps on the best few seeds of targets that no seed reached yet (in place). Never with
-        `polish_steps=0`, which returns the raw model samples."""
+        """More DLS on the best few seeds of targets that no seed reached yet, then random restarts for those
+        still failing (in place). Never with `polish_steps=0`, which returns the raw model samples."""
         opt = self.options
-        failing = np.flatnonzero(~self._in_spec(ep, eo).any(axis=1))
-        if opt.refine_steps <= 0 or polish_steps <= 0 or failing.size == 0:
+        if polish_steps <= 0:
             return
-        k = min(opt.refine_candidates, theta.shape[1])
-        score = ep / opt.position_tolerance + eo / opt.orientation_tolerance
-        best = np.argsort(score[failing], axis=1)[:, :k]
-        rows = np.repeat(failing, k)
-        cols = best.ravel()
-        th, e_p, e_o = self._polish_canonical(theta[rows, cols], Tc[rows], opt.refine_steps)
-        theta[rows, cols], ep[rows, cols], eo[rows, cols] = th, e_p, e_o
+        score = self._score(ep, eo)
+        failing = np.flatnonzero(~self._in_spec(ep, eo).any(axis=1))
+        if opt.refine_steps > 0 and failing.size:
+            k = min(opt.refine_candidates, theta.shape[1])
+            rows = np.repeat(failing, k)
+            cols = np.argsort(score[failing], axis=1)[:, :k].ravel()
+            th, e_p, e_o = self._polish_canonical(theta[rows, cols], Tc[rows], opt.refine_steps)
+            theta[rows, cols], ep[rows, cols], eo[rows, cols] = th, e_p, e_o
+            failing = np.flatnonzero(~self._in_spec(ep, eo).any(axis=1))
+        if opt.restarts > 0 and failing.size:
+            k = min(opt.restarts, theta.shape[1])
+            rng = np.random.default_rng(opt.seed)
+            c = self.canonical.chain
+            starts = rng.uniform(c.lower, c.upper, size=(failing.size * k, c.n))
+            rows = np.repeat(failing, k)
+            th, e_p, e_o = self._polish_canonical(starts, Tc[rows], opt.restart_steps)
+            new_score = self._score(e_p, e_o).reshape(failing.size, k)
+            worst = np.argsort(-self._score(ep, eo)[failing], axis=1)[:, :k]  # (F, k) columns to replace
+            better = new_score < np.take_along_axis(self._score(ep, eo)[failing], worst, axis=1)
+            r, j = np.nonzero(better)
+            tgt_rows, tgt_cols, src = failing[r], worst[r, j], r * k + j
+            theta[tgt_rows, tgt_cols], ep[tgt_rows, tgt_cols], eo[tgt_rows, tgt_cols] = th[src], e_p[src], e_o[src]
+
+    def _score(self, ep: np.ndarray, eo: np.ndarray) -> np.ndarray:
+        """Selection score: errors in units of the tolerances (position and orientation weighed alike)."""
+        return ep / self.options.position_tolerance + eo / self.options.orientation_tolerance
 
     def _to_user(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         angles = self.canonical.to_original_q(theta)
@@ -291,7 +318,7 @@ class Solver:
             free = np.ones(B * S, dtype=bool)
             free[check] = self._collision_free(q_pin.reshape(B * S, -1)[check])
             ok &= free.reshape(B, S)
-        score = ep / self.options.position_tolerance + eo / self.options.orientation_tolerance
+        score = self._score(ep, eo)
         if closest_to is not None:
             ref = self.chain.from_pinocchio_q(np.asarray(closest_to, dtype=np.float64))
             ref = np.broadcast_to(ref, (B, n))
@@ -299,13 +326,29 @@ class Solver:
             score = np.where(ok, dist, np.inf)
             # targets with no converged sample fall back to the most accurate one
             fallback = ~ok.any(axis=1)
-            score[fallback] = (ep / self.options.position_tolerance + eo / self.options.orientation_tolerance)[fallback]
+            score[fallback] = self._score(ep, eo)[fallback]
         else:
             score = np.where(ok, score, score + 1e12)  # converged (and collision-free) samples first
         pick = np.argmin(score, axis=1)
         r = np.arange(B)
-        return IKResult(q=q_pin[r, pick], joint_angles=angles[r, pick], position_error=ep[r, pick],
-                        orientation_error=eo[r, pick], converged=ok[r, pick])
+        out = IKResult(q=q_pin[r, pick], joint_angles=angles[r, pick], position_error=ep[r, pick],
+                       orientation_error=eo[r, pick], converged=ok[r, pick])
+        if polish_steps > 0 and self.options.final_steps > 0:
+            self._final_polish(out, theta[r, pick], Tc)
+        return out
+
+    def _final_polish(self, res: IKResult, theta: np.ndarray, Tc: np.ndarray) -> None:
+        """`final_steps` more DLS steps on the selected solutions, kept where they lower the error (in place);
+        with a geometry model, only where the polished configuration is still collision-free."""
+        th, e_p, e_o = self._polish_canonical(theta, Tc, self.options.final_steps)
+        spec = self._in_spec(e_p, e_o)
+        better = (self._score(e_p, e_o) < self._score(res.position_error, res.orientation_error)) & (spec | ~res.converged)
+        angles, q_pin = self._to_user(th)
+        if self.geometry_model is not None and better.any():
+            better[better] = self._collision_free(q_pin[better])
+        res.q[better], res.joint_angles[better] = q_pin[better], angles[better]
+        res.position_error[better], res.orientation_error[better] = e_p[better], e_o[better]
+        res.converged[better] = spec[better]
 
     def sample(self, target: Any, n: int = 128, polish_steps: int = 3) -> SampleSet:
         """Null-space exploration: `n` polished samples for one target, with errors and an in-spec mask."""
