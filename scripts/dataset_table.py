@@ -21,7 +21,9 @@ import numpy as np
 
 from morphik import metrics, zoo
 
-PAPER_TABLES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "paper", "tables.json")
+from morphik.evaluation import paper_tables_path  # noqa: E402
+
+PAPER_TABLES = str(paper_tables_path() or "")
 GAP = 0.20
 COLUMNS = ["joint range (rad)", "longest link", "manipulability ×1e-3", "condition number", "3 parallel", "3 meeting"]
 

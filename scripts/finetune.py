@@ -12,7 +12,6 @@ minutes the pretrained run needed to bring the raw mean error under the paper's 
     python scripts/finetune.py --robots 2 --steps 0 50 300   # a quick look
 """
 import argparse
-import json
 import os
 import sys
 import time
@@ -22,11 +21,11 @@ import torch
 
 from morphik import robots
 from morphik.checkpoint import load_checkpoint
+from morphik.evaluation import paper_tables
 from morphik.finetune import FineTuner
 from morphik.model import MorphIK
 from morphik.solver import Solver, SolverOptions
 
-PAPER = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "paper", "tables.json")
 GENERALIST = (4.0, 3.2)  # the paper's raw mean on real robots: % of reach, degrees
 
 
@@ -53,12 +52,9 @@ def raw_errors(solver: Solver, net: MorphIK, T: np.ndarray) -> tuple[float, floa
 
 
 def paper_rows() -> dict:
-    try:
-        with open(PAPER) as f:
-            rows = json.load(f)["table4_finetune_8_real_robots"]
-        return {int(r["steps"]): r for r in rows}
-    except (OSError, KeyError, ValueError, TypeError):
-        return {}
+    """The paper's Table IV rows keyed by step count ({} when the tables are not available)."""
+    rows = paper_tables().get("table4_finetune_8_real_robots", [])
+    return {int(r["steps"]): r for r in rows}
 
 
 def main() -> int:

@@ -46,17 +46,19 @@ SPEC_ORIENTATION = float(np.radians(2.0))
 DISTINCT_THRESHOLD = 0.25
 
 
-def _paper_path() -> Optional[Path]:
+def paper_tables_path() -> Optional[Path]:
+    """Where the paper's tables are read from (None: nowhere)."""
     env = os.environ.get("MORPHIK_PAPER_TABLES")
     cands = [Path(env)] if env else []
     here = Path(__file__).resolve()
+    cands.append(here.parent / "paper_tables.json")  # a copy of the paper's tables, shipped with the package
     cands += [p / "shared" / "paper" / "tables.json" for p in here.parents]
     return next((c for c in cands if c.is_file()), None)
 
 
 def paper_tables() -> dict:
-    """The paper's numbers (tables.json of ../shared/paper next to the repository; {} when absent)."""
-    p = _paper_path()
+    """The paper's numbers ($MORPHIK_PAPER_TABLES, else the packaged copy `morphik/paper_tables.json`)."""
+    p = paper_tables_path()
     return json.loads(p.read_text()) if p else {}
 
 
