@@ -33,9 +33,7 @@ Screws rehome(const Screws& s, const double* q0) {
   for (int i = 0; i < s.n; ++i) {
     out.w.push_back(T.R * s.w[i]);
     out.p.push_back(T.R * s.p[i] + T.t);
-    const Mat3 Ri = axis_rotation(s.w[i], q0[i]);
-    T.t += T.R * (s.p[i] - Ri * s.p[i]);
-    T.R = T.R * Ri;
+    advance(T, s.w[i], s.p[i], q0[i]);
   }
   out.M.R = T.R * s.M.R;
   out.M.t = T.R * s.M.t + T.t;

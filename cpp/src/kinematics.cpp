@@ -24,12 +24,7 @@ Mat3 axis_rotation(const Vec3& w, double q) {
 // Accumulated transform of the joints before joint i: the world pose of the screw i is (R w_i, R p_i + t).
 Pose fk(const ChainView& c, const double* q) {
   Pose T;
-  for (int i = 0; i < c.n; ++i) {
-    const Vec3 w = c.axis(i), p = c.point(i);
-    const Mat3 Ri = axis_rotation(w, q[i]);
-    T.t += T.R * (p - Ri * p);
-    T.R = T.R * Ri;
-  }
+  for (int i = 0; i < c.n; ++i) advance(T, c.axis(i), c.point(i), q[i]);
   Pose out;
   out.R = T.R * c.tool_rotation();
   out.t = T.R * c.tool_position() + T.t;
@@ -43,9 +38,7 @@ Pose fk_jacobian(const ChainView& c, const double* q, double* J) {
     const Vec3 w = c.axis(i), p = c.point(i);
     ws[i] = T.R * w;
     ps[i] = T.R * p + T.t;
-    const Mat3 Ri = axis_rotation(w, q[i]);
-    T.t += T.R * (p - Ri * p);
-    T.R = T.R * Ri;
+    advance(T, w, p, q[i]);
   }
   Pose out;
   out.R = T.R * c.tool_rotation();
@@ -71,9 +64,7 @@ void link_points(const ChainView& c, const double* q, double* out) {
     out[3 * i] = moved.x();
     out[3 * i + 1] = moved.y();
     out[3 * i + 2] = moved.z();
-    const Mat3 Ri = axis_rotation(w, q[i]);
-    T.t += T.R * (p - Ri * p);
-    T.R = T.R * Ri;
+    advance(T, w, p, q[i]);
   }
   const Vec3 tool = T.R * c.tool_position() + T.t;
   out[3 * c.n] = tool.x();

@@ -7,6 +7,13 @@ namespace morphik {
 // Rotation by angle q about the unit axis w (Rodrigues).
 Mat3 axis_rotation(const Vec3& w, double q);
 
+// T <- T * exp([S] q) for the screw through point p along unit axis w: the product-of-exponentials step.
+inline void advance(Pose& T, const Vec3& w, const Vec3& p, double q) {
+  const Mat3 Ri = axis_rotation(w, q);
+  T.t += T.R * (p - Ri * p);
+  T.R = T.R * Ri;
+}
+
 // Tool pose T(q) = exp([S_1] q_1) ... exp([S_n] q_n) M.
 Pose fk(const ChainView& c, const double* q);
 
