@@ -20,7 +20,7 @@ import json
 import os
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
@@ -485,7 +485,8 @@ def _time_batch(s, B, T, Tc, Tk, samples, polish_steps, n_rep) -> dict:
             t1 = time.perf_counter()
             pol = s._polish_canonical(th.reshape(B * samples, -1), Tk, polish_steps)
             t2 = time.perf_counter()
-            cached = copy.copy(s)
+            cached = copy.copy(s)  # selection alone: cached seeds and polish, no refinement or final steps
+            cached.options = replace(s.options, refine_steps=0, restarts=0, final_steps=0)
             cached._seeds = lambda Tc_, k, th=th: th
             cached._polish_canonical = lambda *a, pol=pol: tuple(x.copy() for x in pol)
             t3 = time.perf_counter()
