@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any, Optional, Sequence
 
 import numpy as np
 
+from .chain import _as_batch
 from .errors import InvalidChain, UnknownFrame, UnsupportedJoint
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -77,7 +78,7 @@ class PinocchioMap:
     def to_pinocchio_q(self, q: Any) -> np.ndarray:
         """Chain angles `(B,n)` or `(n,)` [rad] -> Pinocchio configurations `(B,nq)`: `q_ref` with the chain
         joints written in (cos/sin for continuous joints)."""
-        q = _batch(q, self.n, "chain angles")
+        q = _as_batch(q, self.n, "chain angles")
         out = np.repeat(self.q_ref[None, :], q.shape[0], axis=0)
         rev, con = ~self.continuous, self.continuous
         out[:, self.idx_q[rev]] = q[:, rev]
@@ -88,23 +89,12 @@ class PinocchioMap:
     def from_pinocchio_q(self, q: Any) -> np.ndarray:
         """Pinocchio configurations `(B,nq)` or `(nq,)` -> chain angles `(B,n)` [rad] (atan2 for continuous
         joints, so they come back in (-pi, pi])."""
-        q = _batch(q, self.nq, "Pinocchio configurations")
+        q = _as_batch(q, self.nq, "Pinocchio configurations")
         out = np.empty((q.shape[0], self.n))
         rev, con = ~self.continuous, self.continuous
         out[:, rev] = q[:, self.idx_q[rev]]
         out[:, con] = np.arctan2(q[:, self.idx_q[con] + 1], q[:, self.idx_q[con]])
         return out
-
-
-def _batch(q: Any, n: int, what: str) -> np.ndarray:
-    q = np.asarray(q, dtype=np.float64)
-    if q.ndim == 1:
-        q = q[None, :]
-    if q.ndim != 2 or q.shape[1] != n:
-        raise ValueError(f"{what} must have shape (B, {n}) or ({n},), got {q.shape}")
-    if not np.all(np.isfinite(q)):
-        raise ValueError(f"{what} contain NaN or inf")
-    return q
 
 
 # frames and paths ---------------------------------------------------------------------------------------

@@ -284,8 +284,9 @@ class Solver:
             rows = np.repeat(failing, k)
             th, e_p, e_o = self._polish_canonical(starts, Tc[rows], opt.restart_steps)
             new_score = self._score(e_p, e_o).reshape(failing.size, k)
-            worst = np.argsort(-self._score(ep, eo)[failing], axis=1)[:, :k]  # (F, k) columns to replace
-            better = new_score < np.take_along_axis(self._score(ep, eo)[failing], worst, axis=1)
+            old_score = self._score(ep, eo)[failing]
+            worst = np.argsort(-old_score, axis=1)[:, :k]  # (F, k) columns to replace
+            better = new_score < np.take_along_axis(old_score, worst, axis=1)
             r, j = np.nonzero(better)
             tgt_rows, tgt_cols, src = failing[r], worst[r, j], r * k + j
             theta[tgt_rows, tgt_cols], ep[tgt_rows, tgt_cols], eo[tgt_rows, tgt_cols] = th[src], e_p[src], e_o[src]
@@ -318,7 +319,7 @@ class Solver:
             free = np.ones(B * S, dtype=bool)
             free[check] = self._collision_free(q_pin.reshape(B * S, -1)[check])
             ok &= free.reshape(B, S)
-        score = self._score(ep, eo)
+        accuracy = self._score(ep, eo)
         if closest_to is not None:
             ref = self.chain.from_pinocchio_q(np.asarray(closest_to, dtype=np.float64))
             ref = np.broadcast_to(ref, (B, n))
@@ -326,9 +327,9 @@ class Solver:
             score = np.where(ok, dist, np.inf)
             # targets with no converged sample fall back to the most accurate one
             fallback = ~ok.any(axis=1)
-            score[fallback] = self._score(ep, eo)[fallback]
+            score[fallback] = accuracy[fallback]
         else:
-            score = np.where(ok, score, score + 1e12)  # converged (and collision-free) samples first
+            score = np.where(ok, accuracy, accuracy + 1e12)  # converged (and collision-free) samples first
         pick = np.argmin(score, axis=1)
         r = np.arange(B)
         out = IKResult(q=q_pin[r, pick], joint_angles=angles[r, pick], position_error=ep[r, pick],
