@@ -68,24 +68,34 @@ double path_length(const std::vector<Vec3>& c, const Vec3& tool) {
   return L + (tool - c.back()).norm();
 }
 
-// A unit x direction perpendicular to z: the first link point (or the tool) leaving axis 0, else the first
-// axis direction leaving it, else the tool's axes, else any perpendicular.
-Vec3 x_direction(const Screws& s, const std::vector<Vec3>& c, const Vec3& z, double L) {
+// The x directions allowed perpendicular to z: the first link point (or the tool) leaving axis 0, else the
+// first axis line leaving it, else the tool's axes, else any perpendicular. A point or a tool axis fixes the
+// direction; an axis is a line, so both directions along its perpendicular part are returned and the
+// lexicographic tie-break chooses (a joint's sign convention must not choose the frame).
+std::vector<Vec3> x_directions(const Screws& s, const std::vector<Vec3>& c, const Vec3& z, double L) {
   auto perp = [&](const Vec3& v) { return Vec3(v - z * z.dot(v)); };
   for (int i = 1; i <= s.n; ++i) {
     const Vec3 v = perp((i < s.n ? c[i] : s.M.t) - c[0]);
-    if (v.norm() > kLengthTol * L) return v.normalized();
+    if (v.norm() > kLengthTol * L) return {v.normalized()};
   }
   for (int i = 1; i < s.n; ++i) {
     const Vec3 v = perp(s.w[i]);
-    if (v.norm() > kParallelTol) return v.normalized();
+    if (v.norm() > kParallelTol) return {v.normalized(), -v.normalized()};
   }
   for (int k = 0; k < 3; ++k) {
     const Vec3 v = perp(s.M.R.col(k));
-    if (v.norm() > kParallelTol) return v.normalized();
+    if (v.norm() > kParallelTol) return {v.normalized()};
   }
-  const Vec3 v = perp(std::abs(z.x()) < 0.9 ? Vec3::UnitX() : Vec3::UnitY());
-  return v.normalized();
+  const Vec3 v = perp(std::abs(z.x()) < 0.9 ? Vec3::UnitX() : Vec3::UnitY());  // unreachable: M.R is a rotation
+  return {v.normalized()};
+}
+
+// Half-range h of a joint's canonical limits [-h, h] around mid: the largest h <= (upper - lower) / 2 whose
+// mapped limits mid +- h round into [lower, upper], so q = mid + flip * theta never leaves the limits.
+double inner_half(double lower, double upper, double mid) {
+  double h = 0.5 * (upper - lower);
+  while (h > 0 && (mid + h > upper || mid - h < lower)) h = std::nextafter(h, 0.0);
+  return h;
 }
 
 struct Candidate {
@@ -93,10 +103,10 @@ struct Candidate {
   CanonicalResult result;
 };
 
-Candidate build(const Screws& s, const std::vector<Vec3>& c, double L, double first_sign, const double* half) {
+Candidate build(const Screws& s, const std::vector<Vec3>& c, double L, double first_sign, const Vec3& x,
+                const double* half) {
   const int n = s.n;
   const Vec3 z = first_sign * s.w[0];
-  const Vec3 x = x_direction(s, c, z, L);
   const Vec3 y = z.cross(x);
   Mat3 B;
   B.col(0) = x;
@@ -165,15 +175,27 @@ CanonicalResult canonicalize(const ChainView& c, const double* lower, const doub
   std::vector<double> mid(c.n), half(c.n);
   for (int i = 0; i < c.n; ++i) {
     mid[i] = 0.5 * (lower[i] + upper[i]);
-    half[i] = 0.5 * (upper[i] - lower[i]);
+    half[i] = inner_half(lower[i], upper[i], mid[i]);
   }
   const Screws s = rehome(screws_of(c), mid.data());
   const std::vector<Vec3> pts = path_points(s);
   const double L = path_length(pts, s.M.t);
   if (!(L > 1e-12)) throw std::invalid_argument("chain has zero total length: no canonical scale");
-  Candidate plus = build(s, pts, L, 1.0, half.data());
-  Candidate minus = build(s, pts, L, -1.0, half.data());
-  CanonicalResult out = lex_less(minus.params, plus.params) ? std::move(minus.result) : std::move(plus.result);
+  // Every sign choice is a candidate: z along either direction of axis 0, and x along either direction of an
+  // axis line when an axis fixes it (x is perpendicular to z, so it does not depend on z's sign).
+  const std::vector<Vec3> xs = x_directions(s, pts, s.w[0], L);
+  Candidate best;
+  bool have = false;
+  for (double first_sign : {1.0, -1.0}) {
+    for (const Vec3& x : xs) {
+      Candidate cand = build(s, pts, L, first_sign, x, half.data());
+      if (!have || lex_less(cand.params, best.params)) {
+        best = std::move(cand);
+        have = true;
+      }
+    }
+  }
+  CanonicalResult out = std::move(best.result);
   out.offsets = mid;
   return out;
 }
