@@ -1,11 +1,32 @@
-"""The exception hierarchy: every error morphik raises on purpose derives from `MorphikError`."""
+"""The exception hierarchy: every error morphik raises on purpose derives from `MorphikError`.
+
+Each subclass also derives from the builtin a caller would catch without knowing morphik, and every message
+is one line that names the culprit (a joint, a frame, a path, the offending targets) and what would be valid::
+
+    MorphikError
+    ├── UnsupportedJoint   (ValueError)         a chain joint that is not revolute/continuous, or is a mimic joint
+    ├── InvalidChain       (ValueError)         no joints, a DoF outside 6-9, base not above the tip, bad limits
+    ├── InvalidTarget      (ValueError)         a target that is not a finite rigid transform
+    ├── UnknownFrame       (KeyError)           a tip or base frame the model lacks (lists close names)
+    ├── UnknownRobot       (KeyError)           a name the real-robot catalogue lacks (lists close names)
+    ├── URDFNotFound       (FileNotFoundError)  a URDF path that does not exist
+    ├── InvalidURDF        (ValueError)         a URDF file that Pinocchio cannot read
+    ├── RobotDataNotFound  (FileNotFoundError)  example-robot-data's robot folder is missing
+    └── CheckpointError    (RuntimeError)       a checkpoint that is missing, unreadable or of another version
+
+`morphik`'s command line prints a `MorphikError` as one line and exits with status 2.
+"""
 
 __all__ = [
     "MorphikError",
     "UnsupportedJoint",
-    "UnknownFrame",
     "InvalidChain",
     "InvalidTarget",
+    "UnknownFrame",
+    "UnknownRobot",
+    "URDFNotFound",
+    "InvalidURDF",
+    "RobotDataNotFound",
     "CheckpointError",
 ]
 
@@ -14,24 +35,47 @@ class MorphikError(Exception):
     """Root of morphik's errors."""
 
 
-class UnsupportedJoint(MorphikError):
-    """A joint inside the base->tip chain that is not revolute or continuous (prismatic, planar, mimic, ...)."""
+class _KeyErrorMessage:
+    """`KeyError.__str__` quotes its argument; morphik's key errors print their message as written."""
 
-
-class UnknownFrame(MorphikError, KeyError):
-    """A tip or base frame name that the model does not have."""
-
-    def __str__(self) -> str:  # KeyError would quote the message
+    def __str__(self) -> str:
         return str(self.args[0]) if self.args else ""
 
 
+class UnsupportedJoint(MorphikError, ValueError):
+    """A joint on the base->tip chain that is not revolute or continuous (prismatic, planar, helical, ...), or a
+    mimic joint on the chain or mimicking a chain joint (its angle is not free)."""
+
+
 class InvalidChain(MorphikError, ValueError):
-    """A chain morphik cannot work with: no joints, too many or too few, base not an ancestor of the tip."""
+    """A chain morphik cannot work with: no joints, too many or too few for the model, a base that is not an
+    ancestor of the tip, a zero axis, NaN/inf geometry, or a joint whose lower limit exceeds its upper one."""
 
 
 class InvalidTarget(MorphikError, ValueError):
-    """A target pose that is not a finite rigid transform."""
+    """A target pose that is not a finite rigid transform (shape, NaN/inf, rotation block, bottom row), or an
+    empty batch of them."""
 
 
-class CheckpointError(MorphikError):
+class UnknownFrame(_KeyErrorMessage, MorphikError, KeyError):
+    """A tip or base frame name that the model does not have."""
+
+
+class UnknownRobot(_KeyErrorMessage, MorphikError, KeyError):
+    """A robot name that the real-robot catalogue (`morphik.robots`) does not have."""
+
+
+class URDFNotFound(MorphikError, FileNotFoundError):
+    """A URDF path that does not exist (or is not a file)."""
+
+
+class InvalidURDF(MorphikError, ValueError):
+    """A URDF file that exists but that Pinocchio cannot parse."""
+
+
+class RobotDataNotFound(MorphikError, FileNotFoundError):
+    """example-robot-data's robot folder could not be located."""
+
+
+class CheckpointError(MorphikError, RuntimeError):
     """A checkpoint file that is missing, unreadable or of an incompatible version."""

@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Optional
 
 import numpy as np
 
-from .errors import MorphikError
+from .errors import MorphikError, RobotDataNotFound, UnknownRobot
 
 if TYPE_CHECKING:  # pragma: no cover
     import pinocchio
@@ -54,17 +54,6 @@ MANIFEST_ENV = "MORPHIK_ROBOT_MANIFEST"
 """Environment variable naming a manifest.json in the format of ../shared/robots (checked first)."""
 CACHE_ENV = "MORPHIK_CACHE_DIR"
 """Environment variable overriding morphik's cache directory (default: $XDG_CACHE_HOME/morphik or ~/.cache/morphik)."""
-
-
-class RobotDataNotFound(MorphikError, FileNotFoundError):
-    """example-robot-data's robot folder could not be located."""
-
-
-class UnknownRobot(MorphikError, KeyError):
-    """A robot name that the catalogue does not have."""
-
-    def __str__(self) -> str:
-        return str(self.args[0]) if self.args else ""
 
 
 # the Shadow-Hand-like wrist ---------------------------------------------------------------------------
@@ -221,10 +210,10 @@ class RobotEntry:
     def chain(self) -> "Chain":
         """The `Chain` base -> tip (cached; the same object on every call)."""
         if self._chain is None:
-            from .pinocchio_import import chain_from_pinocchio, mimic_joint_names
+            from .pinocchio_import import chain_from_pinocchio, urdf_mimic_joints
 
             c = chain_from_pinocchio(self.pinocchio_model(), self.tip, base=self.base, name=self.name,
-                                     mimic_joints=mimic_joint_names(self.urdf))
+                                     mimic_joints=urdf_mimic_joints(self.urdf))
             if c.n != self.dof:
                 raise MorphikError(f"robot '{self.name}': chain {self.base} -> {self.tip} has {c.n} joints, "
                                    f"the catalogue says {self.dof}")
