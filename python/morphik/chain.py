@@ -14,11 +14,13 @@ import numpy as np
 
 from . import _core
 from .errors import InvalidChain
+from .poses import as_poses
 
 if TYPE_CHECKING:  # pragma: no cover
     import pinocchio
 
-__all__ = ["Chain", "CanonicalChain", "PackedChains", "pack", "N_MAX", "MIN_DOF", "MAX_DOF", "DLSResult"]
+__all__ = ["Chain", "CanonicalChain", "PackedChains", "pack", "N_MAX", "MIN_DOF", "MAX_DOF", "DLSResult",
+           "DEFAULT_DAMPING"]
 
 N_MAX = 9
 """Joint slots of the padded (packed) representation; the model handles 6 to N_MAX joints."""
@@ -27,7 +29,8 @@ MAX_DOF = 9
 FINGERPRINT_DECIMALS = 6
 """Canonical parameters are rounded to this many decimals before hashing into a fingerprint."""
 DEFAULT_DAMPING = 0.05
-"""DLS damping lambda (in the chain's length unit): dq = J^T (J J^T + lambda^2 I)^-1 e."""
+"""DLS damping lambda (in the chain's length unit): dq = J^T (J J^T + lambda^2 I)^-1 e. The one default of the
+package: `Chain.polish` uses it, and other code that polishes imports it instead of writing the number."""
 
 
 def _as_batch(q: Any, n: int, name: str = "q") -> np.ndarray:
@@ -39,17 +42,6 @@ def _as_batch(q: Any, n: int, name: str = "q") -> np.ndarray:
     if not np.all(np.isfinite(q)):
         raise ValueError(f"{name} contains NaN or inf")
     return np.ascontiguousarray(q)
-
-
-def _as_poses(T: Any, name: str = "targets") -> np.ndarray:
-    T = np.asarray(T, dtype=np.float64)
-    if T.ndim == 2:
-        T = T[None]
-    if T.ndim != 3 or T.shape[1:] != (4, 4):
-        raise ValueError(f"{name} must have shape (B, 4, 4) or (4, 4), got {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise ValueError(f"{name} contains NaN or inf")
-    return np.ascontiguousarray(T)
 
 
 @dataclass
@@ -99,14 +91,17 @@ class Chain:
         self.M = np.ascontiguousarray(np.asarray(self.M, dtype=np.float64).reshape(4, 4))
         for key in ("w", "p", "lower", "upper", "M"):
             if not np.all(np.isfinite(getattr(self, key))):
-                raise ValueError(f"chain '{self.name}': {key} contains NaN or inf")
+                raise InvalidChain(f"chain '{self.name}': {key} contains NaN or inf")
         norms = np.linalg.norm(self.w, axis=1)
         if np.any(norms < 1e-12):
             raise InvalidChain(f"chain '{self.name}': zero axis direction at joint(s) {np.flatnonzero(norms < 1e-12).tolist()}")
         self.w = self.w / norms[:, None]
         if np.any(self.lower > self.upper):
             bad = np.flatnonzero(self.lower > self.upper).tolist()
-            raise InvalidChain(f"chain '{self.name}': lower limit above upper limit at joint(s) {bad}")
+            names = self.joint_names if self.joint_names is not None and len(self.joint_names) == n else None
+            which = ", ".join(f"'{names[i]}'" if names else str(i) for i in bad)
+            raise InvalidChain(f"chain '{self.name}': lower limit above upper limit at joint(s) {which} "
+                               f"(lower {self.lower[bad].tolist()}, upper {self.upper[bad].tolist()})")
         if self.radii is None:
             self.radii = np.full(n, 0.04 * max(self.reach, 1e-9))
         self.radii = np.ascontiguousarray(np.asarray(self.radii, dtype=np.float64).reshape(n))
@@ -157,7 +152,7 @@ class Chain:
     def pose_error(self, q: Any, targets: Any) -> tuple[np.ndarray, np.ndarray]:
         """Position (length unit) and orientation (rad) error norms `(B,)` of `fk(q)` against `targets`."""
         T = self.fk(q)
-        return pose_error(T, _as_poses(targets))
+        return pose_error(T, as_poses(targets, allow_empty=True))
 
     # polishing and collisions --------------------------------------------------------------------
     def polish(self, q0: Any, targets: Any, steps: int = 3, damping: float = DEFAULT_DAMPING,
@@ -169,7 +164,7 @@ class Chain:
         scaled by min(1, |e| / 0.1): plain DLS far from the target, Gauss-Newton-fast convergence near it.
         """
         q0 = _as_batch(q0, self.n, "q0")
-        T = _as_poses(targets)
+        T = as_poses(targets, allow_empty=True)
         if T.shape[0] != q0.shape[0]:
             raise ValueError(f"q0 has {q0.shape[0]} rows but targets has {T.shape[0]}")
         if steps < 0:
@@ -202,15 +197,24 @@ class Chain:
     # Pinocchio ------------------------------------------------------------------------------------
     @classmethod
     def from_pinocchio(cls, model: "pinocchio.Model", tip: str, base: Optional[str] = None,
-                       q_ref: Optional[np.ndarray] = None) -> "Chain":
-        """The chain of every joint on the path base->tip of a Pinocchio model (others held at `q_ref`)."""
+                       q_ref: Optional[np.ndarray] = None, *, mimic_joints: Any = ()) -> "Chain":
+        """The chain of every joint on the path base->tip of a Pinocchio model (others held at `q_ref`).
+
+        A mimic joint on the chain, or mimicking a chain joint, raises `UnsupportedJoint`. The model itself
+        carries mimic joints only when built with `mimic=True`; one built by `buildModelFromUrdf(path)` (mimic
+        False, Pinocchio's default) cannot, so use `Chain.from_urdf(path, ...)` or pass
+        `mimic_joints=morphik.pinocchio_import.urdf_mimic_joints(path)`. See `chain_from_pinocchio`.
+        """
         from .pinocchio_import import chain_from_pinocchio
 
-        return chain_from_pinocchio(model, tip, base=base, q_ref=q_ref)
+        return chain_from_pinocchio(model, tip, base=base, q_ref=q_ref, mimic_joints=mimic_joints)
 
     @classmethod
     def from_urdf(cls, path: str, tip: str, base: Optional[str] = None) -> "Chain":
-        """The chain base->tip of a URDF file (read with Pinocchio)."""
+        """The chain base->tip of a URDF file (read with Pinocchio; its `<mimic>` tags are checked).
+
+        Raises `URDFNotFound` (a FileNotFoundError) for a missing file and `InvalidURDF` for an unreadable one,
+        besides the errors of `from_pinocchio`."""
         from .pinocchio_import import chain_from_urdf
 
         return chain_from_urdf(path, tip, base=base)
@@ -250,14 +254,14 @@ class CanonicalChain:
 
     def to_canonical_pose(self, T: Any) -> np.ndarray:
         """Poses in the original base frame -> poses of the canonical chain."""
-        T = _as_poses(T, "poses")
+        T = as_poses(T, "poses", allow_empty=True)
         out = np.linalg.inv(self.base) @ T
         out[:, :3, 3] *= self.scale
         return out
 
     def to_original_pose(self, T: Any) -> np.ndarray:
         """Poses of the canonical chain -> poses in the original base frame."""
-        T = np.array(_as_poses(T, "poses"))
+        T = np.array(as_poses(T, "poses", allow_empty=True))
         T[:, :3, 3] /= self.scale
         return self.base @ T
 

@@ -1,0 +1,80 @@
+"""`as_poses`: the one check of target and pose batches, used by `Chain` and `Solver` alike.
+
+A pose is a rigid transform: a finite 4x4 matrix whose upper-left 3x3 block is a rotation (R R^T = I,
+det R = +1, to `ROTATION_TOLERANCE`) and whose bottom row is `[0, 0, 0, 1]` (to `BOTTOM_ROW_TOLERANCE`).
+Anything else raises `InvalidTarget` with a one-line message naming the offending poses, instead of being
+solved as if it were a pose.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .errors import InvalidTarget
+
+__all__ = ["as_poses", "ROTATION_TOLERANCE", "BOTTOM_ROW_TOLERANCE"]
+
+ROTATION_TOLERANCE = 1e-6
+"""Largest accepted entry of |R R^T - I| and of |det R - 1|."""
+BOTTOM_ROW_TOLERANCE = 1e-9
+"""Largest accepted deviation of the bottom row from [0, 0, 0, 1]."""
+_SHOWN = 10  # how many offending indices a message lists
+
+
+def _is_se3(x: Any) -> bool:
+    """A `pinocchio.SE3` (duck-typed on `.homogeneous`, so pinocchio is not imported for plain arrays)."""
+    return not isinstance(x, np.ndarray) and type(x).__name__ == "SE3" and hasattr(x, "homogeneous")
+
+
+def _listed(idx: np.ndarray) -> str:
+    idx = idx.tolist()
+    return f"{idx[:_SHOWN]}" + (f" (and {len(idx) - _SHOWN} more)" if len(idx) > _SHOWN else "")
+
+
+def as_poses(targets: Any, name: str = "targets", *, allow_empty: bool = False) -> np.ndarray:
+    """Targets as a C-contiguous float64 array `(B,4,4)`.
+
+    Args:
+        targets: one `pinocchio.SE3`, a list or tuple of them, a (4,4) array or a (B,4,4) array.
+        name: what the poses are, for error messages ("targets", "poses", ...).
+        allow_empty: accept B = 0 (batch operations such as `Chain.polish` on no rows); user targets never.
+
+    Returns:
+        The poses (the input itself when it already is a contiguous float64 (B,4,4) array; never modified).
+
+    Raises:
+        InvalidTarget: a wrong shape, an empty batch, NaN or inf entries, a 3x3 block that is not a rotation,
+            or a bottom row other than [0, 0, 0, 1].
+    """
+    if _is_se3(targets):
+        targets = [targets]
+    if isinstance(targets, (list, tuple)) and targets and all(_is_se3(t) for t in targets):
+        targets = np.stack([np.asarray(t.homogeneous, dtype=np.float64) for t in targets])
+    try:
+        T = np.asarray(targets, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise InvalidTarget(f"{name} must be a pinocchio.SE3, a list of them, (4,4) or (B,4,4) numbers; "
+                            f"got {type(targets).__name__} ({e})") from None
+    if T.ndim == 2:
+        T = T[None]
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise InvalidTarget(f"{name} must be a pinocchio.SE3, a list of them, (4,4) or (B,4,4); got shape {T.shape}")
+    if T.shape[0] == 0 and not allow_empty:
+        raise InvalidTarget(f"{name} is an empty batch (shape {T.shape}); give at least one pose")
+    finite = np.isfinite(T).all(axis=(1, 2))
+    if not finite.all():
+        raise InvalidTarget(f"{name} {_listed(np.flatnonzero(~finite))} contain NaN or inf")
+    bottom = np.abs(T[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
+    bad = np.flatnonzero(bottom > BOTTOM_ROW_TOLERANCE)
+    if bad.size:
+        raise InvalidTarget(f"{name} {_listed(bad)} have a bottom row other than [0, 0, 0, 1] "
+                            f"(first: {T[bad[0], 3].tolist()}); a pose is a rigid transform")
+    R = T[:, :3, :3]
+    ortho = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
+    det = np.linalg.det(R) if T.shape[0] else np.zeros(0)
+    bad = np.flatnonzero((ortho > ROTATION_TOLERANCE) | (np.abs(det - 1.0) > ROTATION_TOLERANCE))
+    if bad.size:
+        raise InvalidTarget(f"{name} {_listed(bad)} have a 3x3 block that is not a rotation "
+                            f"(R R^T != I or det R != 1; first: det {det[bad[0]]:.6g})")
+    return np.ascontiguousarray(T)
