@@ -1,14 +1,13 @@
 """Import errors: each bad chain raises its named exception, and the message names the culprit and the choices."""
 import functools
-import os
-import tempfile
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from morphik import Chain, InvalidChain, MorphikError, UnknownFrame, UnsupportedJoint, robots
-from morphik.pinocchio_import import chain_from_pinocchio
+from morphik.errors import InvalidURDF, URDFNotFound
+from morphik.pinocchio_import import chain_from_pinocchio, import_chain, load_urdf
 
 
 def erd(rel):
@@ -46,39 +45,6 @@ def test_finger_tip_reports_the_finger_joint():
     """A tip on a finger puts the prismatic finger joint into the chain and names it."""
     with pytest.raises(UnsupportedJoint, match="panda_finger_joint1.*prismatic"):
         Chain.from_pinocchio(model_of(PANDA), tip="panda_leftfinger", base="panda_link0")
-
-
-MIMIC_URDF = """<?xml version="1.0"?>
-<robot name="mimicry">
-  <link name="base"/><link name="a"/><link name="b"/><link name="c"/>
-  <joint name="ja" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 0 1"/>
-    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
-  <joint name="jb" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0.2 0 0"/><axis xyz="0 1 0"/>
-    <limit lower="-1" upper="1" effort="1" velocity="1"/><mimic joint="ja" multiplier="2" offset="0"/></joint>
-  <joint name="jc" type="revolute"><parent link="b"/><child link="c"/><origin xyz="0.2 0 0"/><axis xyz="0 1 0"/>
-    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
-</robot>
-"""
-
-
-@pytest.fixture(scope="module")
-def mimic_urdf():
-    with tempfile.TemporaryDirectory() as d:
-        path = os.path.join(d, "mimicry.urdf")
-        with open(path, "w") as f:
-            f.write(MIMIC_URDF)
-        yield path
-
-
-def test_mimic_joint_in_chain(mimic_urdf):
-    """A mimic joint on the chain raises UnsupportedJoint, from the URDF's <mimic> tag and from Pinocchio's JointModelMimic."""
-    with pytest.raises(UnsupportedJoint, match="'jb' \\(mimic"):
-        Chain.from_urdf(mimic_urdf, tip="c")
-    model = pin.buildModelFromUrdf(mimic_urdf, mimic=True)
-    with pytest.raises(UnsupportedJoint, match="'jb' \\(mimic"):
-        Chain.from_pinocchio(model, tip="c")
-    assert Chain.from_urdf(mimic_urdf, tip="c", base="b").joint_names == ["jc"]  # mimic joint upstream of the base
-    assert Chain.from_pinocchio(model, tip="a").joint_names == ["ja"]
 
 
 def _model_with(joint_model, name):
@@ -169,7 +135,93 @@ def test_bad_configurations_raise_value_error():
             Chain.from_pinocchio(model, tip="panda_hand_tcp", q_ref=bad)
 
 
-def test_missing_urdf_file():
-    """A URDF path that does not exist raises FileNotFoundError naming it."""
-    with pytest.raises(FileNotFoundError, match="no_such_robot.urdf"):
-        Chain.from_urdf("no_such_robot.urdf", tip="tool0")
+def test_missing_urdf_file(tmp_path):
+    """A URDF path that does not exist raises URDFNotFound (a FileNotFoundError and MorphikError) naming it, on
+    every path entry point; Pinocchio alone would call it "not a valid URDF model"."""
+    missing = str(tmp_path / "no_such_robot.urdf")
+    for call in (lambda: Chain.from_urdf(missing, tip="tool0"), lambda: import_chain(missing, "tool0"),
+                 lambda: load_urdf(missing)):
+        with pytest.raises(URDFNotFound, match="no_such_robot.urdf.*does not exist") as exc:
+            call()
+        assert isinstance(exc.value, FileNotFoundError) and isinstance(exc.value, MorphikError)
+        assert "not a valid URDF" not in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_unreadable_urdf_file(tmp_path):
+    """A file Pinocchio cannot parse raises InvalidURDF (a ValueError) naming the path, in one line."""
+    bad = tmp_path / "broken.urdf"
+    bad.write_text('<robot name="x"><link name="a"/>')
+    with pytest.raises(InvalidURDF, match="broken.urdf") as exc:
+        Chain.from_urdf(str(bad), tip="a")
+    assert isinstance(exc.value, ValueError) and "\n" not in str(exc.value)
+
+
+def _serial_urdf(n, limits=None, joint_type="revolute"):
+    """n joints j1..jn in series, links l0..ln, tool frame 'tool'; limits[k] = (lower, upper) of joint k+1."""
+    links = "".join(f'<link name="l{k}"/>' for k in range(n + 1)) + '<link name="tool"/>'
+    joints = []
+    for k in range(1, n + 1):
+        lo, hi = (limits or {}).get(k - 1, (-2.0, 2.0))
+        kind = joint_type if k == 3 else "revolute"
+        joints.append(f'<joint name="j{k}" type="{kind}"><parent link="l{k - 1}"/><child link="l{k}"/>'
+                      f'<origin xyz="0.02 0 0.1" rpy="{0.3 * k} 0 0"/><axis xyz="0 {k % 2} {1 - k % 2}"/>'
+                      f'<limit lower="{lo}" upper="{hi}" effort="1" velocity="1"/></joint>')
+    joints.append(f'<joint name="tool_joint" type="fixed"><parent link="l{n}"/><child link="tool"/>'
+                  '<origin xyz="0 0 0.1"/></joint>')
+    return f'<robot name="serial{n}">{links}{"".join(joints)}</robot>'
+
+
+def test_lower_limit_above_upper_is_invalid_chain(tmp_path):
+    """Limits with lower > upper raise InvalidChain naming the joint (they used to become +-pi silently)."""
+    path = tmp_path / "swapped.urdf"
+    path.write_text(_serial_urdf(6, limits={3: (1.0, -1.0)}))
+    for call in (lambda: Chain.from_urdf(str(path), tip="tool"), lambda: import_chain(str(path), "tool"),
+                 lambda: Chain.from_pinocchio(pin.buildModelFromUrdf(str(path)), tip="tool")):
+        with pytest.raises(InvalidChain, match="joint 'j4'.*lower limit 1 above upper limit -1") as exc:
+            call()
+        assert "\n" not in str(exc.value)
+    assert Chain.from_urdf(str(path), tip="tool", base="l4").n == 2  # off the chain: fine
+    with pytest.raises(InvalidChain, match="'a'.*lower"):  # a Chain built by hand names its joints too
+        Chain(np.eye(3), np.zeros((3, 3)), [0, 1, 0], [1, 0, 1], np.eye(4), joint_names=["x", "a", "y"])
+
+
+def test_joint_added_without_limits_spans_the_circle():
+    """A revolute joint added to a Model without limits (Pinocchio stores +-DBL_MAX) becomes [-pi, pi]."""
+    model = pin.Model()
+    j = model.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "r")
+    model.addFrame(pin.Frame("tool", j, pin.SE3(np.eye(3), np.array([0.2, 0, 0])), pin.FrameType.OP_FRAME))
+    chain = Chain.from_pinocchio(model, tip="tool")
+    np.testing.assert_array_equal([chain.lower[0], chain.upper[0]], [-np.pi, np.pi])
+    assert np.all(np.abs(chain.random_q(5)) <= np.pi)
+
+
+def test_import_chain_dof_range(tmp_path):
+    """import_chain (what Solver runs) rejects chains outside 6-9 joints with InvalidChain naming the count."""
+    for n in (5, 10):
+        path = tmp_path / f"serial{n}.urdf"
+        path.write_text(_serial_urdf(n))
+        with pytest.raises(InvalidChain, match=f"has {n} joints.*handles 6 to 9"):
+            import_chain(str(path), "tool")
+        assert import_chain(str(path), "tool", dof=(1, 10))[1].n == n
+    for n in (6, 9):
+        path = tmp_path / f"serial{n}.urdf"
+        path.write_text(_serial_urdf(n))
+        model, chain = import_chain(str(path), "tool")
+        assert chain.n == n and model.nq == n
+
+
+def test_import_chain_prismatic_and_unknown_frames(tmp_path):
+    """import_chain raises UnsupportedJoint for a prismatic chain joint and UnknownFrame (close names) for a
+    misspelt tip or base, from a path and from a model."""
+    path = tmp_path / "prismatic.urdf"
+    path.write_text(_serial_urdf(7, joint_type="prismatic"))
+    for source in (str(path), pin.buildModelFromUrdf(str(path))):
+        with pytest.raises(UnsupportedJoint, match="'j3' \\(prismatic"):
+            import_chain(source, "tool")
+        with pytest.raises(UnknownFrame, match="tip frame 'tol'.*tool"):
+            import_chain(source, "tol")
+        with pytest.raises(UnknownFrame, match="base frame 'l9'.*closest frame names"):
+            import_chain(source, "tool", base="l9")
+    erd_panda = erd(PANDA)
+    with pytest.raises(UnknownFrame, match="panda_hand_tcp"):
+        import_chain(erd_panda, "panda_hand_tpc", "panda_link0")

@@ -8,6 +8,13 @@ joint zero (a continuous joint at angle 0 is Pinocchio's `(cos, sin) = (1, 0)`).
 Supported chain joints: revolute (`JointModelRX/RY/RZ`, `JointModelRevoluteUnaligned`) and continuous
 (`JointModelRUBX/RUBY/RUBZ`, `JointModelRevoluteUnboundedUnaligned`; limits ±pi, q stored as cos/sin). URDF fixed
 joints are frames in Pinocchio and fold into the screws and the tool pose.
+
+Mimic joints: a mimic joint on the chain, or one whose leader is on the chain, raises `UnsupportedJoint` (morphik
+solves every chain angle as free, so the real robot would miss the target). Mimic joints elsewhere (gripper
+fingers) are fine. A `pinocchio.Model` carries mimic information only when it was built with `mimic=True`
+(`JointModelMimic`, `model.mimicking_joints`); `buildModelFromUrdf(path)` with Pinocchio's default `mimic=False`
+turns them into ordinary joints, and nothing in that model says they were mimic joints. Pass the URDF path
+(`chain_from_urdf`, `import_chain`), or `mimic_joints=urdf_mimic_joints(path)`, to have them found.
 """
 from __future__ import annotations
 
@@ -15,20 +22,21 @@ import difflib
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Optional, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
 from .chain import _as_batch
-from .errors import InvalidChain, UnknownFrame, UnsupportedJoint
+from .errors import InvalidChain, InvalidURDF, UnknownFrame, UnsupportedJoint, URDFNotFound
 
 if TYPE_CHECKING:  # pragma: no cover
     import pinocchio
 
     from .chain import Chain
 
-__all__ = ["PinocchioMap", "chain_from_pinocchio", "chain_from_urdf", "chain_joint_ids", "frame_id",
-           "REVOLUTE_JOINTS", "CONTINUOUS_JOINTS", "SUPPORTED_JOINT_TYPES"]
+__all__ = ["PinocchioMap", "chain_from_pinocchio", "chain_from_urdf", "import_chain", "load_urdf", "chain_joint_ids",
+           "frame_id", "urdf_mimic_joints", "model_mimic_joints", "mimic_joint_names", "REVOLUTE_JOINTS",
+           "CONTINUOUS_JOINTS", "SUPPORTED_JOINT_TYPES", "NO_LIMIT"]
 
 REVOLUTE_JOINTS = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
 """Pinocchio joint models imported as bounded revolute joints (limits from the model)."""
@@ -46,6 +54,12 @@ _KIND = {  # shortname -> human-readable joint kind, for error messages
 }
 _SUPPORTED_TEXT = "revolute (RX, RY, RZ, RevoluteUnaligned) or continuous (RUBX, RUBY, RUBZ, RevoluteUnboundedUnaligned)"
 _AXIS_TOL = 1e-9
+NO_LIMIT = 1e10
+"""A revolute limit at or beyond this magnitude (or not finite) means "no limit": Pinocchio's own default for
+joints added without limits is +-DBL_MAX. Such a side becomes -pi / +pi (or the other side -+ 2 pi)."""
+
+MimicJoints = Union[Mapping[str, Optional[str]], Sequence[str]]
+"""Mimic joints as {follower: leader} (leader None when unknown), or just the followers' names."""
 
 
 @dataclass
@@ -162,10 +176,74 @@ def _joint_kind(shortname: str) -> str:
 
 
 # import -------------------------------------------------------------------------------------------------
+def model_mimic_joints(model: "pinocchio.Model") -> dict[str, Optional[str]]:
+    """The mimic joints a Pinocchio model knows of, as {follower: leader}.
+
+    Only a model built with `mimic=True` (Pinocchio >= 3.4) has any: its followers are `JointModelMimic` joints,
+    paired with their leaders by `model.mimicking_joints` / `model.mimicked_joints`. A model built with
+    `mimic=False` (the default of `buildModelFromUrdf`) has none: its mimic joints are ordinary joints.
+    """
+    out: dict[str, Optional[str]] = {}
+    for j in range(1, model.njoints):
+        if _joint_kind(model.joints[j].shortname()) == "mimic":
+            out[model.names[j]] = None
+    followers = list(getattr(model, "mimicking_joints", []) or [])
+    leaders = list(getattr(model, "mimicked_joints", []) or [])
+    for f, lead in zip(followers, leaders):
+        out[model.names[int(f)]] = model.names[int(lead)]
+    return out
+
+
+def _as_mimic_map(mimic_joints: MimicJoints) -> dict[str, Optional[str]]:
+    if isinstance(mimic_joints, Mapping):
+        return {str(k): (None if v is None else str(v)) for k, v in mimic_joints.items()}
+    return {str(k): None for k in mimic_joints}
+
+
+def _check_mimic(model, ids: list[int], mimic: Mapping[str, Optional[str]], base_name: str, tip: str) -> None:
+    """`UnsupportedJoint` if a chain joint is a mimic joint, or a mimic joint's leader is a chain joint."""
+    chain_names = [model.names[j] for j in ids]
+    where = f"the chain '{base_name}' -> '{tip}' of model '{model.name}'"
+    for jn in chain_names:
+        if jn in mimic:
+            lead = mimic[jn]
+            raise UnsupportedJoint(
+                f"joint '{jn}' (mimic{f' of {lead!r}' if lead else ''}) lies on {where}; morphik solves every chain "
+                f"angle as free, but a mimic joint follows its leader. Choose a base below it or a tip above it")
+    on_chain = set(chain_names)
+    for follower, lead in mimic.items():
+        if lead is not None and lead in on_chain:
+            raise UnsupportedJoint(
+                f"joint '{follower}' mimics chain joint '{lead}' of {where}; mimic joints tied to the chain are not "
+                f"supported (morphik solves the chain's angles as free and does not move followers along). "
+                f"Choose a base or tip whose chain does not include '{lead}'")
+
+
+def _limits(model, j: int, base_name: str, tip: str) -> tuple[float, float]:
+    """The bounded revolute joint j's limits: "no limit" sides become +-pi, lower > upper is `InvalidChain`."""
+    jm = model.joints[j]
+    lo, hi = float(model.lowerPositionLimit[jm.idx_q]), float(model.upperPositionLimit[jm.idx_q])
+    free_lo, free_hi = not (np.isfinite(lo) and abs(lo) < NO_LIMIT), not (np.isfinite(hi) and abs(hi) < NO_LIMIT)
+    if free_lo and free_hi:
+        return -np.pi, np.pi  # unlimited revolute joint: treat like a continuous one
+    if free_lo:
+        return hi - 2 * np.pi, hi
+    if free_hi:
+        return lo, lo + 2 * np.pi
+    if lo > hi:
+        raise InvalidChain(f"joint '{model.names[j]}' on the chain '{base_name}' -> '{tip}' of model '{model.name}' "
+                           f"has lower limit {lo:g} above upper limit {hi:g}; fix the limits in the model")
+    return lo, hi
+
+
 def chain_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str] = None,
                          q_ref: Optional[np.ndarray] = None, *, name: Optional[str] = None,
-                         mimic_joints: Sequence[str] = ()) -> "Chain":
+                         mimic_joints: MimicJoints = ()) -> "Chain":
     """The chain of every joint on the path base -> tip of a Pinocchio model.
+
+    Mimic joints are found from the model itself only when it was built with `mimic=True`; a model built with
+    Pinocchio's default `mimic=False` cannot carry that information, so pass `mimic_joints` (e.g.
+    `urdf_mimic_joints(path)`) or use `chain_from_urdf` / `import_chain` with the URDF path.
 
     Args:
         model: the robot.
@@ -174,16 +252,19 @@ def chain_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str]
         q_ref: (nq,) configuration of the joints off the chain; default `pinocchio.neutral(model)`.
             Its values for the chain joints are ignored (the chain's zero is the robot's joint zero).
         name: a label for the chain; default "<model>:<base>-><tip>".
-        mimic_joints: joint names to treat as mimic joints (a URDF read without Pinocchio's mimic option
-            turns them into ordinary joints; `chain_from_urdf` passes them from the file).
+        mimic_joints: mimic joints the model does not know of, {follower: leader} or follower names (a URDF
+            read without Pinocchio's mimic option turns them into ordinary joints; `chain_from_urdf` passes
+            them from the file). Joined with `model_mimic_joints(model)`.
 
     Returns:
         A `Chain` with `joint_names` and a `PinocchioMap` (`chain.to_pinocchio_q` / `from_pinocchio_q`).
 
     Raises:
         UnknownFrame: tip or base is not a frame of the model.
-        InvalidChain: the base is not an ancestor of the tip, or there is no joint between them.
-        UnsupportedJoint: a chain joint is not revolute or continuous (prismatic, planar, spherical, ...).
+        InvalidChain: the base is not an ancestor of the tip, there is no joint between them, or a chain
+            joint's lower limit is above its upper limit.
+        UnsupportedJoint: a chain joint is not revolute or continuous (prismatic, planar, spherical, ...), is a
+            mimic joint, or is the leader of a mimic joint.
     """
     import pinocchio as pin
 
@@ -197,10 +278,11 @@ def chain_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str]
         raise InvalidChain(f"no joint between base frame '{base_name}' and tip frame '{tip}' in model '{model.name}' "
                            f"(both move with joint '{model.names[int(model.frames[tip_id].parentJoint)]}'); "
                            f"choose a base further up, e.g. one of: {', '.join(_ancestor_bodies(model, tip_id))}")
-    mimic = set(mimic_joints)
+    mimic = {**model_mimic_joints(model), **_as_mimic_map(mimic_joints)}
+    _check_mimic(model, ids, mimic, base_name, tip)
     for j in ids:
         sn = model.joints[j].shortname()
-        kind = "mimic" if model.names[j] in mimic else _joint_kind(sn)
+        kind = _joint_kind(sn)
         if kind not in ("revolute", "continuous"):
             raise UnsupportedJoint(
                 f"joint '{model.names[j]}' ({kind}, {sn}) lies on the chain '{base_name}' -> '{tip}' of model "
@@ -245,10 +327,7 @@ def chain_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str]
         if continuous[k]:
             lower[k], upper[k] = -np.pi, np.pi
         else:
-            lo, hi = float(model.lowerPositionLimit[jm.idx_q]), float(model.upperPositionLimit[jm.idx_q])
-            if not (np.isfinite(lo) and np.isfinite(hi)) or lo > hi:
-                lo, hi = -np.pi, np.pi  # unlimited revolute joint: treat like a continuous one
-            lower[k], upper[k] = lo, hi
+            lower[k], upper[k] = _limits(model, j, base_name, tip)
     M = (oMb.actInv(data.oMf[tip_id])).homogeneous
 
     names = [model.names[j] for j in ids]
@@ -258,26 +337,94 @@ def chain_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str]
     return Chain(w, p, lower, upper, M, name=label, joint_names=names, pinocchio_map=pmap)
 
 
+def urdf_mimic_joints(path: str) -> dict[str, Optional[str]]:
+    """The joints of a URDF file that carry a `<mimic>` element, as {follower: leader} ({} if the file is not
+    parseable XML; Pinocchio reports that when it reads the file)."""
+    try:
+        root = ET.parse(os.fspath(path)).getroot()
+    except (ET.ParseError, OSError):
+        return {}
+    return {j.get("name"): j.find("mimic").get("joint") for j in root.iter("joint") if j.find("mimic") is not None}
+
+
 def mimic_joint_names(path: str) -> list[str]:
     """Names of the joints of a URDF file that carry a `<mimic>` element ([] if the file is not parseable XML)."""
+    return list(urdf_mimic_joints(path))
+
+
+def load_urdf(path: Any, mimic: bool = False) -> "pinocchio.Model":
+    """`pinocchio.buildModelFromUrdf(path, mimic=mimic)` (fixed base) with morphik's errors.
+
+    Raises:
+        URDFNotFound: there is no file at `path` (a `FileNotFoundError`).
+        InvalidURDF: Pinocchio cannot parse the file (a `ValueError`).
+    """
+    import pinocchio as pin
+
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        what = "is a directory, not a URDF file" if os.path.isdir(path) else "does not exist"
+        raise URDFNotFound(f"URDF file '{path}' {what}")
     try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError):
-        return []
-    return [j.get("name") for j in root.iter("joint") if j.find("mimic") is not None]
+        return pin.buildModelFromUrdf(path, mimic=mimic)
+    except (ValueError, RuntimeError) as e:
+        msg = " ".join(str(e).split())
+        raise InvalidURDF(f"Pinocchio cannot read the URDF file '{path}': {msg}") from None
+
+
+def _label(path: str, base: Optional[str], tip: str) -> str:
+    return f"{os.path.splitext(os.path.basename(path))[0]}:{base or 'universe'}->{tip}"
 
 
 def chain_from_urdf(path: str, tip: str, base: Optional[str] = None) -> "Chain":
     """The chain base -> tip of a URDF file, read with `pinocchio.buildModelFromUrdf` (fixed base, mimic joints
     as ordinary joints, so `to_pinocchio_q` matches that model's q). Joints off the chain stay at neutral.
 
-    Raises the errors of `chain_from_pinocchio`; a joint with a `<mimic>` tag on the chain is `UnsupportedJoint`.
+    Raises the errors of `load_urdf` and `chain_from_pinocchio`; a chain joint with a `<mimic>` tag, or whose
+    `<mimic>` tag names a chain joint, is `UnsupportedJoint`.
     """
-    import pinocchio as pin
-
     path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"URDF file '{path}' does not exist")
-    model = pin.buildModelFromUrdf(path)
-    label = f"{os.path.splitext(os.path.basename(path))[0]}:{base or 'universe'}->{tip}"
-    return chain_from_pinocchio(model, tip, base=base, name=label, mimic_joints=mimic_joint_names(path))
+    model = load_urdf(path)
+    return chain_from_pinocchio(model, tip, base=base, name=_label(path, base, tip),
+                                mimic_joints=urdf_mimic_joints(path))
+
+
+def import_chain(source: Any, tip: str, base: Optional[str] = None, q_ref: Optional[np.ndarray] = None, *,
+                 name: Optional[str] = None, dof: Optional[tuple[int, int]] = None,
+                 mimic_joints: MimicJoints = ()) -> tuple["pinocchio.Model", "Chain"]:
+    """The Pinocchio model and the base -> tip chain of `source`, with every check of every entry point.
+
+    This is what `Solver(model_or_path, tip, base)` runs: a URDF path and a `pinocchio.Model` go through the
+    same checks, so neither skips one.
+
+    Args:
+        source: a URDF path (str or os.PathLike; read by `load_urdf`, its `<mimic>` tags applied), or a
+            `pinocchio.Model` (mimic joints known only if it was built with `mimic=True`, or via `mimic_joints`).
+        tip, base, q_ref, name, mimic_joints: as for `chain_from_pinocchio`.
+        dof: (lowest, highest) joint count allowed; default `(MIN_DOF, MAX_DOF)`, what the model handles.
+
+    Returns:
+        `(model, chain)`: the model (read from the file for a path; `source` itself otherwise) and its chain.
+
+    Raises:
+        URDFNotFound, InvalidURDF: the path is missing or unreadable.
+        UnknownFrame, InvalidChain, UnsupportedJoint: as for `chain_from_pinocchio`; also `InvalidChain` for a
+            chain with a joint count outside `dof`.
+    """
+    from .chain import MAX_DOF, MIN_DOF
+
+    lo, hi = (MIN_DOF, MAX_DOF) if dof is None else dof
+    mimic = _as_mimic_map(mimic_joints)
+    if isinstance(source, (str, os.PathLike)):
+        path = os.fspath(source)
+        model = load_urdf(path)
+        mimic = {**urdf_mimic_joints(path), **mimic}
+        name = _label(path, base, tip) if name is None else name
+    else:
+        model = source
+    chain = chain_from_pinocchio(model, tip, base=base, q_ref=q_ref, name=name, mimic_joints=mimic)
+    if not lo <= chain.n <= hi:
+        raise InvalidChain(f"the chain {base or 'universe'} -> {tip} has {chain.n} joints "
+                           f"({', '.join(chain.joint_names or [])}); morphik's model handles {lo} to {hi}. "
+                           f"Pick a base or tip that gives {lo}-{hi} joints")
+    return model, chain
