@@ -8,6 +8,7 @@ import pytest
 from morphik import Chain, InvalidChain, MorphikError, UnknownFrame, UnsupportedJoint, robots
 from morphik.errors import InvalidURDF, URDFNotFound
 from morphik.pinocchio_import import chain_from_pinocchio, import_chain, load_urdf
+from urdf_samples import serial_urdf
 
 
 def erd(rel):
@@ -156,25 +157,10 @@ def test_unreadable_urdf_file(tmp_path):
     assert isinstance(exc.value, ValueError) and "\n" not in str(exc.value)
 
 
-def _serial_urdf(n, limits=None, joint_type="revolute"):
-    """n joints j1..jn in series, links l0..ln, tool frame 'tool'; limits[k] = (lower, upper) of joint k+1."""
-    links = "".join(f'<link name="l{k}"/>' for k in range(n + 1)) + '<link name="tool"/>'
-    joints = []
-    for k in range(1, n + 1):
-        lo, hi = (limits or {}).get(k - 1, (-2.0, 2.0))
-        kind = joint_type if k == 3 else "revolute"
-        joints.append(f'<joint name="j{k}" type="{kind}"><parent link="l{k - 1}"/><child link="l{k}"/>'
-                      f'<origin xyz="0.02 0 0.1" rpy="{0.3 * k} 0 0"/><axis xyz="0 {k % 2} {1 - k % 2}"/>'
-                      f'<limit lower="{lo}" upper="{hi}" effort="1" velocity="1"/></joint>')
-    joints.append(f'<joint name="tool_joint" type="fixed"><parent link="l{n}"/><child link="tool"/>'
-                  '<origin xyz="0 0 0.1"/></joint>')
-    return f'<robot name="serial{n}">{links}{"".join(joints)}</robot>'
-
-
 def test_lower_limit_above_upper_is_invalid_chain(tmp_path):
     """Limits with lower > upper raise InvalidChain naming the joint (they used to become +-pi silently)."""
     path = tmp_path / "swapped.urdf"
-    path.write_text(_serial_urdf(6, limits={3: (1.0, -1.0)}))
+    path.write_text(serial_urdf(6, limits={3: (1.0, -1.0)}))
     for call in (lambda: Chain.from_urdf(str(path), tip="tool"), lambda: import_chain(str(path), "tool"),
                  lambda: Chain.from_pinocchio(pin.buildModelFromUrdf(str(path)), tip="tool")):
         with pytest.raises(InvalidChain, match="joint 'j4'.*lower limit 1 above upper limit -1") as exc:
@@ -199,13 +185,13 @@ def test_import_chain_dof_range(tmp_path):
     """import_chain (what Solver runs) rejects chains outside 6-9 joints with InvalidChain naming the count."""
     for n in (5, 10):
         path = tmp_path / f"serial{n}.urdf"
-        path.write_text(_serial_urdf(n))
+        path.write_text(serial_urdf(n))
         with pytest.raises(InvalidChain, match=f"has {n} joints.*handles 6 to 9"):
             import_chain(str(path), "tool")
         assert import_chain(str(path), "tool", dof=(1, 10))[1].n == n
     for n in (6, 9):
         path = tmp_path / f"serial{n}.urdf"
-        path.write_text(_serial_urdf(n))
+        path.write_text(serial_urdf(n))
         model, chain = import_chain(str(path), "tool")
         assert chain.n == n and model.nq == n
 
@@ -214,7 +200,7 @@ def test_import_chain_prismatic_and_unknown_frames(tmp_path):
     """import_chain raises UnsupportedJoint for a prismatic chain joint and UnknownFrame (close names) for a
     misspelt tip or base, from a path and from a model."""
     path = tmp_path / "prismatic.urdf"
-    path.write_text(_serial_urdf(7, joint_type="prismatic"))
+    path.write_text(serial_urdf(7, joint_type="prismatic"))
     for source in (str(path), pin.buildModelFromUrdf(str(path))):
         with pytest.raises(UnsupportedJoint, match="'j3' \\(prismatic"):
             import_chain(source, "tool")
@@ -225,3 +211,9 @@ def test_import_chain_prismatic_and_unknown_frames(tmp_path):
     erd_panda = erd(PANDA)
     with pytest.raises(UnknownFrame, match="panda_hand_tcp"):
         import_chain(erd_panda, "panda_hand_tpc", "panda_link0")
+
+
+def test_chain_with_nan_geometry_is_invalid_chain():
+    """NaN or inf in a hand-built chain raise InvalidChain (a ValueError) naming the field."""
+    with pytest.raises(InvalidChain, match="'bad': p contains NaN or inf"):
+        Chain(np.eye(3), [[0, 0, 0], [0, np.nan, 0], [0, 0, 0]], -np.ones(3), np.ones(3), np.eye(4), name="bad")
