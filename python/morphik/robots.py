@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Optional
 
 import numpy as np
 
-from .errors import MorphikError, RobotDataNotFound, UnknownRobot
+from .errors import InvalidChain, MorphikError, RobotDataNotFound, UnknownRobot
 
 if TYPE_CHECKING:  # pragma: no cover
     import pinocchio
@@ -215,7 +215,7 @@ class RobotEntry:
             c = chain_from_pinocchio(self.pinocchio_model(), self.tip, base=self.base, name=self.name,
                                      mimic_joints=urdf_mimic_joints(self.urdf))
             if c.n != self.dof:
-                raise MorphikError(f"robot '{self.name}': chain {self.base} -> {self.tip} has {c.n} joints, "
+                raise InvalidChain(f"robot '{self.name}': chain {self.base} -> {self.tip} has {c.n} joints, "
                                    f"the catalogue says {self.dof}")
             self._chain = c
         return self._chain
