@@ -1,9 +1,12 @@
 // The one pybind11 file: numpy in, numpy out, shapes and finiteness checked here, GIL released in batches.
+// Every binding checks the shape of every array argument before reading it and raises ValueError naming the
+// argument, the expected shape and the shape it got.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
 #include <cmath>
 #include <string>
+#include <vector>
 
 #include "morphik/canonical.hpp"
 #include "morphik/capsules.hpp"
@@ -22,21 +25,35 @@ void require(bool ok, const std::string& msg) {
   if (!ok) throw py::value_error(msg);
 }
 
-void require_shape(const Arr& a, std::initializer_list<py::ssize_t> shape, const char* name) {
+// One expected dimension: a size (or kAny) and the name it goes by in messages ("B", "n", "N", or "").
+constexpr py::ssize_t kAny = -1;
+struct Dim {
+  py::ssize_t size;
+  const char* label = "";
+  Dim(py::ssize_t s) : size(s) {}  // NOLINT: a plain size converts implicitly
+  Dim(py::ssize_t s, const char* l) : size(s), label(l) {}
+};
+
+std::string shape_text(const py::array& a) {
+  std::string got = "(";
+  for (py::ssize_t i = 0; i < a.ndim(); ++i) got += std::to_string(a.shape(i)) + (i + 1 < a.ndim() ? ", " : "");
+  return got + (a.ndim() == 1 ? ",)" : ")");
+}
+
+// Raises ValueError "<name> must have shape (B, n=7), got (2, 6)" unless a has exactly that shape.
+void require_shape(const py::array& a, std::initializer_list<Dim> shape, const char* name) {
   bool ok = a.ndim() == (py::ssize_t)shape.size();
   int k = 0;
   std::string want = "(";
-  for (auto s : shape) {
-    if (ok && s >= 0 && a.shape(k) != s) ok = false;
-    want += (s < 0 ? std::string("*") : std::to_string(s)) + (k + 1 < (int)shape.size() ? "," : "");
+  for (const Dim& d : shape) {
+    if (ok && d.size != kAny && a.shape(k) != d.size) ok = false;
+    const std::string size = d.size == kAny ? std::string() : std::to_string(d.size);
+    std::string item = *d.label ? std::string(d.label) + (size.empty() ? "" : "=" + size) : size;
+    want += item + (k + 1 < (int)shape.size() ? ", " : (shape.size() == 1 ? "," : ""));
     ++k;
   }
   want += ")";
-  if (!ok) {
-    std::string got = "(";
-    for (int i = 0; i < a.ndim(); ++i) got += std::to_string(a.shape(i)) + (i + 1 < a.ndim() ? "," : "");
-    throw py::value_error(std::string(name) + " must have shape " + want + ", got " + got + ")");
-  }
+  if (!ok) throw py::value_error(std::string(name) + " must have shape " + want + ", got " + shape_text(a));
 }
 
 void require_finite(const Arr& a, const char* name) {
@@ -45,11 +62,25 @@ void require_finite(const Arr& a, const char* name) {
     if (!std::isfinite(d[i])) throw py::value_error(std::string(name) + " contains NaN or inf");
 }
 
+// Limits may be infinite (no limit) but not NaN, and lower <= upper entry by entry.
+void require_limits(const Arr& lower, const Arr& upper) {
+  const double *lo = lower.data(), *hi = upper.data();
+  for (py::ssize_t i = 0; i < lower.size(); ++i) {
+    require(!std::isnan(lo[i]) && !std::isnan(hi[i]), "lower and upper must not contain NaN");
+    require(lo[i] <= hi[i], "lower must not exceed upper (entry " + std::to_string(i) + ")");
+  }
+}
+
+void require_number(double x, bool nonnegative, const char* name) {
+  require(!std::isnan(x), std::string(name) + " must not be NaN");
+  if (nonnegative) require(x >= 0.0, std::string(name) + " must be >= 0");
+}
+
 ChainView chain_of(const Arr& w, const Arr& p, const Arr& M) {
-  require_shape(w, {-1, 3}, "w");
+  require_shape(w, {{kAny, "n"}, 3}, "w");
   const int n = (int)w.shape(0);
   require(n >= 1 && n <= kMaxJoints, "a chain needs 1 to " + std::to_string(kMaxJoints) + " joints, got " + std::to_string(n));
-  require_shape(p, {n, 3}, "p");
+  require_shape(p, {{n, "n"}, 3}, "p");
   require_shape(M, {4, 4}, "M");
   require_finite(w, "w");
   require_finite(p, "p");
@@ -58,7 +89,7 @@ ChainView chain_of(const Arr& w, const Arr& p, const Arr& M) {
 }
 
 py::ssize_t batch_of(const Arr& q, int n, const char* name = "q") {
-  require_shape(q, {-1, n}, name);
+  require_shape(q, {{kAny, "B"}, {n, "n"}}, name);
   require_finite(q, name);
   return q.shape(0);
 }
@@ -73,61 +104,85 @@ struct Packed {
 };
 
 Packed packed_of(const Arr& w, const Arr& p, const Arr& M, const IntArr& dof) {
-  require(w.ndim() == 3 && w.shape(2) == 3, "w must have shape (B, N, 3)");
+  require_shape(w, {{kAny, "B"}, {kAny, "N"}, 3}, "w");
   const py::ssize_t B = w.shape(0);
   const int N = (int)w.shape(1);
-  require_shape(p, {B, N, 3}, "p");
-  require_shape(M, {B, 4, 4}, "M");
-  require(dof.ndim() == 1 && dof.shape(0) == B, "dof must have shape (B,)");
+  require(N >= 1 && N <= kMaxJoints, "packed chains need 1 to " + std::to_string(kMaxJoints) + " joint slots, got " + std::to_string(N));
+  require_shape(p, {{B, "B"}, {N, "N"}, 3}, "p");
+  require_shape(M, {{B, "B"}, 4, 4}, "M");
+  require_shape(dof, {{B, "B"}}, "dof");
   require_finite(w, "w");
   require_finite(p, "p");
   require_finite(M, "M");
   for (py::ssize_t b = 0; b < B; ++b)
-    require(dof.data()[b] >= 1 && dof.data()[b] <= N, "dof entries must lie in [1, N]");
+    require(dof.data()[b] >= 1 && dof.data()[b] <= N, "dof entries must lie in [1, N=" + std::to_string(N) + "]");
   return Packed{B, N, w.data(), p.data(), M.data(), dof.data()};
 }
 
 py::array_t<double> poses_out(py::ssize_t B) { return py::array_t<double>({B, (py::ssize_t)4, (py::ssize_t)4}); }
 
+// q0 (B,N) has been checked by the caller against the chain(s).
 py::tuple run_dls(const Packed* packed, const ChainView* single, const Arr& lower, const Arr& upper, const Arr& q0,
-                  const Arr& targets, int steps, double damping, double pos_weight, double rot_weight, bool adaptive) {
+                  const Arr& targets, int steps, const DLSOptions& base, bool return_steps) {
   require(steps >= 0, "steps must be >= 0");
-  require(damping >= 0, "damping must be >= 0");
+  require_number(base.damping, true, "damping");
+  require_number(base.pos_weight, true, "pos_weight");
+  require_number(base.rot_weight, true, "rot_weight");
+  require_number(base.pos_tol, true, "pos_tol");
+  require_number(base.rot_tol, true, "rot_tol");
   const py::ssize_t B = q0.shape(0);
   const int N = (int)q0.shape(1);
-  require_shape(targets, {B, 4, 4}, "targets");
+  require_shape(targets, {{B, "B"}, 4, 4}, "targets");
   require_finite(targets, "targets");
   require_finite(q0, "q0");
-  const bool per_item_limits = packed != nullptr;
-  if (per_item_limits) {
-    require_shape(lower, {B, N}, "lower");
-    require_shape(upper, {B, N}, "upper");
+  if (packed) {
+    require_shape(lower, {{B, "B"}, {N, "N"}}, "lower");
+    require_shape(upper, {{B, "B"}, {N, "N"}}, "upper");
   } else {
-    require_shape(lower, {N}, "lower");
-    require_shape(upper, {N}, "upper");
+    require_shape(lower, {{N, "n"}}, "lower");
+    require_shape(upper, {{N, "n"}}, "upper");
   }
+  require_limits(lower, upper);
   py::array_t<double> q({B, (py::ssize_t)N}), ep({B, (py::ssize_t)steps + 1}), eo({B, (py::ssize_t)steps + 1});
+  py::array_t<long long> taken(B);
   std::copy(q0.data(), q0.data() + B * N, q.mutable_data());
   double *qd = q.mutable_data(), *epd = ep.mutable_data(), *eod = eo.mutable_data();
+  long long* td = taken.mutable_data();
   const double *lo = lower.data(), *hi = upper.data(), *Td = targets.data();
-  DLSOptions opt{steps, damping, pos_weight, rot_weight, adaptive};
+  DLSOptions opt = base;
+  opt.steps = steps;
   {
     py::gil_scoped_release release;
     parallel_for(B, [&](long b) {
       const ChainView c = packed ? packed->view(b) : *single;
-      const long off = per_item_limits ? b * N : 0;
-      dls(c, lo + off, hi + off, qd + b * N, pose_from(Td + 16 * b), opt, epd + b * (steps + 1), eod + b * (steps + 1));
+      const long off = packed ? b * N : 0;
+      td[b] = dls(c, lo + off, hi + off, qd + b * N, pose_from(Td + 16 * b), opt, epd + b * (steps + 1),
+                  eod + b * (steps + 1));
     }, 64);
   }
+  if (return_steps) return py::make_tuple(q, ep, eo, taken);
   return py::make_tuple(q, ep, eo);
+}
+
+DLSOptions dls_options(double damping, double pos_weight, double rot_weight, bool adaptive, double pos_tol,
+                       double rot_tol) {
+  DLSOptions o;
+  o.damping = damping;
+  o.pos_weight = pos_weight;
+  o.rot_weight = rot_weight;
+  o.adaptive = adaptive;
+  o.pos_tol = pos_tol;
+  o.rot_tol = rot_tol;
+  return o;
 }
 
 py::tuple run_collision(const Packed* packed, const ChainView* single, const Arr& q, const Arr& radii, double margin) {
   const py::ssize_t B = q.shape(0);
   const int N = (int)q.shape(1);
-  if (packed) require_shape(radii, {B, N}, "radii");
-  else require_shape(radii, {N}, "radii");
+  if (packed) require_shape(radii, {{B, "B"}, {N, "N"}}, "radii");
+  else require_shape(radii, {{N, "n"}}, "radii");
   require_finite(radii, "radii");
+  require_number(margin, false, "margin");
   py::array_t<bool> hit(B);
   py::array_t<double> dist(B);
   bool* h = hit.mutable_data();
@@ -144,13 +199,19 @@ py::tuple run_collision(const Packed* packed, const ChainView* single, const Arr
   return py::make_tuple(hit, dist);
 }
 
+Vec3 point_of(const Arr& a, const char* name) {
+  require_shape(a, {3}, name);
+  require_finite(a, name);
+  return Vec3(a.data()[0], a.data()[1], a.data()[2]);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "morphik's C++ core: POE kinematics, canonical form, DLS polishing, capsule self-collision";
 
   m.def("set_num_threads", &set_num_threads, py::arg("n"), "Threads used by batched calls (default: all cores).");
-  m.def("get_num_threads", &num_threads);
+  m.def("get_num_threads", &num_threads, "Threads used by batched calls.");
 
   m.def("fk", [](const Arr& w, const Arr& p, const Arr& M, const Arr& q) {
     const ChainView c = chain_of(w, p, M);
@@ -190,13 +251,19 @@ PYBIND11_MODULE(_core, m) {
   }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("q"), "Moved axis points then the tool: (B, n+1, 3).");
 
   m.def("dls", [](const Arr& w, const Arr& p, const Arr& M, const Arr& lower, const Arr& upper, const Arr& q0,
-                  const Arr& targets, int steps, double damping, double pos_weight, double rot_weight, bool adaptive) {
+                  const Arr& targets, int steps, double damping, double pos_weight, double rot_weight, bool adaptive,
+                  double pos_tol, double rot_tol, bool return_steps) {
     const ChainView c = chain_of(w, p, M);
     batch_of(q0, c.n, "q0");
-    return run_dls(nullptr, &c, lower, upper, q0, targets, steps, damping, pos_weight, rot_weight, adaptive);
+    return run_dls(nullptr, &c, lower, upper, q0, targets, steps,
+                   dls_options(damping, pos_weight, rot_weight, adaptive, pos_tol, rot_tol), return_steps);
   }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("lower"), py::arg("upper"), py::arg("q0"), py::arg("targets"),
      py::arg("steps") = 3, py::arg("damping") = 0.05, py::arg("pos_weight") = 1.0, py::arg("rot_weight") = 1.0,
-     py::arg("adaptive") = true, "Damped least squares: (q (B,n), pos_err (B,steps+1), rot_err (B,steps+1)).");
+     py::arg("adaptive") = true, py::kw_only(), py::arg("pos_tol") = 0.0, py::arg("rot_tol") = 0.0,
+     py::arg("return_steps") = false,
+     "Damped least squares: (q (B,n), pos_err (B,steps+1), rot_err (B,steps+1)), plus steps_taken (B,) int64 with\n"
+     "return_steps=True. A sample stops early once pos_err < pos_tol and rot_err < rot_tol (a part with weight 0\n"
+     "counts as met); both 0 (the default) turns early stop off. q stays within [lower, upper] exactly.");
 
   m.def("self_collision", [](const Arr& w, const Arr& p, const Arr& M, const Arr& q, const Arr& radii, double margin) {
     const ChainView c = chain_of(w, p, M);
@@ -206,16 +273,16 @@ PYBIND11_MODULE(_core, m) {
      "Capsule self-collision: (collides (B,) bool, min_distance (B,)).");
 
   m.def("segment_distance", [](const Arr& a0, const Arr& a1, const Arr& b0, const Arr& b1) {
-    auto v = [](const Arr& a) { return Vec3(a.data()[0], a.data()[1], a.data()[2]); };
-    return segment_distance(v(a0), v(a1), v(b0), v(b1));
-  }, "Distance between segments [a0,a1] and [b0,b1].");
+    return segment_distance(point_of(a0, "a0"), point_of(a1, "a1"), point_of(b0, "b0"), point_of(b1, "b1"));
+  }, py::arg("a0"), py::arg("a1"), py::arg("b0"), py::arg("b1"), "Distance between segments [a0,a1] and [b0,b1] (each (3,)).");
 
   m.def("canonicalize", [](const Arr& w, const Arr& p, const Arr& lower, const Arr& upper, const Arr& M) {
     const ChainView c = chain_of(w, p, M);
-    require_shape(lower, {c.n}, "lower");
-    require_shape(upper, {c.n}, "upper");
+    require_shape(lower, {{c.n, "n"}}, "lower");
+    require_shape(upper, {{c.n, "n"}}, "upper");
     require_finite(lower, "lower");
     require_finite(upper, "upper");
+    require_limits(lower, upper);
     CanonicalResult r;
     try {
       r = canonicalize(c, lower.data(), upper.data());
@@ -252,7 +319,7 @@ PYBIND11_MODULE(_core, m) {
 
   m.def("fk_packed", [](const Arr& w, const Arr& p, const Arr& M, const IntArr& dof, const Arr& q) {
     const Packed pk = packed_of(w, p, M, dof);
-    require_shape(q, {pk.B, pk.N}, "q");
+    require_shape(q, {{pk.B, "B"}, {pk.N, "N"}}, "q");
     require_finite(q, "q");
     auto out = poses_out(pk.B);
     double* o = out.mutable_data();
@@ -264,18 +331,22 @@ PYBIND11_MODULE(_core, m) {
 
   m.def("dls_packed", [](const Arr& w, const Arr& p, const Arr& M, const IntArr& dof, const Arr& lower,
                          const Arr& upper, const Arr& q0, const Arr& targets, int steps, double damping,
-                         double pos_weight, double rot_weight, bool adaptive) {
+                         double pos_weight, double rot_weight, bool adaptive, double pos_tol, double rot_tol,
+                         bool return_steps) {
     const Packed pk = packed_of(w, p, M, dof);
-    require_shape(q0, {pk.B, pk.N}, "q0");
-    return run_dls(&pk, nullptr, lower, upper, q0, targets, steps, damping, pos_weight, rot_weight, adaptive);
+    require_shape(q0, {{pk.B, "B"}, {pk.N, "N"}}, "q0");
+    return run_dls(&pk, nullptr, lower, upper, q0, targets, steps,
+                   dls_options(damping, pos_weight, rot_weight, adaptive, pos_tol, rot_tol), return_steps);
   }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("dof"), py::arg("lower"), py::arg("upper"), py::arg("q0"),
      py::arg("targets"), py::arg("steps") = 3, py::arg("damping") = 0.05, py::arg("pos_weight") = 1.0,
-     py::arg("rot_weight") = 1.0, py::arg("adaptive") = true, "DLS of packed chains, one start and target each.");
+     py::arg("rot_weight") = 1.0, py::arg("adaptive") = true, py::kw_only(), py::arg("pos_tol") = 0.0,
+     py::arg("rot_tol") = 0.0, py::arg("return_steps") = false,
+     "DLS of packed chains, one start and target each (options and outputs as dls).");
 
   m.def("self_collision_packed", [](const Arr& w, const Arr& p, const Arr& M, const IntArr& dof, const Arr& q,
                                     const Arr& radii, double margin) {
     const Packed pk = packed_of(w, p, M, dof);
-    require_shape(q, {pk.B, pk.N}, "q");
+    require_shape(q, {{pk.B, "B"}, {pk.N, "N"}}, "q");
     require_finite(q, "q");
     return run_collision(&pk, nullptr, q, radii, margin);
   }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("dof"), py::arg("q"), py::arg("radii"), py::arg("margin") = 0.0,

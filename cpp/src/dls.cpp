@@ -7,17 +7,28 @@
 
 namespace morphik {
 
-void dls(const ChainView& c, const double* lower, const double* upper, double* q, const Pose& target,
-         const DLSOptions& opt, double* pos_err, double* rot_err) {
+bool dls_converged(const DLSOptions& opt, double ep, double eo) {
+  if (!(opt.pos_tol > 0.0 || opt.rot_tol > 0.0)) return false;
+  return (opt.pos_weight == 0.0 || ep < opt.pos_tol) && (opt.rot_weight == 0.0 || eo < opt.rot_tol);
+}
+
+int dls(const ChainView& c, const double* lower, const double* upper, double* q, const Pose& target,
+        const DLSOptions& opt, double* pos_err, double* rot_err) {
   const int n = c.n;
   double Jbuf[6 * kMaxJoints];
   const double lam2 = opt.damping * opt.damping;
+  bool inside = true;  // a start outside the limits is not accepted before one clamping step
+  for (int i = 0; i < n; ++i) inside = inside && lower[i] <= q[i] && q[i] <= upper[i];
   for (int step = 0;; ++step) {
     const Pose T = fk_jacobian(c, q, Jbuf);
     Vec6 e = pose_error(T, target);
     pos_err[step] = e.head<3>().norm();
     rot_err[step] = log3(T.R.transpose() * target.R).norm();
-    if (step == opt.steps) break;
+    if (step == opt.steps || ((step > 0 || inside) && dls_converged(opt, pos_err[step], rot_err[step]))) {
+      std::fill(pos_err + step + 1, pos_err + opt.steps + 1, pos_err[step]);
+      std::fill(rot_err + step + 1, rot_err + opt.steps + 1, rot_err[step]);
+      return step;
+    }
     Eigen::Map<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> J(Jbuf, 6, n);
     J.topRows<3>() *= opt.pos_weight;
     J.bottomRows<3>() *= opt.rot_weight;
@@ -30,6 +41,7 @@ void dls(const ChainView& c, const double* lower, const double* upper, double* q
     for (int i = 0; i < n; ++i) {
       double dq = 0.0;
       for (int r = 0; r < 6; ++r) dq += J(r, i) * y(r);
+      // Clamped into [lower, upper] exactly (bitwise: min/max return one of their arguments).
       q[i] = std::min(upper[i], std::max(lower[i], q[i] + dq));
     }
   }

@@ -47,11 +47,13 @@ def _as_batch(q: Any, n: int, name: str = "q") -> np.ndarray:
 @dataclass
 class DLSResult:
     """Damped least squares output: configurations `q (B,n)` and errors before each step and after the last,
-    `position_error (B, steps+1)` (length unit) and `orientation_error (B, steps+1)` (rad)."""
+    `position_error (B, steps+1)` (length unit) and `orientation_error (B, steps+1)` (rad); after an early stop
+    a row repeats its final errors. `steps (B,)`: the DLS steps each sample took."""
 
     q: np.ndarray
     position_error: np.ndarray
     orientation_error: np.ndarray
+    steps: Optional[np.ndarray] = None
 
 
 @dataclass
@@ -156,12 +158,16 @@ class Chain:
 
     # polishing and collisions --------------------------------------------------------------------
     def polish(self, q0: Any, targets: Any, steps: int = 3, damping: float = DEFAULT_DAMPING,
-               pos_weight: float = 1.0, rot_weight: float = 1.0, adaptive: bool = True) -> DLSResult:
+               pos_weight: float = 1.0, rot_weight: float = 1.0, adaptive: bool = True,
+               pos_tol: float = 0.0, rot_tol: float = 0.0) -> DLSResult:
         """Damped least squares from `q0 (B,n)` towards `targets (B,4,4)`; one step is one linear solve.
 
         Each step solves dq = J^T (J J^T + damping^2 I)^-1 W e with the 6-D error e = [dp; R log3(R^T R*)]
         (W = diag(pos_weight, rot_weight)), then clamps to the joint limits. With `adaptive`, damping^2 is
         scaled by min(1, |e| / 0.1): plain DLS far from the target, Gauss-Newton-fast convergence near it.
+        A weight of 0 drops that part from the step and from convergence (rot_weight=0: a position-only target).
+        Early stop: a sample stops once its position error is below `pos_tol` and its orientation error below
+        `rot_tol` (a part with weight 0 counts as met; a tolerance of 0 is never met, so both 0 means all steps).
         """
         q0 = _as_batch(q0, self.n, "q0")
         T = as_poses(targets, allow_empty=True)
@@ -169,9 +175,10 @@ class Chain:
             raise ValueError(f"q0 has {q0.shape[0]} rows but targets has {T.shape[0]}")
         if steps < 0:
             raise ValueError("steps must be >= 0")
-        q, ep, eo = _core.dls(self.w, self.p, self.M, self.lower, self.upper, q0, T, int(steps),
-                              float(damping), float(pos_weight), float(rot_weight), bool(adaptive))
-        return DLSResult(q, ep, eo)
+        q, ep, eo, taken = _core.dls(self.w, self.p, self.M, self.lower, self.upper, q0, T, int(steps),
+                                     float(damping), float(pos_weight), float(rot_weight), bool(adaptive),
+                                     pos_tol=float(pos_tol), rot_tol=float(rot_tol), return_steps=True)
+        return DLSResult(q, ep, eo, taken)
 
     def self_collision(self, q: Any, radii: Optional[np.ndarray] = None, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Capsule self-collision: `(collides (B,) bool, min_distance (B,))` over non-adjacent link pairs."""
