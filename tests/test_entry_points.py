@@ -104,3 +104,18 @@ def test_cli_solve_swapped_limits(tmp_path, capsys):
     assert cli.main(_solve_argv(str(path), "tool")) == 2
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("morphik: error")]
     assert len(err) == 1 and "InvalidChain" in err[0] and "'j4'" in err[0]
+
+
+def test_solver_rejects_a_bad_bottom_row(net):
+    """Solver.solve and Solver.sample validate targets with morphik.poses.as_poses: a bottom row [0 0 0 2]
+    (once solved and reported converged 0.33 m off) is InvalidTarget."""
+    from morphik import InvalidTarget
+
+    e = robots.get("panda")
+    s = solver(e.urdf, net, tip=e.tip, base=e.base)
+    T = s.chain.fk(s.chain.mid)
+    T[0, 3, 3] = 2.0
+    with pytest.raises(InvalidTarget, match="bottom row"):
+        s.solve(T, samples=2)
+    with pytest.raises(InvalidTarget, match="bottom row"):
+        s.sample(T, n=2)
