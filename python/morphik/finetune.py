@@ -1,14 +1,19 @@
-"""Fine-tuning the pretrained model to one robot, and the per-robot cache of adapted weights.
+"""Fine-tuning a network to one robot, and the per-robot cache of adapted weights.
 
-Fine-tuning continues training on the solver's canonical chain alone with the training loss (online
-collision-free samples, flow matching + FK loss, AdamW, EMA). Adapted weights are cached under the user's
-cache directory by the chain's canonical fingerprint and a tag of the base weights, so the same robot hits
-the cache whatever its URDF frames, base placement or joint conventions.
+Fine-tuning continues training on one canonical chain alone with the training objective and the shared
+training step (`morphik.training.TrainStep`: online collision-free samples, flow matching + FK loss, AdamW,
+EMA), with its own measured optimiser settings (`FINETUNE_OPTIMIZER`). It takes a network and a packed chain
+and returns a new network; the solver installs it (`Solver.finetune`, `Solver(..., adapt=True)`).
+
+Adapted weights are cached in `morphik._files.cache_dir("finetuned")` by the chain's canonical fingerprint
+and a tag of the base weights, so the same robot hits the cache whatever its URDF frames, base placement or
+joint conventions, and a new base model never reuses stale weights.
 """
 from __future__ import annotations
 
 import copy
 import hashlib
+import logging
 import os
 import time
 from pathlib import Path
@@ -16,77 +21,92 @@ from typing import TYPE_CHECKING, Optional, Union
 
 import torch
 
-from .training import LossConfig, OnlineData, flow_matching_loss, update_ema
+from ._files import atomic_torch_save, cache_dir
+from .checkpoint import build_checkpoint
+from .errors import CheckpointError
+from .training import LossConfig, OnlineData, TrainStep, ema_copy
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .model import MorphIK
-    from .solver import Solver
+    from .chain import PackedChains
 
-__all__ = ["FineTuner", "finetune_solver", "adapt_solver", "save_finetuned", "cache_path", "ADAPT_STEPS"]
+__all__ = ["ADAPT_STEPS", "ADAPT_BATCH_SIZE", "ADAPT_LR", "FINETUNE_OPTIMIZER", "FineTuner", "finetune_network",
+           "adapted_network", "save_finetuned", "cache_path", "base_tag"]
+
+log = logging.getLogger("morphik.finetune")
 
 ADAPT_STEPS = 1000
-"""Fine-tuning budget of `Solver(..., adapt=True)` on a robot not in the cache (about a minute on 2 cores)."""
+"""The fine-tuning budget of `Solver.finetune()` and `Solver(..., adapt=True)` (about a minute on 2 cores)."""
+ADAPT_BATCH_SIZE = 256
+"""Targets per fine-tuning step."""
+ADAPT_LR = 3e-4
+"""Fine-tuning learning rate (constant)."""
+FINETUNE_OPTIMIZER = {"lr": ADAPT_LR, "weight_decay": 0.0, "betas": (0.9, 0.999)}
+"""AdamW settings of fine-tuning (measured for Table IV: no weight decay, PyTorch's default betas)."""
+FINETUNE_DRAWS = 4
+"""(noise, t) pairs per fine-tuning target."""
+FINETUNE_EMA_DECAY = 0.995
+"""EMA decay of fine-tuning (short runs need a short average)."""
 FINETUNE_FORMAT = 1
 
 
-def cache_dir() -> Path:
-    """Where adapted weights live: `$MORPHIK_CACHE_DIR`, else the user's cache dir (platformdirs)."""
-    env = os.environ.get("MORPHIK_CACHE_DIR")
-    if env:
-        return Path(env)
-    import platformdirs
-
-    return Path(platformdirs.user_cache_dir("morphik"))
-
-
-def base_tag(net: "MorphIK") -> str:
-    """A short hash of the base weights, so a new pretrained model never reuses stale adapted weights."""
+def base_tag(net: torch.nn.Module) -> str:
+    """A short hash of all the weights of `net`, so a new base model never reuses stale adapted weights."""
     h = hashlib.sha1()
-    for k, v in sorted(net.state_dict().items())[:8]:
+    for k, v in sorted(net.state_dict().items()):
         h.update(k.encode())
-        h.update(v.detach().float().cpu().numpy().tobytes())
+        h.update(v.detach().float().cpu().contiguous().numpy().tobytes())
     return h.hexdigest()[:10]
 
 
-def cache_path(solver: "Solver", net: Optional["MorphIK"] = None) -> Path:
-    """The cache file for this solver's robot and base model."""
-    tag = base_tag(net if net is not None else solver.net)
-    return cache_dir() / "finetuned" / f"{solver.canonical.fingerprint()}-{tag}.pt"
+def cache_path(fingerprint: str, net: torch.nn.Module) -> Path:
+    """The cache file of the robot with canonical `fingerprint` adapted from the base network `net`."""
+    return cache_dir("finetuned") / f"{fingerprint}-{base_tag(net)}.pt"
 
 
-def save_finetuned(net: "MorphIK", path: Union[str, os.PathLike], info: Optional[dict] = None) -> None:
-    """Write fine-tuned weights (float32, so a reload is bit-identical) in the checkpoint format."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    out = {"format_version": 1, "finetune_format": FINETUNE_FORMAT, "model_config": net.config_dict(),
-           "ema": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
-           "progress": dict(info or {}), "metrics": [], "train_config": {"finetuned": True}}
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save(out, tmp)
-    os.replace(tmp, path)
+def save_finetuned(net: torch.nn.Module, path: Union[str, os.PathLike], info: Optional[dict] = None) -> None:
+    """Write fine-tuned weights (float32, so a reload is bit-identical) as a checkpoint `load_checkpoint` reads."""
+    weights = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+    atomic_torch_save(build_checkpoint(net.config_dict(), weights, train_config={"finetuned": True},
+                                       progress=dict(info or {}), finetune_format=FINETUNE_FORMAT), path)
 
 
 class FineTuner:
-    """Training state for one robot: a trainable copy of the model, its EMA, AdamW and the data stream.
+    """Fine-tuning state for one robot: a trainable copy of `net`, its EMA, AdamW and the data stream.
 
-    `run(steps)` can be called repeatedly; the optimiser and EMA carry over (used for learning curves)."""
+    `run(steps)` can be called repeatedly; the optimiser and EMA carry over (used for learning curves). The
+    result is `ema` (eval mode, float32, on `net`'s device).
 
-    def __init__(self, solver: "Solver", net: Optional["MorphIK"] = None, batch_size: int = 256, lr: float = 3e-4,
-                 draws: int = 4, ema_decay: float = 0.995, seed: int = 0, loss: Optional[LossConfig] = None):
-        base = net if net is not None else solver.net
-        device = next(base.parameters()).device
-        self.model = copy.deepcopy(base).float().train()
-        self.ema = copy.deepcopy(base).float().eval()
-        for p in self.ema.parameters():
-            p.requires_grad_(False)
-        self.opt = torch.optim.AdamW(self.model.parameters(), lr=lr, weight_decay=0.0)
-        self.data = OnlineData(solver._packed, device=device)
+    Args:
+        net: the base network (not modified). packed: the robot's canonical chain, packed (`Solver.packed`).
+        batch_size, lr, draws, ema_decay, seed, loss: the recipe (defaults: the adapt budget's).
+        name: shown on the progress bar.
+    """
+
+    def __init__(self, net: torch.nn.Module, packed: "PackedChains", batch_size: int = ADAPT_BATCH_SIZE,
+                 lr: float = ADAPT_LR, draws: int = FINETUNE_DRAWS, ema_decay: float = FINETUNE_EMA_DECAY,
+                 seed: int = 0, loss: Optional[LossConfig] = None, name: str = "robot"):
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        device = next(net.parameters()).device
+        model = copy.deepcopy(net).float().train()
+        self.step = TrainStep(model, loss=loss, draws=draws, grad_clip=1.0, ema_decay=ema_decay,
+                              optimizer={**FINETUNE_OPTIMIZER, "lr": lr}, ema=ema_copy(model))
+        self.data = OnlineData(packed, device=device)
         self.gen = torch.Generator()
         self.gen.manual_seed(seed)
-        self.loss_cfg = loss or LossConfig()
-        self.batch_size, self.draws, self.ema_decay = batch_size, draws, ema_decay
+        self.batch_size = batch_size
         self.steps_done, self.seconds, self.last_loss = 0, 0.0, float("nan")
-        self.name = solver.chain.name
+        self.name = name
+
+    @property
+    def model(self) -> torch.nn.Module:
+        """The network being trained."""
+        return self.step.model
+
+    @property
+    def ema(self) -> torch.nn.Module:
+        """The EMA of the trained weights: the fine-tuned network."""
+        return self.step.ema
 
     def run(self, steps: int, progress: bool = True) -> None:
         """`steps` more optimiser steps; Ctrl-C stops early and keeps the EMA of the last finished step."""
@@ -98,58 +118,91 @@ class FineTuner:
         t0 = time.perf_counter()
         try:
             for _ in range(steps):
-                ch, targets, theta = self.data.batch(self.batch_size, self.gen)
-                value, parts = flow_matching_loss(self.model, ch, targets, theta, self.loss_cfg, draws=self.draws,
-                                                  generator=self.gen)
-                self.opt.zero_grad(set_to_none=True)
-                value.backward()
-                torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)
-                self.opt.step()
                 k = self.steps_done
-                # EMA with a warm-up (short runs would otherwise barely move the averaged weights)
-                update_ema(self.ema, self.model, min(self.ema_decay, (1 + k) / (10 + k)))
+                parts = self.step(self.data.batch(self.batch_size, self.gen), self.gen, k)
                 self.steps_done, self.last_loss = k + 1, parts["loss"]
                 if bar is not None:
                     bar.update(1)
                     if k % 20 == 0:
                         bar.set_postfix(loss=f"{self.last_loss:.4f}")
         except KeyboardInterrupt:
-            pass  # keep the EMA of the last finished step
+            log.warning("fine-tuning interrupted after %d steps; keeping the EMA of the last one", self.steps_done)
         finally:
             self.seconds += time.perf_counter() - t0
             if bar is not None:
                 bar.close()
 
+    def summary(self) -> dict:
+        """Steps done, seconds spent, the last step's loss."""
+        return {"finetune_steps": self.steps_done, "seconds": self.seconds, "final_loss": self.last_loss}
 
-def finetune_solver(solver: "Solver", steps: int = 1000, batch_size: int = 256, lr: float = 3e-4, draws: int = 4,
-                    ema_decay: float = 0.995, progress: bool = True, save: Optional[Union[str, os.PathLike]] = None,
-                    seed: int = 0, loss: Optional[LossConfig] = None) -> dict:
-    """Train the solver's model on its own robot for `steps` steps and install the EMA weights in place.
 
-    Interrupting (Ctrl-C) keeps the EMA weights of the last finished step. Returns a summary dict
-    (steps done, seconds, final loss). With `save`, writes a checkpoint `Solver(..., checkpoint=save)` loads.
+def finetune_network(net: torch.nn.Module, packed: "PackedChains", steps: Optional[int] = None,
+                     batch_size: int = ADAPT_BATCH_SIZE, lr: float = ADAPT_LR, draws: int = FINETUNE_DRAWS,
+                     ema_decay: float = FINETUNE_EMA_DECAY, seed: int = 0, loss: Optional[LossConfig] = None,
+                     progress: bool = True, name: str = "robot") -> tuple[torch.nn.Module, dict]:
+    """Fine-tune a copy of `net` on the one chain in `packed` for `steps` steps (None: `ADAPT_STEPS`).
+
+    `net` is left unchanged. Interrupting (Ctrl-C) keeps the EMA weights of the last finished step.
+
+    Returns:
+        (the fine-tuned network, eval mode, on `net`'s device; summary: finetune_steps, seconds, final_loss).
     """
+    steps = ADAPT_STEPS if steps is None else int(steps)
     if steps < 0:
-        raise ValueError("steps must be >= 0")
-    tuner = FineTuner(solver, batch_size=batch_size, lr=lr, draws=draws, ema_decay=ema_decay, seed=seed, loss=loss)
+        raise ValueError(f"steps must be >= 0, got {steps}")
+    if len(packed) != 1:
+        raise ValueError(f"fine-tuning takes one packed chain, got {len(packed)}")
+    tuner = FineTuner(net, packed, batch_size=batch_size, lr=lr, draws=draws, ema_decay=ema_decay, seed=seed,
+                      loss=loss, name=name)
     tuner.run(steps, progress=progress)
-    solver.net = tuner.ema
-    info = {"finetune_steps": tuner.steps_done, "seconds": tuner.seconds, "final_loss": tuner.last_loss,
-            "fingerprint": solver.canonical.fingerprint()}
+    return tuner.ema, tuner.summary()
+
+
+def adapted_network(net: torch.nn.Module, packed: "PackedChains", fingerprint: str, steps: Optional[int] = None,
+                    progress: bool = True) -> tuple[torch.nn.Module, bool]:
+    """This robot's adapted weights: from the cache when there, else `finetune_network` for `steps` steps
+    (None: `ADAPT_STEPS`) and cached.
+
+    Args:
+        net: the base network. packed: the robot's canonical chain, packed.
+        fingerprint: the canonical fingerprint (`CanonicalChain.fingerprint()`), the cache key with the base tag.
+
+    Returns:
+        (the adapted network on `net`'s device, whether it came from the cache).
+    """
+    from .checkpoint import load_checkpoint
+
+    path = cache_path(fingerprint, net)
+    device = next(net.parameters()).device
+    if path.exists():
+        try:
+            return load_checkpoint(path, device=device), True
+        except CheckpointError as e:  # a damaged cache entry: fine-tune again and overwrite it
+            log.warning("ignoring the cached adapted weights: %s", e)
+    adapted, summary = finetune_network(net, packed, steps=steps, progress=progress)
+    save_finetuned(adapted, path, {**summary, "fingerprint": fingerprint})
+    return adapted, False
+
+
+
+# The previous solver-level calls, kept until solver.py calls finetune_network / adapted_network itself.
+def finetune_solver(solver, steps: Optional[int] = None, batch_size: int = ADAPT_BATCH_SIZE, lr: float = ADAPT_LR,
+                    progress: bool = True, save: Optional[Union[str, os.PathLike]] = None, seed: int = 0,
+                    **kwargs) -> dict:
+    """Deprecated (use `Solver.finetune`): fine-tune the solver's network and install it."""
+    packed = getattr(solver, "packed", None) or solver._packed
+    net, info = finetune_network(solver.net, packed, steps=steps, batch_size=batch_size, lr=lr, seed=seed,
+                                 progress=progress, **kwargs)
+    solver.net = net
     if save is not None:
-        save_finetuned(tuner.ema, save, info)
+        save_finetuned(net, save, info)
     return info
 
 
-def adapt_solver(solver: "Solver", steps: Optional[int] = None, progress: bool = True) -> bool:
-    """Load this robot's adapted weights from the cache, or fine-tune `steps` (default `ADAPT_STEPS`) steps
-    and cache them. Returns True on a cache hit."""
-    from .checkpoint import load_checkpoint
-
-    steps = ADAPT_STEPS if steps is None else steps
-    path = cache_path(solver)
-    if path.exists():
-        solver.net = load_checkpoint(path, device=next(solver.net.parameters()).device)
-        return True
-    finetune_solver(solver, steps=steps, progress=progress, save=path)
-    return False
+def adapt_solver(solver, steps: Optional[int] = None, progress: bool = True) -> bool:
+    """Deprecated (use `Solver(..., adapt=True)`): install the adapted weights; True on a cache hit."""
+    packed = getattr(solver, "packed", None) or solver._packed
+    solver.net, hit = adapted_network(solver.net, packed, solver.canonical.fingerprint(), steps=steps,
+                                      progress=progress)
+    return hit
