@@ -88,6 +88,37 @@ def test_dls_respects_limits():
     assert np.all(c.within_limits(res.q, tol=0))
 
 
+def test_polished_angles_map_back_inside_the_limits_exactly():
+    """Canonical polishing clamps to the canonical limits; mapped back (q = flips * theta + offsets) every angle
+    lies in [lower, upper] with no tolerance, including the many that end on a limit."""
+    rng = np.random.default_rng(30)
+    on_limit = 0
+    for _ in range(40):
+        c = random_chain(rng)
+        cc = c.canonical()
+        wide = Chain(c.w, c.p, c.lower - 3, c.upper + 3, c.M)
+        T = cc.to_canonical_pose(wide.fk(wide.random_q(32, rng)))
+        q = cc.to_original_q(cc.chain.polish(cc.chain.random_q(32, rng), T, steps=5).q)
+        assert np.all((q >= c.lower) & (q <= c.upper))
+        on_limit += np.sum(np.isclose(q, c.lower, rtol=0, atol=1e-12) | np.isclose(q, c.upper, rtol=0, atol=1e-12))
+        # the canonical limits themselves map inside
+        for theta in (cc.chain.lower, cc.chain.upper):
+            qq = cc.to_original_q(theta)
+            assert np.all((qq >= c.lower) & (qq <= c.upper))
+    assert on_limit > 100
+
+
+def test_canonical_limits_lose_at_most_an_ulp():
+    """The canonical half-range is (upper - lower) / 2 shrunk by at most a few ulps, and symmetric."""
+    rng = np.random.default_rng(31)
+    for _ in range(20):
+        c = random_chain(rng)
+        cc = c.canonical().chain
+        half = 0.5 * (c.upper - c.lower)
+        assert np.all(cc.upper <= half) and np.all(half - cc.upper <= 4 * np.spacing(half))
+        assert np.array_equal(cc.lower, -cc.upper)
+
+
 def test_dls_zero_steps_reports_initial_error():
     """With steps=0 DLS returns the start and its error."""
     rng = np.random.default_rng(4)
@@ -96,6 +127,107 @@ def test_dls_zero_steps_reports_initial_error():
     res = c.polish(q, T, steps=0)
     ep, eo = c.pose_error(q, T)
     assert np.array_equal(res.q, q) and np.allclose(res.position_error[:, 0], ep) and np.allclose(res.orientation_error[:, 0], eo)
+
+
+# early stop and weights -------------------------------------------------------------------------------------
+def early_stop_case(seed=11, B=64):
+    """A chain with wide limits, targets it can reach, starts at several distances (some converge, some not)."""
+    rng = np.random.default_rng(seed)
+    c = random_chain(rng)
+    c = Chain(c.w, c.p, c.lower - 1, c.upper + 1, c.M)
+    q = c.random_q(B, rng)
+    start = q + rng.normal(size=q.shape) * np.repeat([0.02, 0.1, 0.4, 1.5], B // 4)[:, None]
+    return c, np.clip(start, c.lower, c.upper), c.fk(q)
+
+
+def test_early_stop_defaults_reproduce_the_full_run():
+    """Without tolerances every sample takes all steps, bit for bit what the call without the new options gives."""
+    c, q0, T = early_stop_case()
+    a = c.polish(q0, T, steps=8)
+    b = _core.dls(c.w, c.p, c.M, c.lower, c.upper, q0, T, 8, 0.05, 1.0, 1.0, True)
+    assert len(b) == 3 and np.array_equal(a.q, b[0]) and np.array_equal(a.position_error, b[1])
+    assert np.array_equal(a.orientation_error, b[2]) and np.all(a.steps == 8)
+
+
+def test_early_stop_agrees_with_the_full_run_in_fewer_steps():
+    """With tolerances a sample stops at the first step within them: its trajectory up to there, its q and its
+    errors are those of the full run stopped at that step; samples that never get within them are unchanged."""
+    c, q0, T = early_stop_case()
+    steps, tp, to = 12, 1e-6, 1e-5
+    full = c.polish(q0, T, steps=steps)
+    early = c.polish(q0, T, steps=steps, pos_tol=tp, rot_tol=to)
+    met = (full.position_error < tp) & (full.orientation_error < to)
+    first = np.where(met.any(axis=1), met.argmax(axis=1), steps)
+    assert np.array_equal(early.steps, first)
+    converged = met.any(axis=1)
+    assert 0 < converged.sum() < len(q0) and early.steps[converged].mean() < steps
+    for b in range(len(q0)):
+        k = first[b]
+        assert np.array_equal(early.position_error[b, :k + 1], full.position_error[b, :k + 1])
+        assert np.all(early.position_error[b, k:] == early.position_error[b, k])  # final errors repeated
+        assert np.all(early.orientation_error[b, k:] == early.orientation_error[b, k])
+    # q of a stopped sample is the full run's q after that many steps; unconverged samples equal the full run
+    for k in np.unique(first):
+        rows = first == k
+        assert np.array_equal(early.q[rows], c.polish(q0[rows], T[rows], steps=int(k)).q)
+    assert np.array_equal(early.q[~converged], full.q[~converged])
+    ep, eo = c.pose_error(early.q, T)
+    assert np.allclose(ep, early.position_error[:, -1], rtol=0, atol=1e-15)
+    assert np.all(ep[converged] < tp) and np.all(eo[converged] < to)
+    assert np.all(full.position_error[converged, -1] < tp) and np.all(full.orientation_error[converged, -1] < to)
+
+
+def test_position_only_target_ignores_orientation_in_step_and_convergence():
+    """rot_weight=0: the step follows the position error alone, and a sample stops once its position is within
+    pos_tol whatever its orientation error."""
+    c, q0, T = early_stop_case(seed=12)
+    full = c.polish(q0, T, steps=15, rot_weight=0.0)
+    early = c.polish(q0, T, steps=15, rot_weight=0.0, pos_tol=1e-6)
+    met = full.position_error < 1e-6
+    first = np.where(met.any(axis=1), met.argmax(axis=1), 15)
+    assert np.array_equal(early.steps, first) and np.all(early.position_error[met.any(axis=1), -1] < 1e-6)
+    # orientation is not driven to the target: most position-converged samples keep a real orientation error
+    assert np.median(early.orientation_error[met.any(axis=1), -1]) > 1e-3
+    # the orientation part of the target does not matter at all
+    T2 = T.copy()
+    T2[:, :3, :3] = np.eye(3)
+    again = c.polish(q0, T2, steps=15, rot_weight=0.0, pos_tol=1e-6)
+    assert np.array_equal(again.q, early.q) and np.array_equal(again.steps, early.steps)
+
+
+def test_early_stop_never_accepts_a_start_outside_the_limits():
+    """A start already on the target but outside the limits is clamped by one step, not returned as it is."""
+    c, _, _ = early_stop_case()
+    q = c.upper + 0.3
+    T = Chain(c.w, c.p, c.lower - 5, c.upper + 5, c.M).fk(q)
+    r = c.polish(q, T, steps=4, pos_tol=1e-3, rot_tol=1e-3)
+    assert r.steps[0] >= 1 and np.all(c.within_limits(r.q, tol=0))
+
+
+def test_early_stop_packed_equals_single_chain():
+    """dls_packed with tolerances and return_steps gives the single-chain results."""
+    rng = np.random.default_rng(13)
+    chains = [random_chain(rng, n=n) for n in (6, 7, 8, 9)]
+    P = pack(chains)
+    q0, targets = np.zeros((4, 9)), np.zeros((4, 4, 4))
+    for i, c in enumerate(chains):
+        q = c.random_q(1, rng)
+        q0[i, :c.n], targets[i] = np.clip(q + 0.05 * rng.normal(size=q.shape), c.lower, c.upper), c.fk(q)[0]
+    qd, ep, eo, taken = _core.dls_packed(P.w, P.p, P.M, P.dof, P.lower, P.upper, q0, targets, 10,
+                                         pos_tol=1e-6, rot_tol=1e-6, return_steps=True)
+    for i, c in enumerate(chains):
+        r = c.polish(q0[i:i + 1, :c.n], targets[i:i + 1], steps=10, pos_tol=1e-6, rot_tol=1e-6)
+        assert np.array_equal(r.q[0], qd[i, :c.n]) and r.steps[0] == taken[i]
+        assert np.array_equal(r.position_error[0], ep[i]) and np.array_equal(r.orientation_error[0], eo[i])
+    assert np.any(taken < 10)
+
+
+@pytest.mark.parametrize("kw", [dict(pos_tol=-1.0), dict(rot_tol=np.nan), dict(pos_weight=-1.0),
+                                dict(rot_weight=np.nan), dict(damping=-0.1)])
+def test_dls_rejects_bad_options(kw):
+    c, q0, T = early_stop_case(B=4)
+    with pytest.raises(ValueError, match=next(iter(kw))):
+        c.polish(q0, T, **kw)
 
 
 def coal_capsule_distance(a0, a1, ra, b0, b1, rb):
@@ -319,6 +451,98 @@ def test_wrong_shapes_raise():
         c.fk(np.zeros((2, 6)))
     with pytest.raises(ValueError):
         _core.fk(c.w, c.p, c.M, np.zeros((2, 6)))
+
+
+def binding_calls():
+    """Valid arguments of every array-taking `_core` binding, as {name: (function, kwargs)}."""
+    rng = np.random.default_rng(14)
+    c = random_chain(rng)
+    P = pack([c, random_chain(rng, n=6)])
+    q, q9 = c.random_q(2, rng), np.zeros((2, 9))
+    T = c.fk(q)
+    one = dict(w=c.w, p=c.p, M=c.M)
+    packed = dict(w=P.w, p=P.p, M=P.M, dof=P.dof)
+    return {
+        "fk": (_core.fk, dict(one, q=q)),
+        "fk_jacobian": (_core.fk_jacobian, dict(one, q=q)),
+        "link_points": (_core.link_points, dict(one, q=q)),
+        "dls": (_core.dls, dict(one, lower=c.lower, upper=c.upper, q0=q, targets=T)),
+        "self_collision": (_core.self_collision, dict(one, q=q, radii=c.radii)),
+        "segment_distance": (_core.segment_distance, dict(a0=np.zeros(3), a1=np.ones(3), b0=np.ones(3), b1=np.zeros(3))),
+        "canonicalize": (_core.canonicalize, dict(one, lower=c.lower, upper=c.upper)),
+        "reach": (_core.reach, one),
+        "fk_packed": (_core.fk_packed, dict(packed, q=q9)),
+        "dls_packed": (_core.dls_packed, dict(packed, lower=P.lower, upper=P.upper, q0=q9, targets=T)),
+        "self_collision_packed": (_core.self_collision_packed, dict(packed, q=q9, radii=P.radii)),
+    }
+
+
+def wrong_shapes(a, rows_free=False):
+    """Arrays of the wrong shape for an argument of shape a.shape: one entry short, flattened, one more axis, and
+    (unless any number of rows is valid) one row short."""
+    a = np.asarray(a)
+    out = [a.reshape(-1)[:-1] if a.ndim == 1 else a[..., :-1], a.reshape(-1)[None, :], a[None]]
+    if a.ndim >= 2:
+        out.append(a.reshape(-1))
+        if not rows_free:
+            out.append(a[:-1] if a.shape[0] > 1 else np.concatenate([a, a]))
+    return out
+
+
+# n (or B and N) come from w, and B of dls from q0: a wrong one is reported through the arrays that disagree
+SIZE_DEFINING = {(name, "w") for name in ("fk", "fk_jacobian", "link_points", "dls", "self_collision", "canonicalize",
+                                          "reach", "fk_packed", "dls_packed", "self_collision_packed")} | {("dls", "q0")}
+ROWS_FREE = {("fk", "q"), ("fk_jacobian", "q"), ("link_points", "q"), ("self_collision", "q")}
+
+
+def test_every_binding_is_covered_by_the_shape_tests():
+    """Every function of `_core` that takes arrays is in binding_calls (a new binding must be added there)."""
+    scalar_only = {"set_num_threads", "get_num_threads"}
+    names = {n for n in dir(_core) if not n.startswith("_") and callable(getattr(_core, n))}
+    assert names - scalar_only == set(binding_calls())
+
+
+@pytest.mark.parametrize("name", list(binding_calls()))
+def test_every_binding_rejects_wrong_shapes(name):
+    """Each array argument of each binding, given the wrong shape, raises ValueError naming it and the expected
+    shape (never reads past its input); the valid call works."""
+    fn, kwargs = binding_calls()[name]
+    fn(**kwargs)
+    for arg, value in kwargs.items():
+        pattern = r"must have shape \(|joints|joint slots" if (name, arg) in SIZE_DEFINING else rf"^{arg} must have shape \("
+        for bad in wrong_shapes(value, rows_free=(name, arg) in ROWS_FREE):
+            with pytest.raises(ValueError, match=pattern):
+                fn(**dict(kwargs, **{arg: bad}))
+
+
+def test_shape_error_messages_name_the_expected_shape():
+    """Messages say which argument, the expected shape with its named sizes, and the shape received."""
+    fn, kw = binding_calls()["segment_distance"]
+    with pytest.raises(ValueError, match=r"^a1 must have shape \(3,\), got \(2,\)$"):
+        fn(**dict(kw, a1=np.zeros(2)))
+    fn, kw = binding_calls()["fk"]
+    with pytest.raises(ValueError, match=r"^q must have shape \(B, n=7\), got \(2, 6\)$"):
+        fn(**dict(kw, q=np.zeros((2, 6))))
+    fn, kw = binding_calls()["dls_packed"]
+    with pytest.raises(ValueError, match=r"^targets must have shape \(B=2, 4, 4\), got \(1, 4, 4\)$"):
+        fn(**dict(kw, targets=kw["targets"][:1]))
+    with pytest.raises(ValueError, match=r"joint slots"):
+        _core.fk_packed(np.zeros((1, 40, 3)), np.zeros((1, 40, 3)), np.zeros((1, 4, 4)), np.array([33]), np.zeros((1, 40)))
+
+
+def test_limits_must_be_ordered_and_not_nan():
+    """dls and canonicalize reject lower > upper and NaN limits (infinite limits are allowed in dls)."""
+    fn, kw = binding_calls()["dls"]
+    lo, hi = kw["lower"].copy(), kw["upper"].copy()
+    lo[2] = hi[2] + 1
+    with pytest.raises(ValueError, match="lower must not exceed upper"):
+        fn(**dict(kw, lower=lo))
+    with pytest.raises(ValueError, match="NaN"):
+        fn(**dict(kw, upper=np.where(np.arange(len(hi)) == 1, np.nan, hi)))
+    fn(**dict(kw, lower=np.full(len(lo), -np.inf), upper=np.full(len(lo), np.inf)))
+    fn, kw = binding_calls()["canonicalize"]
+    with pytest.raises(ValueError, match="lower must not exceed upper"):
+        fn(**dict(kw, lower=lo))
 
 
 def test_pose_error_of_identity_and_known_rotation():
