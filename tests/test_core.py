@@ -1,10 +1,14 @@
 """The C++ core through `Chain`: Jacobians, DLS, capsules against coal, canonical form, bad input."""
+import ast
+import pathlib
+
 import coal
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import morphik
 from morphik import Chain, _core
 from morphik.chain import pack, pose_error
 
@@ -543,6 +547,55 @@ def test_limits_must_be_ordered_and_not_nan():
     fn, kw = binding_calls()["canonicalize"]
     with pytest.raises(ValueError, match="lower must not exceed upper"):
         fn(**dict(kw, lower=lo))
+
+
+def _runtime_signature(fn):
+    """(positional names, keyword-only names, {name: default}) from a pybind11 docstring's signature line."""
+    line = fn.__doc__.splitlines()[0]
+    inner = line[line.index("(") + 1:line.rindex(") ->")]
+    parts, depth, cur = [], 0, ""
+    for ch in inner:
+        depth += (ch in "[(") - (ch in "])")
+        if ch == "," and depth == 0:
+            parts.append(cur.strip())
+            cur = ""
+        else:
+            cur += ch
+    if cur.strip():
+        parts.append(cur.strip())
+    pos, kw, defaults, star = [], [], {}, False
+    for part in parts:
+        if part == "*":
+            star = True
+            continue
+        name = part.split(":")[0].strip()
+        (kw if star else pos).append(name)
+        if "=" in part:
+            defaults[name] = ast.literal_eval(part.rsplit("=", 1)[1].strip())
+    return pos, kw, defaults
+
+
+def test_stub_describes_every_binding_with_its_signature():
+    """_core.pyi has one function per binding, with the same parameters, keyword-only markers and defaults;
+    py.typed ships beside it."""
+    pkg = pathlib.Path(morphik.__file__).parent
+    tree = ast.parse((pkg / "_core.pyi").read_text())
+    stub = {}
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef):
+            stub[node.name] = node  # the last definition (the implementation after any overloads)
+    names = {n for n in dir(_core) if not n.startswith("_") and callable(getattr(_core, n))}
+    assert set(stub) == names
+    for name, node in stub.items():
+        pos, kw, defaults = _runtime_signature(getattr(_core, name))
+        a = node.args
+        assert [x.arg for x in a.args] == pos and [x.arg for x in a.kwonlyargs] == kw, name
+        stub_defaults = dict(zip([x.arg for x in a.args][len(a.args) - len(a.defaults):],
+                                 [ast.literal_eval(d) for d in a.defaults]))
+        stub_defaults.update({x.arg: ast.literal_eval(d) for x, d in zip(a.kwonlyargs, a.kw_defaults) if d is not None})
+        assert stub_defaults == defaults, name
+        assert node.returns is not None and all(x.annotation is not None for x in a.args + a.kwonlyargs), name
+    assert (pkg / "py.typed").is_file()
 
 
 def test_pose_error_of_identity_and_known_rotation():

@@ -1,0 +1,103 @@
+"""morphik's C++ core: POE kinematics, canonical form, DLS polishing, capsule self-collision.
+
+Arrays are converted to C-contiguous float64 (dof to int64). Every function checks the shape of each array
+argument and raises ValueError naming the argument, the expected shape and the shape it got; NaN or inf in
+chains, configurations and targets raise ValueError too. Batched calls release the GIL and split the batch over
+`get_num_threads()` threads.
+
+Shapes: n joints, B batch items; packed chains pad every chain to N joint slots (`dof` of them used).
+"""
+from typing import Literal, TypedDict, overload
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+_F = NDArray[np.float64]
+
+class CanonicalDict(TypedDict):
+    w: _F  # (n, 3) canonical axis directions
+    p: _F  # (n, 3) canonical axis points
+    lower: _F  # (n,) symmetric canonical limits
+    upper: _F  # (n,)
+    M: _F  # (4, 4) canonical home tool pose
+    base: _F  # (4, 4): T_orig = base @ unscale(T_canon)
+    flips: _F  # (n,): q = flips * theta + offsets
+    offsets: _F  # (n,) mid-range of each joint
+    scale: float  # canonical length = scale * original length
+
+def set_num_threads(n: int) -> None:
+    """Threads used by batched calls (default: all cores; values below 1 mean 1)."""
+
+def get_num_threads() -> int:
+    """Threads used by batched calls."""
+
+def fk(w: ArrayLike, p: ArrayLike, M: ArrayLike, q: ArrayLike) -> _F:
+    """Tool poses (B, 4, 4) of the chain w (n, 3), p (n, 3), M (4, 4) at q (B, n)."""
+
+def fk_jacobian(w: ArrayLike, p: ArrayLike, M: ArrayLike, q: ArrayLike) -> tuple[_F, _F]:
+    """(T (B, 4, 4), J (B, 6, n)); J rows [v; omega] of the tool point in the base frame (LOCAL_WORLD_ALIGNED)."""
+
+def link_points(w: ArrayLike, p: ArrayLike, M: ArrayLike, q: ArrayLike) -> _F:
+    """Moved axis points then the tool: (B, n + 1, 3)."""
+
+@overload
+def dls(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike, upper: ArrayLike, q0: ArrayLike,
+        targets: ArrayLike, steps: int = 3, damping: float = 0.05, pos_weight: float = 1.0, rot_weight: float = 1.0,
+        adaptive: bool = True, *, pos_tol: float = 0.0, rot_tol: float = 0.0,
+        return_steps: Literal[False] = False) -> tuple[_F, _F, _F]: ...
+@overload
+def dls(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike, upper: ArrayLike, q0: ArrayLike,
+        targets: ArrayLike, steps: int = 3, damping: float = 0.05, pos_weight: float = 1.0, rot_weight: float = 1.0,
+        adaptive: bool = True, *, pos_tol: float = 0.0, rot_tol: float = 0.0,
+        return_steps: Literal[True]) -> tuple[_F, _F, _F, NDArray[np.int64]]: ...
+def dls(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike, upper: ArrayLike, q0: ArrayLike,
+        targets: ArrayLike, steps: int = 3, damping: float = 0.05, pos_weight: float = 1.0, rot_weight: float = 1.0,
+        adaptive: bool = True, *, pos_tol: float = 0.0, rot_tol: float = 0.0,
+        return_steps: bool = False) -> tuple[_F, _F, _F] | tuple[_F, _F, _F, NDArray[np.int64]]:
+    """Damped least squares from q0 (B, n) towards targets (B, 4, 4), limits lower, upper (n,).
+
+    Returns (q (B, n), pos_err (B, steps + 1), rot_err (B, steps + 1)): the errors before each step and after
+    the last; with return_steps=True also steps_taken (B,) int64. Each step is
+    dq = J^T (J J^T + damping^2 I)^-1 W e with W = diag(pos_weight, rot_weight) (weight 0: that part is ignored
+    in the step and in convergence), then q is clamped into [lower, upper] exactly. A sample stops early once
+    pos_err < pos_tol and rot_err < rot_tol (a part with weight 0 counts as met; a tolerance of 0 is never met;
+    a start outside the limits takes at least one step); its remaining error entries repeat the final errors.
+    Both tolerances 0 (the default) turn early stop off. damping, weights and tolerances must be >= 0.
+    """
+
+def self_collision(w: ArrayLike, p: ArrayLike, M: ArrayLike, q: ArrayLike, radii: ArrayLike,
+                   margin: float = 0.0) -> tuple[NDArray[np.bool_], _F]:
+    """Capsule self-collision at q (B, n) with radii (n,): (collides (B,) bool, min_distance (B,))."""
+
+def segment_distance(a0: ArrayLike, a1: ArrayLike, b0: ArrayLike, b1: ArrayLike) -> float:
+    """Distance between segments [a0, a1] and [b0, b1], each point (3,)."""
+
+def canonicalize(w: ArrayLike, p: ArrayLike, lower: ArrayLike, upper: ArrayLike, M: ArrayLike) -> CanonicalDict:
+    """Canonical form of the chain with limits lower <= upper (n,). ValueError for a zero-length chain."""
+
+def reach(w: ArrayLike, p: ArrayLike, M: ArrayLike) -> float:
+    """Canonical path length (axis points then tool) at the chain's zero."""
+
+def fk_packed(w: ArrayLike, p: ArrayLike, M: ArrayLike, dof: ArrayLike, q: ArrayLike) -> _F:
+    """FK of packed chains w, p (B, N, 3), M (B, 4, 4), dof (B,), one q (B, N) each: (B, 4, 4)."""
+
+@overload
+def dls_packed(w: ArrayLike, p: ArrayLike, M: ArrayLike, dof: ArrayLike, lower: ArrayLike, upper: ArrayLike,
+               q0: ArrayLike, targets: ArrayLike, steps: int = 3, damping: float = 0.05, pos_weight: float = 1.0,
+               rot_weight: float = 1.0, adaptive: bool = True, *, pos_tol: float = 0.0, rot_tol: float = 0.0,
+               return_steps: Literal[False] = False) -> tuple[_F, _F, _F]: ...
+@overload
+def dls_packed(w: ArrayLike, p: ArrayLike, M: ArrayLike, dof: ArrayLike, lower: ArrayLike, upper: ArrayLike,
+               q0: ArrayLike, targets: ArrayLike, steps: int = 3, damping: float = 0.05, pos_weight: float = 1.0,
+               rot_weight: float = 1.0, adaptive: bool = True, *, pos_tol: float = 0.0, rot_tol: float = 0.0,
+               return_steps: Literal[True]) -> tuple[_F, _F, _F, NDArray[np.int64]]: ...
+def dls_packed(w: ArrayLike, p: ArrayLike, M: ArrayLike, dof: ArrayLike, lower: ArrayLike, upper: ArrayLike,
+               q0: ArrayLike, targets: ArrayLike, steps: int = 3, damping: float = 0.05, pos_weight: float = 1.0,
+               rot_weight: float = 1.0, adaptive: bool = True, *, pos_tol: float = 0.0, rot_tol: float = 0.0,
+               return_steps: bool = False) -> tuple[_F, _F, _F] | tuple[_F, _F, _F, NDArray[np.int64]]:
+    """DLS of packed chains, one start q0 (B, N) and target (B, 4, 4) each, limits (B, N); options and outputs
+    as `dls` (errors (B, steps + 1))."""
+
+def self_collision_packed(w: ArrayLike, p: ArrayLike, M: ArrayLike, dof: ArrayLike, q: ArrayLike, radii: ArrayLike,
+                          margin: float = 0.0) -> tuple[NDArray[np.bool_], _F]:
+    """Capsule self-collision of packed chains, one q (B, N) and radii (B, N) each."""
