@@ -2,6 +2,7 @@
 
     morphik demo [--robots panda,ur5,...] [--targets 64] [--out morphik-demo.png]
     morphik solve --urdf PATH --tip FRAME [--base FRAME] --xyz X Y Z --quat X Y Z W [--samples N]
+    morphik view ROBOT [--tip FRAME] [--base FRAME] [--screenshot FILE.png [--target X Y Z QX QY QZ QW]]
     morphik evaluate|compare|bench|train ...    (the repository's scripts/, when run from a checkout)
 
 Errors morphik raises on purpose (`MorphikError`) print as one line and exit with status 2.
@@ -215,6 +216,28 @@ def cmd_demo(args) -> int:
     return 0
 
 
+# view ------------------------------------------------------------------------------------------
+def cmd_view(args) -> int:
+    from . import viewer  # numpy only; viser and playwright load when the viewer starts
+
+    viewer.require(screenshot=bool(args.screenshot))
+    urdf, tip, base = viewer.resolve_robot(args.robot, args.tip, args.base)
+    target = pose_from_xyz_quat(args.target[:3], args.target[3:]) if args.target else None
+    from .solver import Solver
+
+    net, label = _model(args.checkpoint)
+    solver = Solver(urdf, tip=tip, base=base, checkpoint=net)
+    kw = dict(ghosts=args.ghosts, samples=args.samples, seed=args.seed, port=args.port, meshes=not args.capsules)
+    if args.screenshot:
+        out = viewer.screenshot(solver, args.screenshot, target, width=args.size[0], height=args.size[1], **kw)
+        print(f"wrote {args.screenshot}: {args.robot}, best solution {'converged' if out['converged'] else 'NOT converged'}"
+              f" ({out['position_error'] * 1e3:.4f} mm, {np.degrees(out['orientation_error']):.4f} deg), "
+              f"{out['ghosts_drawn']} ghosts of {out['n_distinct']} distinct solutions (model: {label})")
+        return 0
+    viewer.view(solver, target, closest=args.closest, host=args.host, **kw)
+    return 0
+
+
 # forwarding to scripts/ -------------------------------------------------------------------------
 def _forward(name: str, argv: list) -> int:
     import runpy
@@ -260,6 +283,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--checkpoint", default=None)
     s.add_argument("--seed", type=int, default=None, help="seed of the sampling noise (default: fresh)")
     s.add_argument("--json", action="store_true", help="print JSON")
+    v = sub.add_parser("view", help="a 3D viewer in the browser: drag the target, see the solutions (extra: viewer)")
+    v.add_argument("robot", metavar="ROBOT", help="a URDF path or a catalogue name (e.g. panda)")
+    v.add_argument("--tip", default=None, help="tool frame (default for catalogue names: the entry's)")
+    v.add_argument("--base", default=None, help="base frame (default: the entry's, or the model root)")
+    v.add_argument("--screenshot", default=None, metavar="FILE.png", help="render one frame in headless Chromium and exit")
+    v.add_argument("--target", type=float, nargs=7, default=None, metavar=("X", "Y", "Z", "QX", "QY", "QZ", "QW"),
+                   help="first target in the base frame (default: the tip at mid-range joints)")
+    v.add_argument("--seed", type=int, default=0, help="sampling seed (a fixed seed gives the same image)")
+    v.add_argument("--ghosts", type=int, default=8, help="distinct solutions drawn as ghosts (N)")
+    v.add_argument("--samples", type=int, default=128, help="samples per solve")
+    v.add_argument("--closest", action="store_true", help='start with "closest to current" on')
+    v.add_argument("--capsules", action="store_true", help="draw capsules even where the URDF has meshes")
+    v.add_argument("--host", default="127.0.0.1")
+    v.add_argument("--port", type=int, default=8080, help="the next free port is used when this one is taken")
+    v.add_argument("--size", type=int, nargs=2, default=(1280, 800), metavar=("W", "H"), help="screenshot size")
+    v.add_argument("--checkpoint", default=None)
     for name, script in SCRIPTS.items():
         sub.add_parser(name, help=f"run scripts/{script} (arguments forwarded)", add_help=False)
     return ap
@@ -275,7 +314,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             return 2
     args = build_parser().parse_args(argv)
     try:
-        return {"demo": cmd_demo, "solve": cmd_solve}[args.command](args)
+        return {"demo": cmd_demo, "solve": cmd_solve, "view": cmd_view}[args.command](args)
     except MorphikError as e:
         print(f"morphik: error: {type(e).__name__}: {e}", file=sys.stderr)
         return 2
