@@ -61,3 +61,80 @@ def test_solve_errors_are_one_line(panda_target, capsys):
         assert cli.main(argv) == 2
         err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("morphik: error")]
         assert len(err) == 1
+
+
+SCRIPTS = {"train": "train", "evaluate": "evaluate", "compare": "compare", "bench_core": "bench",
+           "bench": "bench-train", "finetune": "finetune", "dataset_table": "dataset-table"}
+"""scripts/<file>.py -> its `morphik` subcommand."""
+REPO = __import__("pathlib").Path(__file__).resolve().parent.parent
+
+
+def test_every_script_has_a_subcommand():
+    """Every script in scripts/ is an entry point over a `morphik` subcommand (and the table lists them all)."""
+    from morphik.commands import COMMANDS
+
+    assert {p.stem for p in (REPO / "scripts").glob("*.py")} - {"distill"} == set(SCRIPTS)
+    assert set(SCRIPTS.values()) | {"distill"} == set(COMMANDS)
+    for path in (REPO / "scripts").glob("*.py"):
+        text = path.read_text()
+        assert "sys.path" not in text, path.name  # shadows the installed package (ImportError: _core)
+        assert "\ndef " not in text and "\nclass " not in text, path.name  # the logic lives in the package
+
+
+@pytest.mark.parametrize("script", sorted(SCRIPTS))
+def test_script_help_runs_outside_the_checkout(script, tmp_path):
+    """`python scripts/X.py --help` exits 0 with its usage, run from another folder (the package is installed)."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, str(REPO / "scripts" / f"{script}.py"), "--help"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith(f"usage: scripts/{script}.py") and out.stderr == ""
+
+
+@pytest.mark.parametrize("command", sorted(SCRIPTS.values()))
+def test_subcommand_help_is_package_code(command, capsys, monkeypatch, tmp_path):
+    """`morphik X --help` exits 0 with the subcommand's own usage, from package code (no scripts/ folder needed)."""
+    monkeypatch.chdir(tmp_path)
+    assert cli.main([command, "--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"usage: morphik {command}")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["train", "--steps", "0"], "morphik train: error: argument --steps: expected an integer >= 1, got 0"),
+    (["evaluate", "--tables", "3,9"], "morphik evaluate: error: --tables: unknown ['9']"),
+    (["bench", "--no-such-flag"], "morphik bench: error: unrecognized arguments: --no-such-flag"),
+    (["solve", "--urdf", "x.urdf", "--tip", "t", "--xyz", "0", "0", "0", "--quat", "0", "0", "0", "1",
+      "--samples", "0"], "morphik solve: error: argument --samples: expected an integer >= 1, got 0"),
+    (["solve", "--urdf", "x.urdf"], "morphik solve: error: the following arguments are required: --tip, --xyz, --quat"),
+    (["no-such-command"], "morphik: error: argument command: invalid choice: 'no-such-command'"),
+])
+def test_bad_arguments_are_one_line_exit_2(argv, message, capsys):
+    """Bad arguments print one argparse-style line on stderr (no usage block, no traceback) and return 2."""
+    assert cli.main(argv) == 2
+    captured = capsys.readouterr()
+    assert captured.err.splitlines()[0].startswith(message) and len(captured.err.splitlines()) == 1
+    assert captured.out == ""
+
+
+def test_console_script_bad_samples_no_traceback(tmp_path):
+    """The installed `morphik` command: `solve --samples 0` exits 2 with one line and no traceback."""
+    import shutil
+    import subprocess
+
+    exe = shutil.which("morphik")
+    if exe is None:
+        pytest.skip("the morphik console script is not on PATH")
+    out = subprocess.run([exe, "solve", "--urdf", "x.urdf", "--tip", "t", "--xyz", "0", "0", "0", "--quat", "0", "0",
+                          "0", "1", "--samples", "0"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "Traceback" not in out.stderr
+
+
+def test_bench_core_subcommand_runs(tmp_path, capsys):
+    """`morphik bench` measures the C++ core from package code and writes its table where --out says."""
+    out = tmp_path / "bench.md"
+    assert cli.main(["bench", "--batches", "1", "--min-time", "0.01", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert text.startswith("# C++ core speed, panda (7-DoF)") and text.count("\n| 1 |") == 1

@@ -3,9 +3,10 @@
     morphik demo [--robots panda,ur5,...] [--targets 64] [--out morphik-demo.png]
     morphik solve --urdf PATH --tip FRAME [--base FRAME] --xyz X Y Z --quat X Y Z W [--samples N]
     morphik view ROBOT [--tip FRAME] [--base FRAME] [--screenshot FILE.png [--target X Y Z QX QY QZ QW]]
-    morphik evaluate|compare|bench|train ...    (the repository's scripts/, when run from a checkout)
+    morphik train|evaluate|compare|bench|bench-train|finetune|dataset-table|distill ...   (`morphik.commands`;
+                                                    `python scripts/<name>.py` runs the same code)
 
-Errors morphik raises on purpose (`MorphikError`) print as one line and exit with status 2.
+Bad arguments and errors morphik raises on purpose (`MorphikError`) print one line and exit with status 2.
 """
 from __future__ import annotations
 
@@ -15,26 +16,21 @@ import os
 import sys
 import time
 import warnings
-from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
 
+from .commands import (COMMANDS, Parser, UsageError, nonnegative_int, positive_float, positive_int, report_error,
+                       run_command)
 from .errors import InvalidTarget, MorphikError
 
 DEMO_ROBOTS = ("panda", "ur5", "kinova_jaco2_j2s6s200", "talos_torso_left_arm")
 """Franka Panda (7), UR5 (6), Kinova Jaco2 with continuous joints (6), TALOS torso + left arm (9)."""
 
-SCRIPTS = {"evaluate": "evaluate.py", "compare": "compare.py", "bench": "bench_core.py", "train": "train.py"}
-
-
-class ScriptNotFound(MorphikError):
-    """A subcommand that forwards to the repository's scripts/ folder, run outside a checkout."""
-
 
 def _model(checkpoint: Optional[str]):
     """The shipped model (or `checkpoint`); an untrained tiny model with a warning when none is shipped."""
-    from .evaluation import load_model
+    from .checkpoint import load_model
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -77,7 +73,7 @@ def cmd_solve(args) -> int:
         model = pin.buildModelFromUrdf(args.urdf)
     except Exception as e:  # noqa: BLE001  (Pinocchio's parser errors are RuntimeError/ValueError)
         raise MorphikError(f"cannot read '{args.urdf}': {e}") from e
-    from .evaluation import threads
+    from ._threads import threads
 
     net, label = _model(args.checkpoint)
     from .solver import SolverOptions
@@ -109,7 +105,7 @@ def cmd_solve(args) -> int:
     print(f"  joint angles [rad] {fmt(best.joint_angles[0])}")
     print(f"  pinocchio q        {fmt(best.q[0])}")
     print(f"{len(ss.distinct(args.threshold))} distinct solutions (>= {args.threshold} rad apart in a joint) of "
-          f"{int(ss.in_spec.sum())} in spec among {len(ss.in_spec)} samples" +
+          f"{int(ss.converged.sum())} in spec among {len(ss.converged)} samples" +
           (f"; the {len(keep)} most accurate:" if len(keep) else ""))
     for k, i in enumerate(keep):
         print(f"  {k + 1:3d}: {fmt(ss.joint_angles[i])}  {ss.position_error[i] * 1e3:.4f} mm "
@@ -156,13 +152,13 @@ def cmd_demo(args) -> int:
     from tqdm import tqdm
 
     from . import robots
-    from .evaluation import threads
+    from ._threads import set_threads, threads
     from .solver import Solver
 
     net, label = _model(args.checkpoint)
     names = args.robots.split(",") if args.robots else list(DEMO_ROBOTS)
     rng = np.random.default_rng(args.seed)
-    threads(args.threads).__enter__()  # for the whole command
+    set_threads(args.threads)  # for the whole command
     print(f"morphik demo: {len(names)} robots from example-robot-data, {args.targets} random reachable targets each, "
           f"best of {args.samples} + 3 DLS steps; model: {label}")
     rows, fig = [], None
@@ -198,7 +194,7 @@ def cmd_demo(args) -> int:
         ok = (ep < 1e-3) & (eo < np.radians(1)) & chain.within_limits(res.joint_angles, 1e-6)
         distinct = [len(s.distinct()) for s in sets]
         rows.append((name, chain.n, 100 * ok.mean(), 1e3 * np.median(ep), np.degrees(np.median(eo)),
-                     1e3 * np.median(t1), 1e3 * t_batch, np.mean(distinct), np.mean([s.in_spec.sum() for s in sets])))
+                     1e3 * np.median(t1), 1e3 * t_batch, np.mean(distinct), np.mean([s.converged.sum() for s in sets])))
         if sets and args.figure_robot in (None, name):
             k = int(np.argmax(distinct))  # the pose with the most distinct solutions
             if fig is None or distinct[k] > fig[0]:
@@ -238,48 +234,30 @@ def cmd_view(args) -> int:
     return 0
 
 
-# forwarding to scripts/ -------------------------------------------------------------------------
-def _forward(name: str, argv: list) -> int:
-    import runpy
-
-    here = Path(__file__).resolve().parent
-    for d in (here.parent.parent / "scripts", Path.cwd() / "scripts"):
-        path = d / SCRIPTS[name]
-        if path.is_file():
-            sys.argv = [str(path)] + argv
-            try:
-                runpy.run_path(str(path), run_name="__main__")
-            except SystemExit as e:
-                return int(e.code or 0) if not isinstance(e.code, str) else 1
-            return 0
-    raise ScriptNotFound(f"'morphik {name}' runs scripts/{SCRIPTS[name]} of a morphik checkout; none found next to "
-                         f"the package or in the current directory")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="morphik", description="Neural IK for 6- to 9-DoF revolute arms.")
+    ap = Parser(prog="morphik", description="Neural IK for 6- to 9-DoF revolute arms.")
     sub = ap.add_subparsers(dest="command", required=True)
     d = sub.add_parser("demo", help="solve random targets on several example-robot-data robots; write a Figure-1 PNG")
     d.add_argument("--robots", default=None, help=f"comma list of catalogue names (default {','.join(DEMO_ROBOTS)})")
-    d.add_argument("--targets", type=int, default=64, help="random reachable targets per robot (one batch call)")
-    d.add_argument("--single", type=int, default=8, help="single-target calls per robot for the timing")
-    d.add_argument("--distinct-targets", type=int, default=4, help="targets per robot for the distinct count (128 samples)")
-    d.add_argument("--samples", type=int, default=16)
+    d.add_argument("--targets", type=positive_int, default=64, help="random reachable targets per robot (one batch call)")
+    d.add_argument("--single", type=nonnegative_int, default=8, help="single-target calls per robot for the timing")
+    d.add_argument("--distinct-targets", type=nonnegative_int, default=4, help="targets per robot for the distinct count (128 samples)")
+    d.add_argument("--samples", type=positive_int, default=16)
     d.add_argument("--figure-robot", default=None, help="robot of the PNG (default: the pose with the most distinct solutions)")
     d.add_argument("--out", default="morphik-demo.png", help="PNG path")
     d.add_argument("--checkpoint", default=None)
     d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--threads", type=int, default=1, help="torch and C++ threads (0: their defaults)")
+    d.add_argument("--threads", type=nonnegative_int, default=1, help="torch and C++ threads (0: their defaults)")
     s = sub.add_parser("solve", help="solve one target pose for a URDF chain and print the solutions")
     s.add_argument("--urdf", required=True)
     s.add_argument("--tip", required=True, help="tool frame")
     s.add_argument("--base", default=None, help="base frame (default: the model's root)")
     s.add_argument("--xyz", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"), help="target position in the base frame")
     s.add_argument("--quat", type=float, nargs=4, required=True, metavar=("X", "Y", "Z", "W"), help="target orientation")
-    s.add_argument("--samples", type=int, default=16, help="model samples for the best solution")
-    s.add_argument("--explore", type=int, default=128, help="samples for the distinct solutions")
-    s.add_argument("--max-solutions", type=int, default=10, help="distinct solutions to print")
-    s.add_argument("--threshold", type=float, default=0.25, help="distinct: rad apart in at least one joint")
+    s.add_argument("--samples", type=positive_int, default=16, help="model samples for the best solution")
+    s.add_argument("--explore", type=positive_int, default=128, help="samples for the distinct solutions")
+    s.add_argument("--max-solutions", type=nonnegative_int, default=10, help="distinct solutions to print")
+    s.add_argument("--threshold", type=positive_float, default=0.25, help="distinct: rad apart in at least one joint")
     s.add_argument("--checkpoint", default=None)
     s.add_argument("--seed", type=int, default=None, help="seed of the sampling noise (default: fresh)")
     s.add_argument("--json", action="store_true", help="print JSON")
@@ -299,20 +277,21 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--port", type=int, default=8080, help="the next free port is used when this one is taken")
     v.add_argument("--size", type=int, nargs=2, default=(1280, 800), metavar=("W", "H"), help="screenshot size")
     v.add_argument("--checkpoint", default=None)
-    for name, script in SCRIPTS.items():
-        sub.add_parser(name, help=f"run scripts/{script} (arguments forwarded)", add_help=False)
+    for name, (_, text) in COMMANDS.items():
+        sub.add_parser(name, help=text, add_help=False)
     return ap
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in SCRIPTS:
-        try:
-            return _forward(argv[0], argv[1:])
-        except MorphikError as e:
-            print(f"morphik: error: {e}", file=sys.stderr)
-            return 2
-    args = build_parser().parse_args(argv)
+    if argv and argv[0] in COMMANDS:
+        return run_command(argv[0], argv[1:])
+    try:
+        args = build_parser().parse_args(argv)
+    except UsageError as e:
+        return report_error(e)
+    except SystemExit as e:  # --help
+        return int(e.code or 0) if not isinstance(e.code, str) else 2
     try:
         return {"demo": cmd_demo, "solve": cmd_solve, "view": cmd_view}[args.command](args)
     except MorphikError as e:
