@@ -12,6 +12,7 @@ import torch
 
 from morphik import InvalidChain, InvalidTarget, Solver, SolverOptions, UnknownFrame, UnsupportedJoint, robots
 from morphik.errors import CheckpointError
+from morphik.seeds import ConfigurationSeeds
 
 ROBOTS = [("panda", 7), ("ur5", 6), ("talos_torso_left_arm", 9)]
 
@@ -81,24 +82,115 @@ def test_converged_solutions_pass_pinocchio_fk_and_limits(solvers, name, dof):
         assert in_model_limits(model, solver, q)
 
 
-def test_closest_to_returns_nearest_converged_sample(solvers):
-    """With `closest_to`, solve() picks the converged sample nearest that configuration (same seeded samples)."""
+def test_closest_to_returns_nearest_converged_candidate(solvers):
+    """With `closest_to`, solve() returns the converged candidate nearest that configuration: no converged
+    sample of the same solve is nearer, and a reference that already solves the target comes back itself."""
     e, solver = solvers["panda"]
     model = e.pinocchio_model()
     X = pin_targets(e, model, 1, np.random.default_rng(2))
-    ss = solver.sample(X, n=16, polish_steps=20)  # seeded: the same candidates as solve() draws
-    ok = np.flatnonzero(ss.in_spec)
-    assert len(ok) >= 2
     far = [solver.chain.to_pinocchio_q(solver.chain.random_q(1, np.random.default_rng(s)))[0] for s in range(3)]
-    for ref in far + [ss.q[ok[-1]]]:
-        res = solver.solve(X, samples=16, polish_steps=20, closest_to=ref)
+    for ref in far:
+        res = solver.solve(X, samples=16, polish_steps=20, closest_to=ref, seed=5)
         ref_angles = solver.chain.from_pinocchio_q(ref)[0]
-        d = np.linalg.norm(ss.joint_angles[ok] - ref_angles, axis=1)
-        assert res.converged[0]
-        np.testing.assert_allclose(res.joint_angles[0], ss.joint_angles[ok[np.argmin(d)]], atol=1e-9)
-    # the default choice is the most accurate converged one, not necessarily the nearest
-    best = solver.solve(X, samples=16, polish_steps=20)
+        s = res.samples
+        ok = np.flatnonzero(s.converged[0])
+        assert res.converged[0] and len(ok) >= 2
+        d = np.linalg.norm(s.joint_angles[0][ok] - ref_angles, axis=1)
+        assert np.linalg.norm(res.joint_angles[0] - ref_angles) <= d.min() + 1e-6
+    best = solver.solve(X, samples=16, polish_steps=20, seed=5)
     assert best.converged[0]
+    # a reference configuration that solves the target: continuity, it comes back (polished by final steps only)
+    res = solver.solve(X, samples=16, closest_to=best.q[0], seed=6)
+    np.testing.assert_allclose(res.joint_angles[0], best.joint_angles[0], atol=1e-5)
+
+
+def test_closest_to_wraps_continuous_joints():
+    """Continuous joints are compared modulo 2 pi: -3.1 rad is 0.08 rad from +3.1 rad, not 6.2."""
+    from morphik.select import nearest
+
+    angles = np.array([[[3.1, 0.0], [0.5, 0.0]]])
+    ref = np.array([[-3.1, 0.0]])
+    ok = np.ones((1, 2), dtype=bool)
+    assert nearest(angles, ref, ok, np.zeros((1, 2)), continuous=np.array([True, False]))[0] == 0
+    assert nearest(angles, ref, ok, np.zeros((1, 2)), continuous=np.array([False, False]))[0] == 1
+
+
+def test_q_init_that_solves_comes_back_unchanged_without_seeds(solvers):
+    """The tracking path: a q_init already in spec is returned bit for bit, and no seeds are drawn."""
+    e, solver = solvers["panda"]
+    chain = solver.chain
+    q = chain.to_pinocchio_q(chain.random_q(5, np.random.default_rng(9)))
+    T = solver.forward(q)
+    calls = []
+
+    def counting(Tc, k, rng):
+        calls.append(k)
+        return solver.uniform(Tc, k, rng)
+
+    tracker = Solver(e.pinocchio_model(), tip=e.tip, base=e.base, seeds=counting)
+    res = tracker.solve(T, q_init=q)
+    assert res.converged.all() and not calls
+    np.testing.assert_array_equal(res.q, q)
+    # a nearby q_init is polished into spec, still without seeds
+    res = tracker.solve(T, q_init=q + 0.01 * (np.arange(q.shape[1]) % 2))
+    assert res.converged.all() and not calls
+    # a far one joins the candidates
+    res = tracker.solve(T[:1], q_init=pin_neutral_far(solver))
+    assert calls and res.converged[0]
+
+
+def pin_neutral_far(solver):
+    return solver.chain.to_pinocchio_q(solver.chain.lower + 0.01)[0]
+
+
+def test_uniform_seeds_are_a_public_baseline(solvers):
+    """`seeds="uniform"` runs the same pipeline with seeds uniform within the limits (no network needed)."""
+    e, _ = solvers["ur5"]
+    s = Solver(e.pinocchio_model(), tip=e.tip, base=e.base, seeds="uniform")
+    assert s._net is None
+    T = s.forward(s.chain.to_pinocchio_q(s.chain.random_q(8, np.random.default_rng(4))))
+    res = s.solve(T, seed=1)
+    assert res.converged.mean() >= 0.75
+    again = s.solve(T, seed=1)
+    np.testing.assert_array_equal(res.q, again.q)
+    raw = s.solve(T, polish_steps=0, seed=2).samples
+    th = raw.joint_angles
+    assert np.all((th >= s.chain.lower) & (th <= s.chain.upper))
+
+
+def test_sample_shapes_and_limits_are_exact(solvers):
+    """sample(): (S, nq) for one target, (B, S, nq) for B; every returned angle lies inside the limits exactly."""
+    e, solver = solvers["panda"]
+    T = solver.forward(solver.chain.to_pinocchio_q(solver.chain.random_q(3, np.random.default_rng(5))))
+    one = solver.sample(T[0], n=32, seed=0)
+    assert one.q.shape == (32, solver.pin_model.nq) and one.converged.shape == (32,)
+    many = solver.sample(T, n=8, seed=0)
+    assert many.q.shape == (3, 8, solver.pin_model.nq) and len(many.distinct()) == 3
+    for s in (one, many):
+        a = s.joint_angles
+        assert np.all(a >= solver.chain.lower) and np.all(a <= solver.chain.upper)
+
+
+def test_huge_sample_counts_run_in_bounded_memory(solvers):
+    """100,000 samples for one target run in chunks (peak memory well under 1 GB)."""
+    import resource
+    import subprocess
+    import sys
+
+    e, _ = solvers["ur5"]
+    code = ("import numpy as np, resource, morphik\n"
+            "from morphik import robots\n"
+            f"e = robots.get({e.name!r})\n"
+            "s = morphik.Solver(e.pinocchio_model(), tip=e.tip, base=e.base)\n"
+            "T = s.forward(s.chain.to_pinocchio_q(s.chain.mid))\n"
+            "base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+            "r = s.sample(T, n=100000, polish_steps=1, seed=0)\n"
+            "assert r.q.shape[0] == 100000\n"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    grown_kb = int(out.stdout.strip().splitlines()[-1])
+    assert grown_kb < 1_000_000, f"sample(n=100000) grew the process by {grown_kb / 1e6:.2f} GB"
+    del resource
 
 
 @pytest.fixture(scope="module")
@@ -125,13 +217,13 @@ def test_collision_filter_drops_self_colliding_configuration(net, panda_geometry
     T = chain.fk(bad)
     plain = Solver(model, tip=e.tip, base=e.base, checkpoint=net)
     aware = Solver(model, tip=e.tip, base=e.base, checkpoint=net, geometry_model=geom)
-    for s in (plain, aware):  # every seed is the colliding configuration itself
-        theta = s.canonical.to_canonical_q(bad)
-        s._seeds = lambda Tc, k, th=theta: np.broadcast_to(th, (Tc.shape[0], k, th.shape[-1])).copy()
+    theta = plain.canonical.to_canonical_q(bad)  # every seed is the colliding configuration itself
+    plain = Solver(model, tip=e.tip, base=e.base, seeds=ConfigurationSeeds(theta))
+    aware = Solver(model, tip=e.tip, base=e.base, geometry_model=geom, seeds=ConfigurationSeeds(theta))
     assert plain.solve(T).converged[0]
     r = aware.solve(T)
     assert not r.converged[0]
-    assert not aware.sample(T, n=8).in_spec.any()
+    assert not aware.sample(T, n=8).converged.any()
     # the real pipeline: converged solutions are collision-free
     aware = Solver(model, tip=e.tip, base=e.base, checkpoint=net, geometry_model=geom, options=SolverOptions(seed=0))
     targets = chain.fk(chain.random_q(16, np.random.default_rng(3)))

@@ -1,26 +1,41 @@
 """`Solver`: Pinocchio model in, accurate and diverse Pinocchio configurations out.
 
-Pipeline, batched end to end: canonicalise the chain once; map targets into the canonical frame; draw
-`samples` seeds per target from the flow model; polish every seed with the C++ DLS; targets without a
-converged seed after `polish_steps` get `SolverOptions.refine_steps` more DLS steps on their best
-`refine_candidates` seeds, then `restarts` random restarts if still failing; select per target the best
-converged seed (or the converged seed nearest `closest_to`); map back to the robot's joint convention and
-Pinocchio's q.
+A thin stateful wrapper over public stages, batched end to end:
+
+1. **import** (`pinocchio_import.import_chain`): the base->tip chain, checked (joint types, mimic joints, DoF);
+2. **canonical form** (C++): computed once; targets are mapped into the canonical frame;
+3. **seeds** (`morphik.seeds`): `samples` starting configurations per target from the model, uniform within
+   the limits, or any `SeedSource`;
+4. **polish** (`morphik.polish.Polisher`): C++ DLS on every seed; targets no seed reached get
+   `refine_steps` more on their best `refine_candidates`, then `restarts` uniform restarts (the same for
+   every seed source, so comparisons are fair);
+5. **select** (`morphik.select`): the most accurate in-spec sample, or the in-spec sample nearest a
+   reference configuration (`closest_to`), then `final_steps` DLS steps on the selected ones;
+6. **map back** to the robot's joint convention and Pinocchio's q.
+
+`q_init` is the tracking path: it is checked first and returned unchanged when it already solves the target,
+polished when it nearly does, and otherwise joins the candidates.
 """
 from __future__ import annotations
 
 import os
-from contextlib import contextmanager
-from dataclasses import dataclass, field
-from typing import Any, Optional, Sequence, Union
+from dataclasses import dataclass
+from typing import Any, Callable, Optional, Union
 
 import numpy as np
 import torch
 
-from .chain import MAX_DOF, MIN_DOF, Chain, pack, pose_error
-from .errors import InvalidChain, InvalidTarget
+from .chain import DEFAULT_DAMPING, PackedChains, pack
+from .poses import as_poses
+from .polish import Polisher
+from .seeds import MODEL_CHUNK, ConfigurationSeeds, ModelSeeds, SeedSource, UniformSeeds
+from .select import nearest, most_accurate, wrapped_distance
 
-__all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "as_poses", "distinct_solutions"]
+__all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutions", "SAMPLE_POLISH_STEPS"]
+
+SAMPLE_POLISH_STEPS = 10
+"""Default DLS steps of `Solver.sample` (results/polish_budget.md: 3 steps leave many 6-DoF targets without a
+solution; 10 cost little more)."""
 
 
 @dataclass
@@ -30,7 +45,10 @@ class SolverOptions:
     Attributes:
         position_tolerance: a solution converges within this position error [m].
         orientation_tolerance: ... and this orientation error [rad] (default 1 degree).
-        flow_steps: Euler steps of the flow model per sample.
+        position_weight, orientation_weight: weights of the two error components in the DLS step, the
+            convergence test and the selection score; 0 ignores a component (orientation_weight=0: a
+            position-only target).
+        flow_steps: Euler steps of a flow model per sample (a one-step model ignores it).
         damping: DLS damping lambda, in units of the robot's reach (the polish runs on the unit-length
             canonical chain, so one value suits every robot size).
         refine_steps: extra DLS steps for targets that no seed reached after `polish_steps` (0 disables).
@@ -40,41 +58,81 @@ class SolverOptions:
             A last resort, as TRAC-IK's random restarts: it costs time only on hard targets.
         final_steps: DLS steps on each selected solution (B of them, cheap), taking converged solutions from
             the tolerance down to near machine precision (adaptive damping converges quadratically there).
-        seed: seed of the sampling noise (None: a fresh draw each call).
-        threads: torch threads for sampling; None: one thread for batches of at most `SMALL_BATCH` samples
-            (small matrix products gain nothing from more, and torch's thread pool stalls badly when another
-            process holds a core), torch's default above.
+        early_stop: each sample stops iterating once it is within the tolerances.
+        seed: default seed of a call's random draws (None: a fresh draw every call); `seed=` of a call wins.
+        threads: torch threads for the model (None: leave torch's setting alone; switching per call costs).
+        bf16: run large model batches in bfloat16 (AMX CPUs, GPUs); small batches always run in float32 NumPy.
     """
 
     position_tolerance: float = 1e-3
     orientation_tolerance: float = float(np.radians(1.0))
+    position_weight: float = 1.0
+    orientation_weight: float = 1.0
     flow_steps: int = 10
-    damping: float = 0.05
+    damping: float = DEFAULT_DAMPING
     refine_steps: int = 30
     refine_candidates: int = 4
     restarts: int = 16
     restart_steps: int = 60
     final_steps: int = 5
+    early_stop: bool = True
     seed: Optional[int] = None
     threads: Optional[int] = None
+    bf16: bool = False
 
 
-SMALL_BATCH = 4096
-"""Sample batches up to this size run the model on one torch thread unless `SolverOptions.threads` says otherwise."""
+class SampleSet:
+    """Polished samples: `q (..., S, nq)`, `joint_angles (..., S, n)`, errors and `converged (..., S)`.
 
+    One target gives arrays `(S, ...)`; B targets give `(B, S, ...)`. Configurations are mapped to the
+    robot's convention on first access (a solve keeps all its samples at no cost until then).
+    """
 
-@contextmanager
-def torch_threads(n: Optional[int]):
-    """Run the block with `n` torch threads (None: leave the setting alone), restoring the previous setting."""
-    old = torch.get_num_threads()
-    if n is None or n == old:
-        yield
-        return
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
+    def __init__(self, theta: np.ndarray, position_error: np.ndarray, orientation_error: np.ndarray,
+                 converged: np.ndarray, to_user: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                 continuous: Optional[np.ndarray] = None):
+        self._theta, self._to_user = theta, to_user
+        self.position_error, self.orientation_error, self.converged = position_error, orientation_error, converged
+        self.continuous = continuous
+        self._angles: Optional[np.ndarray] = None
+        self._q: Optional[np.ndarray] = None
+
+    def _mapped(self) -> None:
+        if self._q is None:
+            shape = self._theta.shape
+            a, q = self._to_user(self._theta.reshape(-1, shape[-1]))
+            self._angles, self._q = a.reshape(shape), q.reshape(*shape[:-1], -1)
+
+    @property
+    def q(self) -> np.ndarray:
+        """Pinocchio configurations `(..., S, nq)`."""
+        self._mapped()
+        return self._q
+
+    @property
+    def joint_angles(self) -> np.ndarray:
+        """The chain's joint angles `(..., S, n)` [rad] in the robot's own convention."""
+        self._mapped()
+        return self._angles
+
+    @property
+    def in_spec(self) -> np.ndarray:
+        """Alias of `converged` (the name before 0.2)."""
+        return self.converged
+
+    def __len__(self) -> int:
+        return int(self.converged.shape[-1])
+
+    def distinct(self, threshold: float = 0.25) -> Union[np.ndarray, list]:
+        """Indices of converged samples that differ from every other kept one by >= `threshold` rad in some
+        joint (continuous joints compared modulo 2 pi); a list of index arrays for B targets."""
+        if self.converged.ndim == 2:
+            return [self._distinct(a, c, threshold) for a, c in zip(self.joint_angles, self.converged)]
+        return self._distinct(self.joint_angles, self.converged, threshold)
+
+    def _distinct(self, angles: np.ndarray, ok: np.ndarray, threshold: float) -> np.ndarray:
+        idx = np.flatnonzero(ok)
+        return idx[distinct_solutions(angles[idx], threshold, self.continuous)]
 
 
 @dataclass
@@ -86,6 +144,7 @@ class IKResult:
         joint_angles: (B, n) the chain's joint angles [rad] in the robot's own convention.
         position_error: (B,) [m]; orientation_error: (B,) [rad].
         converged: (B,) within `SolverOptions` tolerances (and collision-free when a geometry model is given).
+        samples: every candidate of the solve (`SampleSet`, `(B, K, ...)`; None on the `q_init` fast path).
     """
 
     q: np.ndarray
@@ -93,150 +152,169 @@ class IKResult:
     position_error: np.ndarray
     orientation_error: np.ndarray
     converged: np.ndarray
+    samples: Optional[SampleSet] = None
 
     def __len__(self) -> int:
         return int(self.q.shape[0])
 
 
-@dataclass
-class SampleSet:
-    """All polished samples for one target: `q (S, nq)`, `joint_angles (S, n)`, errors `(S,)`, `in_spec (S,)`."""
-
-    q: np.ndarray
-    joint_angles: np.ndarray
-    position_error: np.ndarray
-    orientation_error: np.ndarray
-    in_spec: np.ndarray
-
-    def distinct(self, threshold: float = 0.25) -> np.ndarray:
-        """Indices of in-spec samples that differ from every other kept one by >= `threshold` rad in some joint."""
-        idx = np.flatnonzero(self.in_spec)
-        return idx[distinct_solutions(self.joint_angles[idx], threshold)]
-
-
-def distinct_solutions(q: np.ndarray, threshold: float = 0.25) -> np.ndarray:
-    """Greedy selection of rows of `q (S,n)` that differ from all selected ones by >= threshold in one joint."""
+def distinct_solutions(q: np.ndarray, threshold: float = 0.25, continuous: Optional[np.ndarray] = None) -> np.ndarray:
+    """Greedy selection of rows of `q (S,n)` that differ from all selected ones by >= threshold in one joint
+    (columns flagged in `continuous` compared modulo 2 pi)."""
     kept: list[int] = []
     for i in range(q.shape[0]):
-        if not kept or np.all(np.abs(q[kept] - q[i]).max(axis=1) >= threshold):
+        if not kept or np.all(wrapped_distance(q[kept], q[i], continuous).max(axis=1) >= threshold):
             kept.append(i)
     return np.asarray(kept, dtype=np.int64)
-
-
-def as_poses(targets: Any) -> np.ndarray:
-    """Targets as `(B,4,4)`: one `pinocchio.SE3`, a list of them, a (4,4) or a (B,4,4) array.
-
-    Raises `InvalidTarget` for NaN/inf entries, a non-rigid rotation block or a wrong shape."""
-    try:
-        import pinocchio as pin
-
-        if isinstance(targets, pin.SE3):
-            targets = [targets]
-        if isinstance(targets, (list, tuple)) and targets and isinstance(targets[0], pin.SE3):
-            targets = np.stack([t.homogeneous for t in targets])
-    except ImportError:  # pragma: no cover
-        pass
-    T = np.asarray(targets, dtype=np.float64)
-    if T.ndim == 2:
-        T = T[None]
-    if T.ndim != 3 or T.shape[1:] != (4, 4) or T.shape[0] == 0:
-        raise InvalidTarget(f"targets must be a pinocchio.SE3, a list of them, (4,4) or (B,4,4); got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        bad = np.flatnonzero(~np.isfinite(T).all(axis=(1, 2))).tolist()
-        raise InvalidTarget(f"target(s) {bad[:10]} contain NaN or inf")
-    R = T[:, :3, :3]
-    ortho = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
-    det = np.linalg.det(R)
-    bad = np.flatnonzero((ortho > 1e-6) | (np.abs(det - 1) > 1e-6)).tolist()
-    if bad:
-        raise InvalidTarget(f"target(s) {bad[:10]} have a rotation block that is not a rotation (R R^T != I or det != 1)")
-    return np.ascontiguousarray(T)
 
 
 class Solver:
     """Neural IK seeds + C++ DLS polishing for one base->tip chain of a Pinocchio model.
 
     Args:
-        model: a `pinocchio.Model`, or a URDF path.
+        model: a `pinocchio.Model`, or a URDF path (its `<mimic>` tags are checked; a `pinocchio.Model`
+            carries mimic joints only when it was built with `mimic=True`).
         tip: the tool frame; base: the base frame (default: the model root).
-        checkpoint: a checkpoint path, or a loaded `MorphIK` model (default: the shipped checkpoint).
-        device: torch device of the flow model.
+        checkpoint: a checkpoint path, or a loaded network (default: the shipped checkpoint).
+        device: torch device of the network.
         options: `SolverOptions`.
         geometry_model: optional `pinocchio.GeometryModel` with collision pairs: solutions in self-collision
             (`pinocchio.computeCollisions`) are never selected and count as not converged.
         q_ref: configuration of the joints off the chain (default: neutral).
-        adapt: use this robot's fine-tuned weights from the cache (keyed by the canonical fingerprint), or
-            fine-tune for `morphik.finetune.ADAPT_STEPS` steps first and cache them.
+        adapt: use this robot's fine-tuned weights from the cache (keyed by the canonical fingerprint and the
+            base weights), or fine-tune for the default budget first and cache them.
+        seeds: where the `samples` seeds come from: "model" (the network), "uniform" (uniform within the
+            limits: the baseline), or any `SeedSource` callable `(Tc, samples, rng) -> theta`.
     """
 
     def __init__(self, model: Any, tip: str, base: Optional[str] = None, checkpoint: Any = None,
                  device: Union[str, torch.device] = "cpu", options: Optional[SolverOptions] = None,
-                 geometry_model: Any = None, q_ref: Optional[np.ndarray] = None, adapt: bool = False):
-        import pinocchio as pin
+                 geometry_model: Any = None, q_ref: Optional[np.ndarray] = None, adapt: bool = False,
+                 seeds: Union[str, SeedSource] = "model"):
+        from .pinocchio_import import import_chain
 
-        if isinstance(model, (str, os.PathLike)):
-            self.urdf_path = os.fspath(model)
-            model = pin.buildModelFromUrdf(self.urdf_path)
-        else:
-            self.urdf_path = None
-        self.pin_model = model
-        self.chain: Chain = Chain.from_pinocchio(model, tip, base=base, q_ref=q_ref)
-        if not MIN_DOF <= self.chain.n <= MAX_DOF:
-            raise InvalidChain(f"the chain {base or 'root'} -> {tip} has {self.chain.n} joints "
-                               f"({', '.join(self.chain.joint_names or [])}); morphik's model handles "
-                               f"{MIN_DOF} to {MAX_DOF}. Pick a base or tip that gives {MIN_DOF}-{MAX_DOF} joints.")
+        if isinstance(seeds, str) and seeds not in ("model", "uniform"):
+            raise ValueError(f"seeds must be 'model', 'uniform' or a seed source, got {seeds!r}")
+        self.urdf_path = os.fspath(model) if isinstance(model, (str, os.PathLike)) else None
+        self.pin_model, self.chain = import_chain(model, tip, base=base, q_ref=q_ref)
         self.tip, self.base = tip, base
         self.options = options or SolverOptions()
         self.device = torch.device(device)
         self.canonical = self.chain.canonical()
+        self._base_inv = np.linalg.inv(self.canonical.base)
         self._packed = pack([self.canonical.chain])
+        o = self.options
+        self.polisher = Polisher(self.canonical, damping=o.damping, position_tolerance=o.position_tolerance,
+                                 orientation_tolerance=o.orientation_tolerance, position_weight=o.position_weight,
+                                 orientation_weight=o.orientation_weight, early_stop=o.early_stop)
+        self.uniform = UniformSeeds(self.canonical.chain)
         self.geometry_model = geometry_model
         self._geometry_data = geometry_model.createData() if geometry_model is not None else None
-        self._pin_data = model.createData()
-        self.net = self._load_net(checkpoint)
+        self._pin_data = self.pin_model.createData()
+        self._continuous = np.asarray(getattr(self.chain.pinocchio_map, "continuous", np.zeros(self.chain.n, bool)))
+        self._lower, self._upper = self.chain.lower, self.chain.upper
         self.checkpoint = checkpoint
+        self._seed_kind = seeds if isinstance(seeds, str) else "custom"
+        self._custom_seeds = None if isinstance(seeds, str) else seeds
+        self._net = None
+        self._model_seeds: Optional[ModelSeeds] = None
+        if seeds == "model" or adapt:
+            self._install(self._load_net(checkpoint))
         self.adapt_cache_hit: Optional[bool] = None  # set by adapt=True: whether cached weights were found
         if adapt:
-            from .finetune import adapt_solver
+            from .finetune import adapted_network
 
-            self.adapt_cache_hit = adapt_solver(self)
+            net, self.adapt_cache_hit = adapted_network(self._net, self._packed, self.canonical.fingerprint())
+            self._install(net)
 
-    # model --------------------------------------------------------------------------------------
-    def _load_net(self, checkpoint: Any):
+    # the network ----------------------------------------------------------------------------------
+    @property
+    def net(self) -> Optional[torch.nn.Module]:
+        """The network behind `seeds="model"` (loaded lazily for other seed sources)."""
+        if self._net is None:
+            self._install(self._load_net(self.checkpoint))
+        return self._net
+
+    @property
+    def packed(self) -> PackedChains:
+        """The canonical chain, packed as the network and the training code take it."""
+        return self._packed
+
+    @property
+    def seed_source(self) -> SeedSource:
+        """The stage that draws the `samples` seeds of every solve and sample call."""
+        if self._seed_kind == "uniform":
+            return self.uniform
+        if self._seed_kind == "custom":
+            return self._custom_seeds
+        if self._model_seeds is None:
+            _ = self.net
+        return self._model_seeds
+
+    def _load_net(self, checkpoint: Any) -> torch.nn.Module:
         from .checkpoint import load_checkpoint
-        from .model import MorphIK
 
-        if isinstance(checkpoint, MorphIK):
+        if isinstance(checkpoint, torch.nn.Module):
             return checkpoint.to(self.device).eval()
         return load_checkpoint(checkpoint, device=self.device)
 
-    def _generator(self) -> Optional[torch.Generator]:
-        if self.options.seed is None:
-            return None
-        g = torch.Generator(device=self.device)
-        g.manual_seed(self.options.seed)
-        return g
+    def _install(self, net: torch.nn.Module) -> None:
+        self._net = net.eval()
+        self._model_seeds = ModelSeeds(net, self.canonical.chain, flow_steps=self.options.flow_steps,
+                                       threads=self.options.threads, bf16=self.options.bf16)
 
-    def _seeds(self, Tc: np.ndarray, samples: int) -> np.ndarray:
-        """Canonical joint angles `(B, S, n)` from the flow model for canonical targets `Tc (B,4,4)`."""
-        B, n = Tc.shape[0], self.chain.n
-        chains = self._packed.subset(np.zeros(B, dtype=np.int64))
-        threads = self.options.threads
-        if threads is None and B * samples <= SMALL_BATCH:
-            threads = 1
-        with torch_threads(threads):
-            theta = self.net.sample(chains, Tc, n_samples=samples, steps=self.options.flow_steps,
-                                    generator=self._generator())
-        return theta[..., :n].double().cpu().numpy()
+    # stages -----------------------------------------------------------------------------------------
+    def rng(self, seed: Optional[int] = None) -> np.random.Generator:
+        """The generator of one call: `seed`, else `SolverOptions.seed`, else fresh entropy."""
+        return np.random.default_rng(self.options.seed if seed is None else seed)
 
-    # core pipeline --------------------------------------------------------------------------------
-    def _polish_canonical(self, theta: np.ndarray, Tc: np.ndarray, steps: int):
-        """DLS on the canonical chain: theta `(K,n)`, Tc `(K,4,4)` -> (theta, pos_err [m], rot_err [rad])."""
-        res = self.canonical.chain.polish(theta, Tc, steps=steps, damping=self.options.damping)
-        return res.q, res.position_error[:, -1] / self.canonical.scale, res.orientation_error[:, -1]
+    def to_canonical(self, targets: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Validated targets `(B,4,4)` in the base frame and the same poses in the canonical frame."""
+        T = as_poses(targets)
+        Tc = self._base_inv @ T
+        Tc[:, :3, 3] *= self.canonical.scale
+        return T, Tc
 
-    def _in_spec(self, ep: np.ndarray, eo: np.ndarray) -> np.ndarray:
-        return (ep < self.options.position_tolerance) & (eo < self.options.orientation_tolerance)
+    def polish_canonical(self, theta: np.ndarray, Tc: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The polish stage on canonical angles `theta (K,n)` towards `Tc (K,4,4)`: (theta, pos_err [m], ori_err [rad])."""
+        return self.polisher(theta, Tc, steps)
+
+    def to_user(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Canonical angles `(K,n)` -> (the robot's joint angles `(K,n)`, Pinocchio q `(K,nq)`), inside the limits."""
+        angles = np.clip(self.canonical.to_original_q(theta), self._lower, self._upper)
+        return angles, self.chain.pinocchio_map.to_pinocchio_q(angles)
+
+    def from_user(self, q: Any, batch: int) -> np.ndarray:
+        """Pinocchio configurations `(nq,)` or `(B,nq)` -> canonical angles `(batch, n)`."""
+        angles = self.chain.from_pinocchio_q(np.asarray(q, dtype=np.float64))
+        if angles.shape[0] not in (1, batch):
+            raise ValueError(f"{angles.shape[0]} configurations for {batch} targets")
+        return np.array(np.broadcast_to(self.canonical.to_canonical_q(angles), (batch, self.chain.n)))
+
+    def refine(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, rng: np.random.Generator) -> None:
+        """More DLS on the best few seeds of targets that no seed reached yet, then uniform random restarts for
+        those still failing (in place, on `(B,S,...)` arrays)."""
+        opt, pol = self.options, self.polisher
+        failing = np.flatnonzero(~pol.in_spec(ep, eo).any(axis=1))
+        if opt.refine_steps > 0 and failing.size:
+            k = min(opt.refine_candidates, theta.shape[1])
+            rows = np.repeat(failing, k)
+            cols = np.argsort(pol.score(ep[failing], eo[failing]), axis=1)[:, :k].ravel()
+            th, e_p, e_o = pol(theta[rows, cols], Tc[rows], opt.refine_steps)
+            theta[rows, cols], ep[rows, cols], eo[rows, cols] = th, e_p, e_o
+            failing = np.flatnonzero(~pol.in_spec(ep, eo).any(axis=1))
+        if opt.restarts > 0 and failing.size:
+            k = min(opt.restarts, theta.shape[1])
+            starts = self.uniform(Tc[failing], k, rng).reshape(-1, self.chain.n)
+            rows = np.repeat(failing, k)
+            th, e_p, e_o = pol(starts, Tc[rows], opt.restart_steps)
+            new_score = pol.score(e_p, e_o).reshape(failing.size, k)
+            old_score = pol.score(ep[failing], eo[failing])
+            worst = np.argsort(-old_score, axis=1)[:, :k]
+            better = new_score < np.take_along_axis(old_score, worst, axis=1)
+            r, j = np.nonzero(better)
+            rr, cc, src = failing[r], worst[r, j], r * k + j
+            theta[rr, cc], ep[rr, cc], eo[rr, cc] = th[src], e_p[src], e_o[src]
 
     def _collision_free(self, q_pin: np.ndarray) -> np.ndarray:
         import pinocchio as pin
@@ -247,143 +325,143 @@ class Solver:
                                                 self._geometry_data, q, True)
         return free
 
-    def _candidates(self, targets: Any, samples: int, polish_steps: int):
-        """All polished samples: theta (B,S,n) canonical, errors (B,S), the original targets (B,4,4)."""
-        if samples < 1:
-            raise ValueError("samples must be >= 1")
-        if polish_steps < 0:
-            raise ValueError("polish_steps must be >= 0")
-        T = as_poses(targets)
-        Tc = self.canonical.to_canonical_pose(T)
-        B, n = T.shape[0], self.chain.n
-        theta = self._seeds(Tc, samples).reshape(B * samples, n)
-        Tk = np.repeat(Tc, samples, axis=0)
-        theta, ep, eo = self._polish_canonical(theta, Tk, polish_steps)
-        return theta.reshape(B, samples, n), ep.reshape(B, samples), eo.reshape(B, samples), T, Tc
+    def _converged(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray) -> np.ndarray:
+        """In spec, and collision-free when a geometry model is given; any leading shape."""
+        ok = self.polisher.in_spec(ep, eo)
+        if self.geometry_model is not None and ok.any():
+            flat = ok.reshape(-1)
+            th = theta.reshape(-1, theta.shape[-1])
+            flat[flat] = self._collision_free(self.to_user(th[flat])[1])
+            ok = flat.reshape(ok.shape)
+        return ok
 
-    def _refine(self, theta, ep, eo, Tc, polish_steps):
-        """More DLS on the best few seeds of targets that no seed reached yet, then random restarts for those
-        still failing (in place). Never with `polish_steps=0`, which returns the raw model samples."""
-        opt = self.options
-        if polish_steps <= 0:
-            return
-        score = self._score(ep, eo)
-        failing = np.flatnonzero(~self._in_spec(ep, eo).any(axis=1))
-        if opt.refine_steps > 0 and failing.size:
-            k = min(opt.refine_candidates, theta.shape[1])
-            rows = np.repeat(failing, k)
-            cols = np.argsort(score[failing], axis=1)[:, :k].ravel()
-            th, e_p, e_o = self._polish_canonical(theta[rows, cols], Tc[rows], opt.refine_steps)
-            theta[rows, cols], ep[rows, cols], eo[rows, cols] = th, e_p, e_o
-            failing = np.flatnonzero(~self._in_spec(ep, eo).any(axis=1))
-        if opt.restarts > 0 and failing.size:
-            k = min(opt.restarts, theta.shape[1])
-            rng = np.random.default_rng(opt.seed)
-            c = self.canonical.chain
-            starts = rng.uniform(c.lower, c.upper, size=(failing.size * k, c.n))
-            rows = np.repeat(failing, k)
-            th, e_p, e_o = self._polish_canonical(starts, Tc[rows], opt.restart_steps)
-            new_score = self._score(e_p, e_o).reshape(failing.size, k)
-            old_score = self._score(ep, eo)[failing]
-            worst = np.argsort(-old_score, axis=1)[:, :k]  # (F, k) columns to replace
-            better = new_score < np.take_along_axis(old_score, worst, axis=1)
-            r, j = np.nonzero(better)
-            tgt_rows, tgt_cols, src = failing[r], worst[r, j], r * k + j
-            theta[tgt_rows, tgt_cols], ep[tgt_rows, tgt_cols], eo[tgt_rows, tgt_cols] = th[src], e_p[src], e_o[src]
-
-    def _score(self, ep: np.ndarray, eo: np.ndarray) -> np.ndarray:
-        """Selection score: errors in units of the tolerances (position and orientation weighed alike)."""
-        return ep / self.options.position_tolerance + eo / self.options.orientation_tolerance
-
-    def _to_user(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        angles = self.canonical.to_original_q(theta)
-        return angles, self.chain.to_pinocchio_q(angles)
-
-    def solve(self, targets: Any, samples: int = 16, polish_steps: int = 3,
-              closest_to: Optional[np.ndarray] = None) -> IKResult:
+    # public calls ----------------------------------------------------------------------------------
+    def solve(self, targets: Any, samples: int = 16, polish_steps: int = 3, closest_to: Optional[Any] = None,
+              q_init: Optional[Any] = None, seed: Optional[int] = None) -> IKResult:
         """One configuration per target (a `pinocchio.SE3`, a list of them, (4,4) or (B,4,4) in the base frame).
 
+        Args:
+            samples: seeds per target from the seed source.
+            polish_steps: DLS steps on every seed; 0 returns the raw best-of-`samples` seeds (no DLS, no
+                refinement, no restarts, no final polish).
+            closest_to: a Pinocchio q `(nq,)` or `(B,nq)`: pick the converged candidate nearest to it in joint
+                space (continuous joints modulo 2 pi) instead of the most accurate one; the configuration
+                itself, polished, is one of the candidates.
+            q_init: Pinocchio q `(nq,)` or `(B,nq)` to track from: returned unchanged where it already solves
+                the target, returned polished where `polish_steps` bring it in spec, a candidate otherwise.
+            seed: seed of this call's random draws (None: `SolverOptions.seed`, else fresh).
+
         Unreachable targets come back with `converged=False` and the best effort.
-        With `closest_to` (a Pinocchio q `(nq,)` or `(B,nq)`), the converged sample nearest to it in joint
-        space is chosen instead of the most accurate one (continuity for control). `polish_steps=0` gives the
-        raw best-of-`samples` model output (no DLS, no refinement).
         """
-        theta, ep, eo, T, Tc = self._candidates(targets, samples, polish_steps)
-        self._refine(theta, ep, eo, Tc, polish_steps)
-        B, S, n = theta.shape
-        ok = self._in_spec(ep, eo)
-        angles, q_pin = self._to_user(theta.reshape(B * S, n))
-        angles, q_pin = angles.reshape(B, S, n), q_pin.reshape(B, S, -1)
-        if self.geometry_model is not None:
-            check = ok.ravel()
-            free = np.ones(B * S, dtype=bool)
-            free[check] = self._collision_free(q_pin.reshape(B * S, -1)[check])
-            ok &= free.reshape(B, S)
-        accuracy = self._score(ep, eo)
+        samples, polish_steps = _count(samples, "samples"), _count(polish_steps, "polish_steps", 0)
+        T, Tc = self.to_canonical(targets)
+        B, n = T.shape[0], self.chain.n
+        rng = self.rng(seed)
+        pol = self.polisher
+        extra: list[np.ndarray] = []
+        if q_init is not None:
+            th0 = self.from_user(q_init, B)
+            ep0, eo0 = pol.errors(th0, Tc)
+            ok0 = self._converged(th0, ep0, eo0)
+            untouched = ok0.copy()
+            if polish_steps > 0 and not ok0.all():
+                bad = np.flatnonzero(~ok0)
+                th0[bad], ep0[bad], eo0[bad] = pol(th0[bad], Tc[bad], polish_steps)
+                ok0[bad] = self._converged(th0[bad], ep0[bad], eo0[bad])
+            if ok0.all():
+                angles, q = self.to_user(th0)
+                if untouched.any():  # in spec as given: returned bit for bit
+                    q_user = np.broadcast_to(np.asarray(q_init, dtype=np.float64).reshape(-1, q.shape[1]), q.shape)
+                    q[untouched] = q_user[untouched]
+                    angles[untouched] = self.chain.from_pinocchio_q(q_user[untouched])
+                return IKResult(q=q, joint_angles=angles, position_error=ep0, orientation_error=eo0, converged=ok0)
+            extra.append(th0)
+        ref = None
         if closest_to is not None:
-            ref = self.chain.from_pinocchio_q(np.asarray(closest_to, dtype=np.float64))
-            ref = np.broadcast_to(ref, (B, n))
-            dist = np.linalg.norm(angles - ref[:, None, :], axis=2)
-            score = np.where(ok, dist, np.inf)
-            # targets with no converged sample fall back to the most accurate one
-            fallback = ~ok.any(axis=1)
-            score[fallback] = accuracy[fallback]
+            ref = self.from_user(closest_to, B)
+            extra.append(ref.copy())
+        theta = self.seed_source(Tc, samples, rng).reshape(B, samples, n)
+        if extra:
+            theta = np.concatenate([theta] + [e[:, None, :] for e in extra], axis=1)
+        S = theta.shape[1]
+        Tk = np.repeat(Tc, S, axis=0)
+        if polish_steps > 0:
+            th, ep, eo = pol(theta.reshape(B * S, n), Tk, polish_steps)
         else:
-            score = np.where(ok, accuracy, accuracy + 1e12)  # converged (and collision-free) samples first
-        pick = np.argmin(score, axis=1)
+            th = theta.reshape(B * S, n)
+            ep, eo = pol.errors(th, Tk)
+        theta, ep, eo = th.reshape(B, S, n), ep.reshape(B, S), eo.reshape(B, S)
+        if polish_steps > 0:
+            self.refine(theta, ep, eo, Tc, rng)
+        ok = self._converged(theta, ep, eo)
+        accuracy = pol.score(ep, eo)
+        if ref is not None:
+            pick = nearest(self.canonical.to_original_q(theta), self.canonical.to_original_q(ref), ok, accuracy,
+                           self._continuous)
+        else:
+            pick = most_accurate(accuracy, ok)
         r = np.arange(B)
-        out = IKResult(q=q_pin[r, pick], joint_angles=angles[r, pick], position_error=ep[r, pick],
-                       orientation_error=eo[r, pick], converged=ok[r, pick])
+        th_sel, ep_sel, eo_sel, ok_sel = theta[r, pick], ep[r, pick], eo[r, pick], ok[r, pick]
         if polish_steps > 0 and self.options.final_steps > 0:
-            self._final_polish(out, theta[r, pick], Tc)
-        return out
+            th2, ep2, eo2 = pol(th_sel, Tc, self.options.final_steps)
+            spec = self._converged(th2, ep2, eo2)
+            better = (pol.score(ep2, eo2) < pol.score(ep_sel, eo_sel)) & (spec | ~ok_sel)
+            th_sel[better], ep_sel[better], eo_sel[better], ok_sel[better] = th2[better], ep2[better], eo2[better], spec[better]
+        angles, q = self.to_user(th_sel)
+        return IKResult(q=q, joint_angles=angles, position_error=ep_sel, orientation_error=eo_sel, converged=ok_sel,
+                        samples=SampleSet(theta, ep, eo, ok, self.to_user, self._continuous))
 
-    def _final_polish(self, res: IKResult, theta: np.ndarray, Tc: np.ndarray) -> None:
-        """`final_steps` more DLS steps on the selected solutions, kept where they lower the error (in place);
-        with a geometry model, only where the polished configuration is still collision-free."""
-        th, e_p, e_o = self._polish_canonical(theta, Tc, self.options.final_steps)
-        spec = self._in_spec(e_p, e_o)
-        better = (self._score(e_p, e_o) < self._score(res.position_error, res.orientation_error)) & (spec | ~res.converged)
-        angles, q_pin = self._to_user(th)
-        if self.geometry_model is not None and better.any():
-            better[better] = self._collision_free(q_pin[better])
-        res.q[better], res.joint_angles[better] = q_pin[better], angles[better]
-        res.position_error[better], res.orientation_error[better] = e_p[better], e_o[better]
-        res.converged[better] = spec[better]
+    def sample(self, target: Any, n: int = 128, polish_steps: int = SAMPLE_POLISH_STEPS,
+               seed: Optional[int] = None) -> SampleSet:
+        """Null-space exploration: `n` polished samples per target, with errors and a `converged` mask.
 
-    def sample(self, target: Any, n: int = 128, polish_steps: int = 3) -> SampleSet:
-        """Null-space exploration: `n` polished samples for one target, with errors and an in-spec mask."""
-        T = as_poses(target)
-        if T.shape[0] != 1:
-            raise InvalidTarget(f"sample() takes one target, got {T.shape[0]}")
-        theta, ep, eo, _, _ = self._candidates(T, n, polish_steps)
-        angles, q_pin = self._to_user(theta[0])
-        ok = self._in_spec(ep[0], eo[0])
-        if self.geometry_model is not None and ok.any():
-            ok[ok] = self._collision_free(q_pin[ok])
-        return SampleSet(q=q_pin, joint_angles=angles, position_error=ep[0], orientation_error=eo[0], in_spec=ok)
+        One target (a `pinocchio.SE3`, (4,4) or (1,4,4)) gives arrays `(n, ...)`; B > 1 targets give
+        `(B, n, ...)`. Large
+        `n` runs in chunks, so memory stays bounded. No refinement and no restarts: every sample is a seed of
+        the seed source, polished `polish_steps` DLS steps.
+        """
+        n, polish_steps = _count(n, "n"), _count(polish_steps, "polish_steps", 0)
+        T, Tc = self.to_canonical(target)
+        single = T.shape[0] == 1
+        B, dof = T.shape[0], self.chain.n
+        rng = self.rng(seed)
+        theta = np.empty((B, n, dof))
+        ep, eo = np.empty((B, n)), np.empty((B, n))
+        chunk = max(1, MODEL_CHUNK // B)
+        for k in range(0, n, chunk):
+            kk = min(n, k + chunk) - k
+            th = self.seed_source(Tc, kk, rng).reshape(B * kk, dof)
+            Tk = np.repeat(Tc, kk, axis=0)
+            th, e_p, e_o = self.polisher(th, Tk, polish_steps)
+            theta[:, k:k + kk], ep[:, k:k + kk], eo[:, k:k + kk] = th.reshape(B, kk, dof), e_p.reshape(B, kk), e_o.reshape(B, kk)
+        ok = self._converged(theta, ep, eo)
+        if single:
+            return SampleSet(theta[0], ep[0], eo[0], ok[0], self.to_user, self._continuous)
+        return SampleSet(theta, ep, eo, ok, self.to_user, self._continuous)
 
     def polish(self, q: Any, targets: Any, steps: int = 3) -> IKResult:
         """The C++ DLS alone, from Pinocchio configurations `q (B,nq)` towards `targets`."""
-        T = as_poses(targets)
-        angles = self.chain.from_pinocchio_q(q)
-        if angles.shape[0] != T.shape[0]:
-            raise ValueError(f"{angles.shape[0]} configurations for {T.shape[0]} targets")
-        theta = self.canonical.to_canonical_q(angles)
-        theta, ep, eo = self._polish_canonical(theta, self.canonical.to_canonical_pose(T), steps)
-        angles, q_pin = self._to_user(theta)
+        T, Tc = self.to_canonical(targets)
+        theta = self.from_user(q, T.shape[0])
+        theta, ep, eo = self.polisher(theta, Tc, _count(steps, "steps", 0))
+        angles, q_pin = self.to_user(theta)
         return IKResult(q=q_pin, joint_angles=angles, position_error=ep, orientation_error=eo,
-                        converged=self._in_spec(ep, eo))
+                        converged=self._converged(theta, ep, eo))
 
-    def finetune(self, steps: int = 1000, batch_size: int = 256, lr: float = 3e-4, progress: bool = True,
-                 save: Optional[Union[str, os.PathLike]] = None, seed: int = 0) -> dict:
-        """Continue training the model on this robot alone (same loss, online samples, EMA), in place.
+    def finetune(self, steps: Optional[int] = None, progress: bool = True,
+                 save: Optional[Union[str, os.PathLike]] = None, **kwargs: Any) -> dict:
+        """Fine-tune the network to this robot alone and install the result (what `adapt=True` spends by default).
 
-        Interrupting keeps the last good weights; `save` writes a checkpoint that `Solver(..., checkpoint=save)`
-        loads. Returns a summary (steps, seconds, final loss)."""
-        from .finetune import finetune_solver
+        `steps` None: the default budget (`morphik.finetune.ADAPT_STEPS`). Interrupting keeps the last good
+        weights; `save` writes a checkpoint `Solver(..., checkpoint=save)` loads. Returns a summary."""
+        from .finetune import ADAPT_STEPS, finetune_network, save_finetuned
 
-        return finetune_solver(self, steps=steps, batch_size=batch_size, lr=lr, progress=progress, save=save, seed=seed)
+        net, summary = finetune_network(self.net, self._packed, steps=ADAPT_STEPS if steps is None else steps,
+                                        progress=progress, **kwargs)
+        self._install(net)
+        if save is not None:
+            save_finetuned(net, save, summary)
+        return summary
 
     def forward(self, q: Any) -> np.ndarray:
         """Tip poses `(B,4,4)` in the base frame for Pinocchio configurations `q (B,nq)`."""
@@ -391,4 +469,12 @@ class Solver:
 
     def errors(self, q: Any, targets: Any) -> tuple[np.ndarray, np.ndarray]:
         """Position [m] and orientation [rad] errors of Pinocchio configurations against targets."""
+        from .chain import pose_error
+
         return pose_error(self.forward(q), as_poses(targets))
+
+
+def _count(x: Any, name: str, minimum: int = 1) -> int:
+    if isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {x!r}")
+    return int(x)

@@ -1,0 +1,79 @@
+"""The polish stage: C++ damped least squares on the unit-length canonical chain, with the solver's tolerances.
+
+`Polisher` owns what "in spec" means for a solve: a position and an orientation tolerance in the robot's
+units, and per-component weights. A weight of 0 takes that component out of the DLS step *and* out of the
+convergence test and the selection score (a position-only target: `orientation_weight=0`). The polish runs
+on the canonical chain (reach 1), so one damping value suits every robot size; errors come back in the
+robot's length unit. With `early_stop`, a sample stops iterating once it is in spec (C++ side).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import _core
+from .chain import DEFAULT_DAMPING, CanonicalChain
+
+__all__ = ["Polisher"]
+
+
+def _supports(fn, name: str) -> bool:
+    """Whether a pybind11 function takes keyword `name` (its signature lives in the docstring)."""
+    return f"{name}:" in (getattr(fn, "__doc__", "") or "")
+
+
+class Polisher:
+    """DLS on the canonical chain: `polisher(theta (K,n), Tc (K,4,4), steps) -> (theta, pos_err [m], ori_err [rad])`."""
+
+    def __init__(self, canonical: CanonicalChain, damping: float = DEFAULT_DAMPING, position_tolerance: float = 1e-3,
+                 orientation_tolerance: float = float(np.radians(1.0)), position_weight: float = 1.0,
+                 orientation_weight: float = 1.0, early_stop: bool = True):
+        if position_weight < 0 or orientation_weight < 0 or position_weight + orientation_weight <= 0:
+            raise ValueError("weights must be >= 0 and not both 0")
+        self.canonical = canonical
+        c = canonical.chain
+        self._w, self._p, self._M, self._lo, self._hi = c.w, c.p, c.M, c.lower, c.upper
+        self.scale = float(canonical.scale)
+        self.damping = float(damping)
+        self.position_tolerance, self.orientation_tolerance = float(position_tolerance), float(orientation_tolerance)
+        self.position_weight, self.orientation_weight = float(position_weight), float(orientation_weight)
+        self.early_stop = bool(early_stop) and _supports(_core.dls, "pos_tol")
+
+    def __call__(self, theta: np.ndarray, Tc: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        theta = np.ascontiguousarray(theta, dtype=np.float64)
+        Tc = np.ascontiguousarray(Tc, dtype=np.float64)
+        kw = {}
+        if self.early_stop:
+            kw = dict(pos_tol=self.position_tolerance * self.scale if self.position_weight > 0 else float("inf"),
+                      rot_tol=self.orientation_tolerance if self.orientation_weight > 0 else float("inf"))
+        out = _core.dls(self._w, self._p, self._M, self._lo, self._hi, theta, Tc, int(steps), self.damping,
+                        self.position_weight, self.orientation_weight, True, **kw)
+        q, ep, eo = out[0], out[1], out[2]
+        return q, ep[:, -1] / self.scale, np.array(eo[:, -1])
+
+    def errors(self, theta: np.ndarray, Tc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Position [m] and orientation [rad] errors without moving (a zero-step polish)."""
+        _, ep, eo = self(theta, Tc, 0)
+        return ep, eo
+
+    def in_spec(self, ep: np.ndarray, eo: np.ndarray) -> np.ndarray:
+        """Within the tolerances on every component with a non-zero weight."""
+        ok = np.ones(np.shape(ep), dtype=bool)
+        if self.position_weight > 0:
+            ok &= ep < self.position_tolerance
+        if self.orientation_weight > 0:
+            ok &= eo < self.orientation_tolerance
+        return ok
+
+    def score(self, ep: np.ndarray, eo: np.ndarray) -> np.ndarray:
+        """Selection score: errors in units of their tolerances, components of weight 0 left out."""
+        s = np.zeros(np.shape(ep))
+        if self.position_weight > 0:
+            s = s + ep / self.position_tolerance
+        if self.orientation_weight > 0:
+            s = s + eo / self.orientation_tolerance
+        return s
+
+    @property
+    def canonical_chain(self):
+        return self.canonical.chain
+

@@ -1,0 +1,137 @@
+"""Seed sources: where a solve's starting configurations come from (the first stage of the pipeline).
+
+A seed source is any callable `source(Tc, samples, rng) -> theta` taking canonical targets `Tc (B,4,4)`, a
+sample count and a `numpy.random.Generator`, and returning canonical joint angles `theta (B, samples, n)`
+inside the canonical limits. Three ship with morphik:
+
+- `ModelSeeds`: the learned prior (a one-step `OneStepIK`, or a flow `MorphIK` integrated over `flow_steps`);
+- `UniformSeeds`: uniform within the joint limits, the baseline every benchmark compares against;
+- `ConfigurationSeeds`: configurations the caller already has (e.g. the current state of the robot).
+
+All randomness comes from `rng`, so a fixed seed reproduces a solve exactly.
+"""
+from __future__ import annotations
+
+from typing import Any, Optional, Protocol
+
+import numpy as np
+import torch
+
+from .chain import Chain, PackedChains, pack
+
+__all__ = ["SeedSource", "ModelSeeds", "UniformSeeds", "ConfigurationSeeds", "MODEL_CHUNK"]
+
+MODEL_CHUNK = 8192
+"""Samples per network call: larger requests run in chunks so memory stays bounded."""
+FAST_PATH_SAMPLES = 1024
+"""Calls of up to this many samples run the one-step model in NumPy (`FastOneStep`: no torch dispatch);
+larger ones in torch, where the matrix products dominate (bfloat16 on CPUs with AMX; see `ModelSeeds`)."""
+
+
+class SeedSource(Protocol):
+    """Canonical targets `(B,4,4)`, a sample count and a generator -> canonical angles `(B, samples, n)`."""
+
+    def __call__(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray: ...
+
+
+class UniformSeeds:
+    """Seeds uniform within the joint limits of `chain` (the canonical chain)."""
+
+    def __init__(self, chain: Chain):
+        self.lower, self.upper = chain.lower.copy(), chain.upper.copy()
+
+    def __call__(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
+        return rng.uniform(self.lower, self.upper, size=(Tc.shape[0], samples, self.lower.shape[0]))
+
+
+class ConfigurationSeeds:
+    """Given canonical configurations `(n,)`, `(B, n)` or `(B, K, n)`, repeated or cut to `samples` per target."""
+
+    def __init__(self, theta: Any):
+        self.theta = np.asarray(theta, dtype=np.float64)
+
+    def __call__(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
+        th = self.theta
+        if th.ndim == 1:
+            th = th[None, None]
+        elif th.ndim == 2:
+            th = th[:, None]
+        th = np.broadcast_to(th, (Tc.shape[0], th.shape[1], th.shape[2]))
+        reps = -(-samples // th.shape[1])
+        return np.ascontiguousarray(np.tile(th, (1, reps, 1))[:, :samples])
+
+
+class ModelSeeds:
+    """Seeds from the learned prior for one canonical chain.
+
+    A one-step network (`OneStepIK`) keeps the robot's encoding (`robot_cache`) from construction on, so
+    each call costs the query token's pass through the encoder plus one head evaluation per sample. A flow
+    network (`MorphIK`) runs its encoder per target and `flow_steps` Euler steps.
+    """
+
+    def __init__(self, net: torch.nn.Module, chain: Chain, flow_steps: int = 10, threads: Optional[int] = None,
+                 bf16: bool = False, fast_path_samples: int = FAST_PATH_SAMPLES):
+        from .model import chain_tensors
+        from .onestep import OneStepIK
+
+        self.net = net
+        self.n = chain.n
+        self.flow_steps = int(flow_steps)
+        self.threads = threads
+        p0 = next(net.parameters())
+        self.device, self.dtype = p0.device, p0.dtype
+        self.lower, self.upper = chain.lower.copy(), chain.upper.copy()
+        self.packed: PackedChains = pack([chain])
+        self.tensors = chain_tensors(self.packed, device=self.device, dtype=self.dtype)
+        self.one_step = isinstance(net, OneStepIK)
+        self.cache = self.fast = None
+        self.bf16 = bool(bf16)
+        self.fast_path_samples = int(fast_path_samples)
+        lo, hi = chain.lower, chain.upper
+        self._mid, self._half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        if self.one_step:
+            from .fastpath import FastOneStep
+
+            with torch.inference_mode():
+                self.cache = net.robot_cache(self.tensors)
+            if self.device.type == "cpu":
+                self.fast = FastOneStep(net, chain)
+        self.n_max = int(self.tensors.w.shape[1])
+
+    def __call__(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
+        from ._threads import threads
+
+        B = Tc.shape[0]
+        out = np.empty((B, samples, self.n))
+        per = max(1, MODEL_CHUNK // max(1, samples))      # targets per chunk
+        with threads(self.threads, core=False), torch.inference_mode():
+            for s in range(0, B, per):
+                b = min(B, s + per) - s
+                for k in range(0, samples, MODEL_CHUNK):
+                    kk = min(samples, k + MODEL_CHUNK) - k
+                    z = rng.standard_normal((b, kk, self.n_max), dtype=np.float32)
+                    if self.fast is not None and b * kk <= self.fast_path_samples:
+                        x = np.clip(self.fast(Tc[s:s + per], z)[..., :self.n], -1.0, 1.0)
+                        out[s:s + per, k:k + kk] = np.clip(self._mid + self._half * x, self.lower, self.upper)
+                    else:
+                        T = torch.as_tensor(Tc[s:s + per], dtype=self.dtype, device=self.device)
+                        out[s:s + per, k:k + kk] = self._draw(T, torch.from_numpy(z).to(self.device, self.dtype))
+        return out
+
+    def _draw(self, T: torch.Tensor, z: torch.Tensor) -> np.ndarray:
+        """Canonical angles `(b, k, n)` for targets `T (b,4,4)` and noise `z (b, k, n_max)`."""
+        b = T.shape[0]
+        ch = self.tensors.index(torch.zeros(b, dtype=torch.long, device=self.device))
+        z = z * ch.mask[:, None, :].to(z.dtype)
+        if self.one_step:
+            with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+                ada, mask = self.net.encode_query(self.cache, T)
+                x = self.net.head(ada, mask, z).float()
+        else:
+            cond = self.net.encode(ch, T)
+            x = z
+            for i in range(self.flow_steps):
+                t = torch.full(z.shape[:2], i / self.flow_steps, device=z.device, dtype=z.dtype)
+                x = x + self.net.velocity(cond, x, t).to(x.dtype) / self.flow_steps
+        theta = ch.to_theta(x.clamp(-1.0, 1.0))[..., :self.n]
+        return np.clip(theta.double().cpu().numpy(), self.lower, self.upper)
