@@ -1,48 +1,39 @@
 """morphik: neural inverse kinematics for 6- to 9-DoF revolute arms the model has never seen.
 
-The public API is what this module exports; everything else is internal.
+The public API is what this module exports (`__all__`); everything else is internal. The pipeline's stages
+are public too, so a caller can run or replace any of them:
+
+    Chain (import, canonical form, FK)  ->  seed source  ->  Polisher (C++ DLS)  ->  select  ->  Pinocchio q
+
+`Solver` wires them together for one robot.
 """
-from .chain import CanonicalChain, Chain, DLSResult
-from .errors import (CheckpointError, InvalidChain, InvalidTarget, MorphikError, UnknownFrame,
-                     UnsupportedJoint)
+from . import robots, zoo
+from .chain import CanonicalChain, Chain, DLSResult, DEFAULT_DAMPING
+from .checkpoint import load_checkpoint
+from .errors import (CheckpointError, InvalidChain, InvalidTarget, InvalidURDF, MorphikError, UnknownFrame,
+                     UnknownRobot, UnsupportedJoint, URDFNotFound)
+from .model import ModelConfig, MorphIK
+from .onestep import OneStepConfig, OneStepIK
+from .polish import Polisher
+from .poses import as_poses
+from .seeds import ConfigurationSeeds, ModelSeeds, SeedSource, UniformSeeds
+from .solver import IKResult, SampleSet, Solver, SolverOptions
 
-__version__ = "0.1.0"
-
-# Torch-backed names load on first use, so `import morphik` for kinematics alone stays light.
-_LAZY = {
-    "Solver": "solver", "SolverOptions": "solver", "IKResult": "solver", "SampleSet": "solver",
-    "load_checkpoint": "checkpoint", "ModelConfig": "model", "MorphIK": "model",
-}
-
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        import importlib
-
-        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-    if name in ("zoo", "robots", "metrics"):
-        import importlib
-
-        return importlib.import_module(f".{name}", __name__)
-    raise AttributeError(f"module 'morphik' has no attribute '{name}'")
-
+__version__ = "0.2.0"
 
 __all__ = [
-    "Chain",
-    "CanonicalChain",
-    "DLSResult",
-    "MorphikError",
-    "UnsupportedJoint",
-    "UnknownFrame",
-    "InvalidChain",
-    "InvalidTarget",
-    "CheckpointError",
-    "Solver",
-    "SolverOptions",
-    "IKResult",
-    "SampleSet",
-    "load_checkpoint",
-    "ModelConfig",
-    "MorphIK",
+    # solving
+    "Solver", "SolverOptions", "IKResult", "SampleSet",
+    # the pipeline's stages
+    "SeedSource", "ModelSeeds", "UniformSeeds", "ConfigurationSeeds", "Polisher", "as_poses",
+    # kinematics
+    "Chain", "CanonicalChain", "DLSResult", "DEFAULT_DAMPING",
+    # networks
+    "load_checkpoint", "MorphIK", "ModelConfig", "OneStepIK", "OneStepConfig",
+    # errors
+    "MorphikError", "UnsupportedJoint", "UnknownFrame", "UnknownRobot", "InvalidChain", "InvalidTarget",
+    "InvalidURDF", "URDFNotFound", "CheckpointError",
+    # robots
+    "robots", "zoo",
     "__version__",
 ]
