@@ -81,17 +81,47 @@ def test_fk_term_gated_off_before_half(batch):
     assert float(loss2) > 2.0 * parts2["fm"] + 1e-4
 
 
-def test_training_data_collision_free_and_consistent(batch):
-    """Online samples are within limits, collision-free, and their targets are the FK of theta."""
-    from morphik import _core
+def test_training_data_within_limits_and_consistent(batch):
+    """Online samples are within limits and their targets are the FK of theta."""
     ch, T, theta = batch
-    P = _pool()
     assert bool(((theta >= ch.lower - 1e-6) & (theta <= ch.upper + 1e-6)).all())
     assert torch.allclose(kinematics.fk(ch.w, ch.p, ch.M, theta), T)
-    d = ch.to(dtype=torch.float64)
-    col, _ = _core.self_collision_packed(d.w.numpy(), d.p.numpy(), d.M.numpy(), d.dof.numpy(), theta.double().numpy(),
-                                         np.full((32, 9), P.radii.max()), 0.0)
-    assert P.radii.max() > 0 and col.mean() < 0.5
+
+
+def _collisions(pool, idx, theta):
+    from morphik import _core
+
+    col, _ = _core.self_collision_packed(pool.w[idx], pool.p[idx], pool.M[idx], pool.dof[idx], theta, pool.radii[idx], 0.0)
+    return np.asarray(col, dtype=bool)
+
+
+def test_collision_filter_leaves_no_collisions():
+    """Unfiltered uniform configurations of the toy robots collide about 13% of the time; after the filter none do."""
+    P = _pool()
+    idx = torch.randint(len(P), (2000,), generator=torch.Generator().manual_seed(3))
+    raw = OnlineData(P, collision_filter=False).sample_q(idx, torch.Generator().manual_seed(4))
+    filtered = OnlineData(P).sample_q(idx, torch.Generator().manual_seed(4))
+    assert 0.08 < _collisions(P, idx.numpy(), raw).mean() < 0.2
+    assert not _collisions(P, idx.numpy(), filtered).any()
+    assert np.array_equal(raw[~_collisions(P, idx.numpy(), raw)], filtered[~_collisions(P, idx.numpy(), raw)])
+
+
+def test_collision_filter_gives_up_on_a_robot_that_always_collides(caplog):
+    """A robot folded onto itself collides in every configuration: the filter stops after RESAMPLE_ROUNDS redraws,
+    keeps the samples, counts them and logs a warning (it used to loop, or pass them on silently)."""
+    from morphik.chain import Chain, pack
+    from morphik.training.data import RESAMPLE_ROUNDS
+
+    tool = np.eye(4)
+    tool[:3, 3] = [0.5, 0.02, 0.0]
+    points = [[0, 0, 0], [1, 0, 0], [1, 0.5, 0], [0.5, 0.5, 0], [0.4, 0.5, 0], [0.3, 0.5, 0]]
+    chain = Chain(np.array([[0.0, 0.0, 1.0]] * 6), np.array(points, float), -1e-3 * np.ones(6), 1e-3 * np.ones(6),
+                  tool, radii=np.full(6, 0.05))
+    data = OnlineData(pack([chain]))
+    with caplog.at_level("WARNING", logger="morphik.training"):
+        theta = data.sample_q(torch.zeros(5, dtype=torch.long), torch.Generator().manual_seed(0))
+    assert theta.shape == (5, 9) and data.kept_colliding == 5
+    assert f"still collide after {RESAMPLE_ROUNDS} redraws" in caplog.text
 
 
 def _params(model):
@@ -153,3 +183,41 @@ def test_init_from_export_fresh_optimiser(tmp_path):
     assert torch.equal(_params(exported), _params(a["ema"]).half().float())
     b = train(_cfg(tmp_path / "b", steps=8), init_from=str(tmp_path / "m.pt"), train_pool=_pool, eval_pool=_pool)
     assert b["progress"]["step"] == 8 and not torch.equal(_params(b["model"]), _params(exported))
+
+
+def test_optimizer_groups_decay_matrices_only():
+    """The model's AdamW decays weight matrices (dim >= 2) only; overrides reach the optimiser."""
+    from morphik.training import configure_optimizer
+
+    model = MorphIK(ModelConfig.tiny())
+    opt = configure_optimizer(model, lr=1e-3, weight_decay=0.05, betas=(0.8, 0.9))
+    decay, other = opt.param_groups
+    assert decay["weight_decay"] == 0.05 and other["weight_decay"] == 0.0
+    assert all(p.dim() >= 2 for p in decay["params"]) and all(p.dim() < 2 for p in other["params"])
+    assert len(decay["params"]) + len(other["params"]) == len(list(model.parameters()))
+    assert decay["lr"] == 1e-3 and decay["betas"] == (0.8, 0.9)
+
+
+def test_finetuning_runs_the_training_step(monkeypatch, tmp_path):
+    """Fine-tuning calls the same TrainStep as training, with its own AdamW settings (no decay, betas 0.9/0.999)."""
+    from morphik import finetune
+    from morphik.training import step as step_mod
+
+    calls = []
+    real = step_mod.TrainStep.__call__
+
+    def counted(self, *a, **k):
+        calls.append(self)
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(step_mod.TrainStep, "__call__", counted)
+    torch.manual_seed(0)
+    net = MorphIK(ModelConfig.tiny())
+    out, summary = finetune.finetune_network(net, toy_chains(1, dofs=(7,), seed=2), steps=3, batch_size=8,
+                                             progress=False)
+    assert len(calls) == 3 and summary["finetune_steps"] == 3
+    group = calls[0].opt.param_groups[0]
+    assert group["weight_decay"] == 0.0 and group["betas"] == (0.9, 0.999) and group["lr"] == finetune.ADAPT_LR
+    train(_cfg(tmp_path, steps=2), model_cfg=ModelConfig.tiny(), train_pool=_pool, eval_pool=_pool)
+    assert len(calls) == 3 + 2 and calls[-1].opt.param_groups[0]["betas"] == (0.9, 0.99)
+

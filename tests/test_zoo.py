@@ -189,7 +189,7 @@ def test_seed_changes_robots():
 
 def test_load_zoo_splits(tmp_path, monkeypatch):
     """Held-out robots are indices 0..199 of each class, never in train; train interleaves classes; the cache round-trips."""
-    monkeypatch.setenv("MORPHIK_CACHE", str(tmp_path))
+    monkeypatch.setenv("MORPHIK_CACHE_DIR", str(tmp_path))
     per = 260
     train = zoo.load_zoo("train", per_class=per)
     held = zoo.load_zoo("heldout", per_class=per)

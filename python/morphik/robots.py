@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Optional
 
 import numpy as np
 
+from ._files import CACHE_ENV, atomic_write_text, cache_dir  # noqa: F401  (CACHE_ENV: re-exported)
 from .errors import InvalidChain, MorphikError, RobotDataNotFound, UnknownRobot
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -52,8 +53,6 @@ ERD_ENV = "EXAMPLE_ROBOT_DATA_MODEL_DIR"
 """Environment variable naming example-robot-data's `robots` folder (checked first)."""
 MANIFEST_ENV = "MORPHIK_ROBOT_MANIFEST"
 """Environment variable naming a manifest.json in the format of ../shared/robots (checked first)."""
-CACHE_ENV = "MORPHIK_CACHE_DIR"
-"""Environment variable overriding morphik's cache directory (default: $XDG_CACHE_HOME/morphik or ~/.cache/morphik)."""
 
 
 # the Shadow-Hand-like wrist ---------------------------------------------------------------------------
@@ -137,14 +136,6 @@ def wrist2_urdf(arm_urdf_text: str, arm_tip: str, last_axis_in_tip: np.ndarray, 
     return arm_urdf_text[:end] + wrist + arm_urdf_text[end:]
 
 
-def cache_dir() -> Path:
-    """morphik's cache directory ($MORPHIK_CACHE_DIR, else $XDG_CACHE_HOME/morphik, else ~/.cache/morphik)."""
-    if os.environ.get(CACHE_ENV):
-        return Path(os.environ[CACHE_ENV]).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "morphik"
-
-
 def _write_cached(name: str, text: str) -> str:
     """Write `text` to a content-addressed file `<cache>/robots/<name>-<hash>.urdf` (atomically) and return its path."""
     digest = hashlib.sha1(text.encode()).hexdigest()[:12]
@@ -153,12 +144,7 @@ def _write_cached(name: str, text: str) -> str:
         if path.is_file():
             return str(path)
         try:
-            folder.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-            os.replace(tmp, path)
-            return str(path)
+            return str(atomic_write_text(path, text))
         except OSError:
             continue
     raise MorphikError(f"cannot write the composite URDF '{name}' to {cache_dir()} or the temp directory")

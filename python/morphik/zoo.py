@@ -34,12 +34,12 @@ are held out for evaluation and never appear in the training split. `load_zoo` c
 from __future__ import annotations
 
 import os
-import tempfile
 from typing import Iterable, Optional, Sequence
 
 import numpy as np
 
 from . import _core
+from ._files import atomic_write, cache_dir
 from .chain import MAX_DOF, MIN_DOF, N_MAX, Chain, PackedChains
 
 __all__ = [
@@ -244,32 +244,15 @@ def generate(dof: int, count: int, seed: int = 0, start: int = 0) -> list[Chain]
 
 
 # the cached zoo -----------------------------------------------------------------------------------
-def cache_dir() -> str:
-    """Where `load_zoo` keeps its arrays: `$MORPHIK_CACHE` or the user's cache directory for morphik."""
-    env = os.environ.get("MORPHIK_CACHE")
-    if env:
-        return env
-    import platformdirs
-
-    return platformdirs.user_cache_dir("morphik")
-
-
 def _class_path(dof: int, per_class: int, seed: int) -> str:
     return os.path.join(cache_dir(), f"zoo-v{GENERATOR_VERSION}-seed{seed}-n{per_class}-dof{dof}.npz")
 
 
 def _save_class(path: str, packed: PackedChains, dof: int) -> None:
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".zoo-", suffix=".npz", dir=os.path.dirname(path))
-    os.close(fd)
-    try:  # unpadded, symmetric limits stored once, M without its constant last row
-        np.savez(tmp, version=GENERATOR_VERSION, dof=dof, w=packed.w[:, :dof], p=packed.p[:, :dof],
-                 half=packed.upper[:, :dof], M=packed.M[:, :3], radii=packed.radii[:, :dof])
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    # unpadded, symmetric limits stored once, M without its constant last row
+    atomic_write(path, lambda tmp: np.savez(tmp, version=GENERATOR_VERSION, dof=dof, w=packed.w[:, :dof],
+                                            p=packed.p[:, :dof], half=packed.upper[:, :dof], M=packed.M[:, :3],
+                                            radii=packed.radii[:, :dof]))
 
 
 def _load_class(path: str) -> Optional[PackedChains]:
