@@ -86,3 +86,56 @@ def test_adapt_cache_hit_in_another_base_frame_and_miss_for_another_robot(ur5, t
     panda = robots.get("panda")
     other = Solver(panda.pinocchio_model(), panda.tip, base=panda.base, checkpoint=net, adapt=True)
     assert other.adapt_cache_hit is False
+
+
+def _params(net):
+    return torch.cat([p.detach().reshape(-1) for p in net.parameters()])
+
+
+def test_finetune_network_returns_a_new_network(ur5):
+    """finetune_network takes a network and a packed chain, leaves the input alone and returns trained weights."""
+    net = tiny_net()
+    before = _params(net).clone()
+    packed = ur5.chain().canonical().chain
+    from morphik.chain import pack
+
+    out, summary = finetune.finetune_network(net, pack([packed]), steps=4, batch_size=16, progress=False)
+    assert torch.equal(_params(net), before) and out is not net and not out.training
+    assert not torch.equal(_params(out), before)
+    assert summary["finetune_steps"] == 4 and np.isfinite(summary["final_loss"]) and summary["seconds"] > 0
+    with pytest.raises(ValueError, match="one packed chain"):
+        finetune.finetune_network(net, pack([packed, packed]), steps=1, progress=False)
+
+
+def test_adapted_network_caches_by_fingerprint_and_base(ur5, tmp_path, monkeypatch):
+    """adapted_network: a miss fine-tunes and writes <cache>/finetuned/<fingerprint>-<base tag>.pt, the next call
+    loads it bit-identically; another base network misses; a damaged entry is fine-tuned again."""
+    from morphik.chain import pack
+
+    monkeypatch.setenv("MORPHIK_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(finetune, "ADAPT_STEPS", 2)
+    canon = ur5.chain().canonical()
+    packed, fp = pack([canon.chain]), canon.fingerprint()
+    net = tiny_net()
+    first, hit = finetune.adapted_network(net, packed, fp, progress=False)
+    path = finetune.cache_path(fp, net)
+    assert not hit and path.parent == tmp_path / "finetuned" and path.name.startswith(fp)
+    again, hit = finetune.adapted_network(net, packed, fp, progress=False)
+    assert hit and torch.equal(_params(again), _params(first))
+    other = MorphIK(ModelConfig.tiny())  # another base: other tag, a miss
+    assert finetune.base_tag(other) != finetune.base_tag(net)
+    assert finetune.adapted_network(other, packed, fp, progress=False)[1] is False
+    path.write_bytes(b"not a checkpoint")
+    _, hit = finetune.adapted_network(net, packed, fp, progress=False)
+    assert not hit and load_checkpoint(path) is not None
+
+
+def test_solver_budget_is_one_constant():
+    """Solver.finetune() and adapt=True spend the same budget: ADAPT_STEPS (batch ADAPT_BATCH_SIZE, lr ADAPT_LR)."""
+    import inspect
+
+    sig = inspect.signature(finetune.finetune_network)
+    assert sig.parameters["steps"].default is None  # None: ADAPT_STEPS, read at call time
+    assert sig.parameters["batch_size"].default == finetune.ADAPT_BATCH_SIZE
+    assert sig.parameters["lr"].default == finetune.ADAPT_LR == finetune.FINETUNE_OPTIMIZER["lr"]
+    assert inspect.signature(finetune.adapted_network).parameters["steps"].default is None

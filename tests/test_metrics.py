@@ -86,8 +86,8 @@ def test_joint_range_capped_at_a_turn():
     np.testing.assert_allclose(metrics.joint_ranges(c), [2.0, 2 * np.pi, 0.3])
 
 
-def test_collision_rate_known():
-    """A chain folded back onto its first link always collides; a straight one never does."""
+def _folded_and_straight():
+    """A 4-joint chain folded back onto its first link (always collides) and a straight one (never does)."""
     zero = 0.0
     folded = Chain([Z] * 4, [[0, 0, 0], [1, 0, 0], [1, 0.5, 0], [0.5, 0.5, 0]], [zero] * 4, [zero] * 4,
                    np.block([[np.eye(3), np.array([[0.5], [0.02], [0]])], [np.zeros((1, 3)), np.ones((1, 1))]]),
@@ -95,6 +95,12 @@ def test_collision_rate_known():
     straight = Chain([Z] * 4, [[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]], [zero] * 4, [zero] * 4,
                      np.block([[np.eye(3), np.array([[4.0], [0], [0]])], [np.zeros((1, 3)), np.ones((1, 1))]]),
                      radii=np.full(4, 0.05))
+    return folded, straight
+
+
+def test_collision_rate_known():
+    """A chain folded back onto its first link always collides; a straight one never does."""
+    folded, straight = _folded_and_straight()
     rng = np.random.default_rng(0)
     assert metrics.collision_rate([folded], rng, samples=8) == 1.0
     assert metrics.collision_rate([straight], rng, samples=8) == 0.0
@@ -120,8 +126,21 @@ def test_dataset_metrics_row():
     assert m.robots == 2
     assert m.joint_range.median == pytest.approx(2.0)
     assert m.three_parallel_pct == 50.0 and m.three_meeting_pct == 50.0
-    assert 0.0 <= m.collision_pct <= 100.0
-    assert m.longest_link.p5 <= m.longest_link.median <= m.longest_link.p95
+    longest = np.array([metrics.longest_link(planar()), metrics.longest_link(wrist_at_tool())])
+    assert longest == pytest.approx([1.0, np.sqrt(13)])  # planar unit links; the wrist's (0,-2,0)->(0,0,-3) link
+    assert m.longest_link.median == pytest.approx(longest.mean())
+    assert m.longest_link.p5 == pytest.approx(np.percentile(longest, 5))
+    assert m.longest_link.p95 == pytest.approx(np.percentile(longest, 95))
+
+
+def test_dataset_metrics_collision_share():
+    """The rejection rate is the share of colliding configurations in percent: 100, 0 and 50 for known robots."""
+    rng = np.random.default_rng(0)
+    folded, straight = _folded_and_straight()
+    assert metrics.dataset_metrics([folded], rng, n_configs=4, collision_samples=6).collision_pct == 100.0
+    assert metrics.dataset_metrics([straight], rng, n_configs=4, collision_samples=6).collision_pct == 0.0
+    assert metrics.dataset_metrics([folded, straight], rng, n_configs=4, collision_samples=6).collision_pct == 50.0
+    assert metrics.dataset_metrics([folded], rng, n_configs=4).collision_pct is None
 
 
 def test_dataset_table_script_smoke():

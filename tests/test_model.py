@@ -91,8 +91,8 @@ def test_checkpoint_roundtrip_exact(setup, tmp_path):
     """A saved state and an export reload into models with exactly the same outputs (export: fp16 weights)."""
     P, model, ch, T = setup
     x, t = torch.randn(len(P), 3, 9), torch.rand(len(P), 3)
-    state = {"format_version": 1, "model_config": model.config_dict(), "train_config": {}, "model": model.state_dict(),
-             "ema": model.state_dict(), "progress": {"step": 7}, "metrics": []}
+    state = checkpoint.build_checkpoint(model.config_dict(), model.state_dict(), model=model.state_dict(),
+                                        progress={"step": 7})
     checkpoint.save_state(state, tmp_path / "last.pt")
     m1 = checkpoint.load_checkpoint(tmp_path / "last.pt")
     with torch.no_grad():
@@ -105,3 +105,17 @@ def test_checkpoint_roundtrip_exact(setup, tmp_path):
         assert torch.equal(m2(ch, T, x, t), ref(ch, T, x, t))
     assert not m2.training and m2.metadata["progress"]["step"] == 7
     assert (tmp_path / "export.pt").stat().st_size < 20e6
+
+
+def test_checkpoint_layout_and_version(tmp_path):
+    """build_checkpoint writes the one layout (format_version = FORMAT_VERSION); load_state refuses another version."""
+    model = MorphIK(ModelConfig.tiny())
+    ck = checkpoint.build_checkpoint(model.config_dict(), model.state_dict(), train_config={"lr": 1.0},
+                                     optimizer={"state": {}}, rng={"torch": None}, finetune_format=1)
+    assert ck["format_version"] == checkpoint.FORMAT_VERSION == 1
+    assert set(ck) == {"format_version", "model_config", "train_config", "ema", "progress", "metrics", "optimizer",
+                       "rng", "finetune_format"}
+    assert "model" not in checkpoint.build_checkpoint(model.config_dict(), model.state_dict())
+    checkpoint.save_state({**ck, "format_version": 2}, tmp_path / "future.pt")
+    with pytest.raises(checkpoint.CheckpointError, match="format_version 2, expected 1"):
+        checkpoint.load_state(tmp_path / "future.pt")

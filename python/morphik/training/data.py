@@ -91,9 +91,11 @@ class OnlineData:
             theta[todo] = self._uniform(torch.as_tensor(ii[todo]), generator).numpy()
         left = todo[self._collides(ii[todo], theta[todo])]
         if len(left):
+            log.log(logging.WARNING if self.kept_colliding == 0 else logging.DEBUG,
+                    "%d configuration(s) of robot(s) %s still collide after %d redraws; kept (later ones are "
+                    "counted in OnlineData.kept_colliding)", len(left), sorted(set(ii[left].tolist()))[:10],
+                    RESAMPLE_ROUNDS)
             self.kept_colliding += len(left)
-            log.warning("%d configuration(s) of robot(s) %s still collide after %d redraws; kept",
-                        len(left), sorted(set(ii[left].tolist()))[:10], RESAMPLE_ROUNDS)
         return theta
 
     def batch(self, n: int, generator: torch.Generator) -> tuple[ChainTensors, torch.Tensor, torch.Tensor]:
