@@ -72,7 +72,10 @@ def as_poses(targets: Any, name: str = "targets", *, allow_empty: bool = False) 
                             f"(first: {T[bad[0], 3].tolist()}); a pose is a rigid transform")
     R = T[:, :3, :3]
     ortho = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
-    det = np.linalg.det(R) if T.shape[0] else np.zeros(0)
+    # det by the triple product: np.linalg.det costs ~20x more on the batch-1 path
+    det = (R[:, 0, 0] * (R[:, 1, 1] * R[:, 2, 2] - R[:, 1, 2] * R[:, 2, 1])
+           - R[:, 0, 1] * (R[:, 1, 0] * R[:, 2, 2] - R[:, 1, 2] * R[:, 2, 0])
+           + R[:, 0, 2] * (R[:, 1, 0] * R[:, 2, 1] - R[:, 1, 1] * R[:, 2, 0]))
     bad = np.flatnonzero((ortho > ROTATION_TOLERANCE) | (np.abs(det - 1.0) > ROTATION_TOLERANCE))
     if bad.size:
         raise InvalidTarget(f"{name} {_listed(bad)} have a 3x3 block that is not a rotation "

@@ -214,6 +214,7 @@ class Solver:
         self._continuous = np.asarray(getattr(self.chain.pinocchio_map, "continuous", np.zeros(self.chain.n, bool)))
         self._lower, self._upper = self.chain.lower, self.chain.upper
         self.checkpoint = checkpoint
+        self._fresh = np.random.default_rng()
         self._seed_kind = seeds if isinstance(seeds, str) else "custom"
         self._custom_seeds = None if isinstance(seeds, str) else seeds
         self._net = None
@@ -266,6 +267,8 @@ class Solver:
     # stages -----------------------------------------------------------------------------------------
     def rng(self, seed: Optional[int] = None) -> np.random.Generator:
         """The generator of one call: `seed`, else `SolverOptions.seed`, else fresh entropy."""
+        if seed is None and self.options.seed is None:
+            return self._fresh  # one stream for the solver's life: every call a fresh draw, no entropy read per call
         return np.random.default_rng(self.options.seed if seed is None else seed)
 
     def to_canonical(self, targets: Any) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,146 @@
+"""The sampler table: seed sources side by side through the same `Solver` pipeline, on real arms.
+
+For each sampler (uniform seeds; the flow model at 1, 2, 4 and 10 Euler steps; the one-step student) and
+each robot of a manifest (default: the shared dev set, else the catalogue's example-robot-data arms):
+
+- raw best-of-16: `solve(T, samples=16, polish_steps=0)` (the solver's selection rule), position error in %
+  of reach and orientation error in degrees;
+- solved: `solve(T)` with default options, one target per call, within 1 mm / 1 deg;
+- batch 1: the median wall time of those calls; batch 512: poses/s of one `solve` of 512 targets;
+- sample: `sample(T, n=128)` with its default polish: in-spec count and distinct solutions (>= 0.25 rad
+  apart in some joint), and its wall time.
+
+Timings are only comparable within one run: pause any training run while this runs.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from typing import Any, Optional
+
+import numpy as np
+
+__all__ = ["main", "measure"]
+
+
+def _robots(manifest: Optional[str]):
+    """(name, pinocchio model, tip, base) for each robot of a manifest or the catalogue default set."""
+    if manifest:
+        import pinocchio as pin
+
+        root = os.path.dirname(os.path.abspath(manifest))
+        for e in json.load(open(manifest)):
+            yield e["name"], pin.buildModelFromUrdf(os.path.join(root, e["urdf"])), e["tip"], e["base"]
+    else:
+        from . import robots
+
+        for name in ("ur5", "kinova_jaco2_j2s6s200", "panda", "xarm7", "talos_torso_left_arm"):
+            e = robots.get(name)
+            yield name, e.pinocchio_model(), e.tip, e.base
+
+
+def measure(samplers: dict, manifest: Optional[str], targets: int, batch: int, seed: int = 0,
+            sample_targets: int = 4) -> dict:
+    """Per sampler: a dict of the table's figures, averaged over robots (see the module docstring)."""
+    from .solver import Solver, SolverOptions
+
+    out = {k: {"raw_pos": [], "raw_ori": [], "solved": [], "t1": [], "pps": [], "in_spec": [], "distinct": [],
+               "t_sample": [], "distinct7": []} for k in samplers}
+    for name, model, tip, base in _robots(manifest):
+        rng = np.random.default_rng(seed)
+        solvers = {}
+        for key, (ckpt, steps, seeds) in samplers.items():
+            solvers[key] = Solver(model, tip=tip, base=base, checkpoint=ckpt, seeds=seeds,
+                                  options=SolverOptions(flow_steps=steps))
+        ch = next(iter(solvers.values())).chain
+        T = ch.fk(ch.random_q(targets, rng))
+        Tb = ch.fk(ch.random_q(batch, rng))
+        reach = ch.reach
+        for key, s in solvers.items():
+            r = out[key]
+            raw = s.solve(T, samples=16, polish_steps=0, seed=seed)
+            r["raw_pos"].append(float(np.mean(raw.position_error / reach * 100)))
+            r["raw_ori"].append(float(np.degrees(np.mean(raw.orientation_error))))
+            s.solve(T[:1])
+        for key in solvers:  # single-target calls, samplers interleaved per target
+            out[key]["_t"] = []
+            out[key]["_ok"] = []
+        for i in range(targets):
+            for key, s in solvers.items():
+                t0 = time.perf_counter()
+                res = s.solve(T[i])
+                out[key]["_t"].append(time.perf_counter() - t0)
+                out[key]["_ok"].append(bool(res.converged[0]))
+        for key, s in solvers.items():
+            r = out[key]
+            r["t1"].append(float(np.median(r.pop("_t")) * 1e3))
+            r["solved"].append(float(np.mean(r.pop("_ok"))))
+            s.solve(Tb)
+            ts = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                s.solve(Tb)
+                ts.append(time.perf_counter() - t0)
+            r["pps"].append(batch / float(np.median(ts)))
+            ins, dis, tms = [], [], []
+            for i in range(min(sample_targets, targets)):
+                t0 = time.perf_counter()
+                ss = s.sample(T[i], n=128)
+                tms.append(time.perf_counter() - t0)
+                ins.append(int(ss.converged.sum()))
+                dis.append(len(ss.distinct(0.25)))
+            r["in_spec"].append(float(np.mean(ins)))
+            r["distinct"].append(float(np.mean(dis)))
+            r["t_sample"].append(float(np.median(tms) * 1e3))
+            if ch.n == 7:
+                r["distinct7"].append(float(np.mean(dis)))
+    return {k: {m: (float(np.mean(v)) if v else float("nan")) for m, v in r.items()} for k, r in out.items()}
+
+
+def format_table(res: dict) -> str:
+    """Markdown table of `measure`'s figures."""
+    head = ("| sampler | raw best-of-16 pos % reach | raw ori ° | solved 1 mm/1° | batch-1 ms | batch-512 poses/s "
+            "| sample(128): in spec | distinct | distinct 7-DoF | ms |")
+    lines = [head, "|" + "---|" * 10]
+    for k, r in res.items():
+        lines.append(f"| {k} | {r['raw_pos']:.2f} | {r['raw_ori']:.1f} | {r['solved']:.1%} | {r['t1']:.2f} | "
+                     f"{r['pps']:.0f} | {r['in_spec']:.1f} | {r['distinct']:.1f} | {r['distinct7']:.1f} | "
+                     f"{r['t_sample']:.2f} |")
+    return "\n".join(lines)
+
+
+def main(argv: Optional[list] = None) -> None:
+    """`python scripts/sampler_table.py`: the sampler table (markdown) on a manifest's robots."""
+    ap = argparse.ArgumentParser(prog="morphik sampler-table", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--manifest", default=None, help="robots manifest (JSON); default: catalogue arms")
+    ap.add_argument("--flow", default="models/morphik-cpu-xs.pt", help="the flow model (teacher)")
+    ap.add_argument("--student", default=None, help="the one-step model (default: the shipped one, if one-step)")
+    ap.add_argument("--flow-steps", type=int, nargs="*", default=[1, 2, 4, 10])
+    ap.add_argument("--targets", type=int, default=16)
+    ap.add_argument("--batch", type=int, default=512)
+    ap.add_argument("--threads", type=int, default=1, help="torch and C++ threads")
+    ap.add_argument("--out", default=None, help="also write the table to this markdown file")
+    a = ap.parse_args(argv)
+    from ._threads import set_threads
+    from .checkpoint import load_checkpoint
+
+    set_threads(a.threads)
+    flow = load_checkpoint(a.flow)
+    samplers: dict[str, Any] = {"uniform seeds": (flow, 1, "uniform")}
+    for k in a.flow_steps:
+        samplers[f"flow, {k} step{'s' if k > 1 else ''}"] = (flow, k, "model")
+    student = load_checkpoint(a.student) if a.student else None
+    if student is not None:
+        samplers["one-step student"] = (student, 1, "model")
+    table = format_table(measure(samplers, a.manifest, a.targets, a.batch))
+    print(table)
+    if a.out:
+        with open(a.out, "w") as f:
+            f.write(table + "\n")
+
+
+if __name__ == "__main__":
+    main()
