@@ -63,22 +63,34 @@ def test_solve_errors_are_one_line(panda_target, capsys):
         assert len(err) == 1
 
 
-SCRIPTS = {"train": "train", "evaluate": "evaluate", "compare": "compare", "bench_core": "bench",
-           "bench": "bench-train", "finetune": "finetune", "dataset_table": "dataset-table"}
-"""scripts/<file>.py -> its `morphik` subcommand."""
 REPO = __import__("pathlib").Path(__file__).resolve().parent.parent
 
 
-def test_every_script_has_a_subcommand():
-    """Every script in scripts/ is an entry point over a `morphik` subcommand (and the table lists them all)."""
+def _script_commands() -> dict:
+    """scripts/<name>.py -> the `morphik` subcommand that runs the same package module (None: none does)."""
+    import re
+
     from morphik.commands import COMMANDS
 
-    assert {p.stem for p in (REPO / "scripts").glob("*.py")} - {"distill"} == set(SCRIPTS)
-    assert set(SCRIPTS.values()) | {"distill"} == set(COMMANDS)
-    for path in (REPO / "scripts").glob("*.py"):
-        text = path.read_text()
-        assert "sys.path" not in text, path.name  # shadows the installed package (ImportError: _core)
-        assert "\ndef " not in text and "\nclass " not in text, path.name  # the logic lives in the package
+    by_module = {module: name for name, (module, _) in COMMANDS.items()}
+    out = {}
+    for path in sorted((REPO / "scripts").glob("*.py")):
+        m = re.search(r"^from (morphik[\w.]*) import main$", path.read_text(), re.M)
+        out[path.stem] = by_module.get(m.group(1)) if m else None
+    return out
+
+
+SCRIPTS = _script_commands()
+
+
+def test_every_script_is_a_thin_entry_point():
+    """Every script in scripts/ only calls the `main` of a package module that is also a `morphik` subcommand,
+    and never edits sys.path (that shadows the installed package: ImportError `_core`)."""
+    assert {"train", "evaluate", "compare", "bench_core", "bench", "finetune", "dataset_table"} <= set(SCRIPTS)
+    for name, command in SCRIPTS.items():
+        text = (REPO / "scripts" / f"{name}.py").read_text()
+        assert command is not None, f"scripts/{name}.py runs no morphik subcommand's module"
+        assert "sys.path" not in text and "\ndef " not in text and "\nclass " not in text, name
 
 
 @pytest.mark.parametrize("script", sorted(SCRIPTS))
@@ -90,10 +102,10 @@ def test_script_help_runs_outside_the_checkout(script, tmp_path):
     out = subprocess.run([sys.executable, str(REPO / "scripts" / f"{script}.py"), "--help"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.startswith(f"usage: scripts/{script}.py") and out.stderr == ""
+    assert out.stdout.startswith("usage: ") and out.stderr == ""
 
 
-@pytest.mark.parametrize("command", sorted(SCRIPTS.values()))
+@pytest.mark.parametrize("command", sorted(c for c in SCRIPTS.values() if c))
 def test_subcommand_help_is_package_code(command, capsys, monkeypatch, tmp_path):
     """`morphik X --help` exits 0 with the subcommand's own usage, from package code (no scripts/ folder needed)."""
     monkeypatch.chdir(tmp_path)

@@ -78,7 +78,8 @@ def test_wrist_geometry(name):
 def test_composite_builder_reproduces_the_manifest_wrist2(arm_name):
     """wrist2_urdf on a manifest arm gives the manifest's own *_wrist2 robot (same chain to 1e-8)."""
     arm, ref = robots.get(arm_name), robots.get(arm_name + "_wrist2").chain()
-    text = robots.wrist2_urdf(open(arm.urdf).read(), arm.tip, robots.outward_last_axis(arm.chain()))
+    with open(arm.urdf) as fh:
+        text = robots.wrist2_urdf(fh.read(), arm.tip, robots.outward_last_axis(arm.chain()))
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "composite.urdf")
         with open(path, "w") as f:

@@ -138,7 +138,7 @@ def test_resume_continues_the_same_run(tmp_path):
     assert b["progress"]["step"] == 12 and all(a["progress"][k] == b["progress"][k] for k in keys)
     assert torch.equal(_params(a["model"]), _params(b["model"]))
     assert torch.equal(_params(a["ema"]), _params(b["ema"]))
-    rec = [json.loads(x) for x in open(tmp_path / "b" / "metrics.jsonl")]
+    rec = [json.loads(x) for x in (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()]
     assert any(r["kind"] == "stage" for r in rec) and any(r["kind"] == "eval" for r in rec)
 
 

@@ -3,8 +3,8 @@
     morphik demo [--robots panda,ur5,...] [--targets 64] [--out morphik-demo.png]
     morphik solve --urdf PATH --tip FRAME [--base FRAME] --xyz X Y Z --quat X Y Z W [--samples N]
     morphik view ROBOT [--tip FRAME] [--base FRAME] [--screenshot FILE.png [--target X Y Z QX QY QZ QW]]
-    morphik train|evaluate|compare|bench|bench-train|finetune|dataset-table|distill ...   (`morphik.commands`;
-                                                    `python scripts/<name>.py` runs the same code)
+    morphik train|evaluate|compare|bench|bench-train|finetune|dataset-table|distill|sampler-table ...
+                                   (`morphik.commands.COMMANDS`; `python scripts/<name>.py` runs the same code)
 
 Bad arguments and errors morphik raises on purpose (`MorphikError`) print one line and exit with status 2.
 """
@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 import warnings
@@ -64,21 +63,13 @@ def cmd_solve(args) -> int:
 
     from .solver import Solver
 
-    if not os.path.isfile(args.urdf):
-        raise MorphikError(f"no URDF file at '{args.urdf}'")
     T = pose_from_xyz_quat(args.xyz, args.quat)
-    import pinocchio as pin
-
-    try:
-        model = pin.buildModelFromUrdf(args.urdf)
-    except Exception as e:  # noqa: BLE001  (Pinocchio's parser errors are RuntimeError/ValueError)
-        raise MorphikError(f"cannot read '{args.urdf}': {e}") from e
     from ._threads import threads
-
-    net, label = _model(args.checkpoint)
     from .solver import SolverOptions
 
-    solver = Solver(model, tip=args.tip, base=args.base, checkpoint=net, options=SolverOptions(seed=args.seed))
+    net, label = _model(args.checkpoint)
+    # the path itself: Solver reads it with its mimic-joint checks (a missing file is URDFNotFound)
+    solver = Solver(args.urdf, tip=args.tip, base=args.base, checkpoint=net, options=SolverOptions(seed=args.seed))
     names = solver.chain.joint_names or [f"j{i}" for i in range(solver.chain.n)]
     with torch.inference_mode(), threads(1):
         t0 = time.perf_counter()

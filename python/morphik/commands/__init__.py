@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "finetune": ("morphik.commands.finetune", "Table IV: fine-tuning vs training from scratch (scripts/finetune.py)"),
     "dataset-table": ("morphik.commands.dataset_table", "Table I: dataset metrics (scripts/dataset_table.py)"),
     "distill": ("morphik.distill", "distil the flow model into the one-step student (scripts/distill.py)"),
+    "sampler-table": ("morphik.sampler_table", "seed sources side by side: uniform, flow, one-step (scripts/sampler_table.py)"),
 }
 """Subcommand -> (module with `main(argv)`, one-line help)."""
 

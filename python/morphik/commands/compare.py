@@ -66,7 +66,8 @@ def tracik_urdf(path, cache={}):
     import tempfile
 
     if path not in cache:
-        text = open(path).read()
+        with open(path) as fh:
+            text = fh.read()
         if "<safety_controller" not in text:
             cache[path] = path
         else:

@@ -7,7 +7,7 @@ its settings, so fine-tuning keeps its own measured ones (`morphik.finetune.FINE
 from __future__ import annotations
 
 import copy
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import torch
 
@@ -15,7 +15,12 @@ from ..model import ChainTensors
 from .config import LossConfig
 from .loss import flow_matching_loss
 
-__all__ = ["optimizer_groups", "configure_optimizer", "update_ema", "ema_copy", "TrainStep", "OPTIMIZER_DEFAULTS"]
+__all__ = ["optimizer_groups", "configure_optimizer", "update_ema", "ema_copy", "TrainStep", "OPTIMIZER_DEFAULTS",
+           "Objective"]
+
+Objective = Callable[[torch.nn.Module, ChainTensors, torch.Tensor, torch.Tensor, torch.Generator],
+                     tuple[torch.Tensor, dict]]
+"""`objective(net, chains, targets (B,4,4), theta (B,9), generator) -> (scalar loss, parts as floats)`."""
 
 OPTIMIZER_DEFAULTS = {"lr": 5.4e-4, "weight_decay": 0.01, "betas": (0.9, 0.99)}
 """AdamW settings of pre-training (`TrainConfig` supplies `lr` and `weight_decay`)."""
@@ -63,18 +68,27 @@ class TrainStep:
         optimizer: overrides of `OPTIMIZER_DEFAULTS` for `configure_optimizer`.
         ema: the EMA model (default: a frozen copy of `model`).
         net: what the loss calls, e.g. a `DistributedDataParallel` wrapper of `model` (default: `model`).
+        objective: another training objective (`Objective`) in place of `flow_matching_loss` with `loss`,
+            `draws` and `bf16` (e.g. `training.anchored` for one-step networks).
     """
 
     def __init__(self, model: torch.nn.Module, loss: Optional[LossConfig] = None, draws: int = 4,
                  grad_clip: float = 1.0, ema_decay: float = 0.999, bf16: bool = False,
                  optimizer: Optional[dict] = None, ema: Optional[torch.nn.Module] = None,
-                 net: Optional[torch.nn.Module] = None):
+                 net: Optional[torch.nn.Module] = None, objective: Optional[Objective] = None):
         self.model = model
         self.net = net if net is not None else model
         self.ema = ema if ema is not None else ema_copy(model)
         self.opt = configure_optimizer(model, **(optimizer or {}))
         self.loss = loss or LossConfig()
         self.draws, self.grad_clip, self.ema_decay, self.bf16 = draws, grad_clip, ema_decay, bf16
+        self.objective = objective or self.flow_matching
+
+    def flow_matching(self, net: torch.nn.Module, chains: ChainTensors, targets: torch.Tensor, theta: torch.Tensor,
+                      generator: torch.Generator) -> tuple[torch.Tensor, dict]:
+        """The default objective: `flow_matching_loss` with this step's `loss`, `draws` and `bf16`."""
+        return flow_matching_loss(net, chains, targets, theta, self.loss, draws=self.draws, generator=generator,
+                                  bf16=self.bf16)
 
     def set_lr(self, lr: float) -> None:
         """The learning rate of every parameter group from now on."""
@@ -88,8 +102,7 @@ class TrainStep:
         Returns the loss parts (floats: loss, fm, pos, ori) and `grad_norm` (before clipping).
         """
         chains, targets, theta = batch
-        value, parts = flow_matching_loss(self.net, chains, targets, theta, self.loss, draws=self.draws,
-                                          generator=generator, bf16=self.bf16)
+        value, parts = self.objective(self.net, chains, targets, theta, generator)
         self.opt.zero_grad(set_to_none=True)
         value.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.grad_clip)
