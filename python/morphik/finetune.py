@@ -185,24 +185,3 @@ def adapted_network(net: torch.nn.Module, packed: "PackedChains", fingerprint: s
     return adapted, False
 
 
-
-# The previous solver-level calls, kept until solver.py calls finetune_network / adapted_network itself.
-def finetune_solver(solver, steps: Optional[int] = None, batch_size: int = ADAPT_BATCH_SIZE, lr: float = ADAPT_LR,
-                    progress: bool = True, save: Optional[Union[str, os.PathLike]] = None, seed: int = 0,
-                    **kwargs) -> dict:
-    """Deprecated (use `Solver.finetune`): fine-tune the solver's network and install it."""
-    packed = getattr(solver, "packed", None) or solver._packed
-    net, info = finetune_network(solver.net, packed, steps=steps, batch_size=batch_size, lr=lr, seed=seed,
-                                 progress=progress, **kwargs)
-    solver.net = net
-    if save is not None:
-        save_finetuned(net, save, info)
-    return info
-
-
-def adapt_solver(solver, steps: Optional[int] = None, progress: bool = True) -> bool:
-    """Deprecated (use `Solver(..., adapt=True)`): install the adapted weights; True on a cache hit."""
-    packed = getattr(solver, "packed", None) or solver._packed
-    solver.net, hit = adapted_network(solver.net, packed, solver.canonical.fingerprint(), steps=steps,
-                                      progress=progress)
-    return hit
