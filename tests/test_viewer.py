@@ -241,3 +241,25 @@ def test_screenshot_shows_the_robot_and_depends_on_the_target(tmp_path, capsys, 
     a2 = tmp_path / "a2.png"
     screenshot(panda_solver, str(a2), seed=0, width=960, height=600)
     assert a2.read_bytes() == a.read_bytes()
+
+
+@needs_browser
+def test_live_view_follows_scripted_gizmo_drags(panda_solver):
+    """Mouse drags on the gizmo's x arrow in headless Chromium move the target; the viewer re-solves during
+    the drag, the final solution reaches the final target, and with "closest to current" it stays close to
+    the previous one."""
+    from morphik.viewer import browser
+    from morphik.viewer.app import ViewerApp
+    from morphik.viewer.scripted import drag_axis
+
+    W, H = 960, 600
+    with ViewerApp(panda_solver, seed=0, ghosts=4, samples=64, closest=True, verbose=False) as app:
+        app.request()
+        assert app.wait_for_update(1, 60)
+        with browser.page(W, H) as pg:
+            browser.open_viewer(pg, app.url, app.update_count)
+            r = drag_axis(pg, app, 0, -8, W, H)
+            assert r is not None, "the gizmo's x arrow is not on screen"
+            assert r["along_axis"] < -0.01 and r["rotated_deg"] < 0.01, r
+            assert r["updates"] >= 2 and r["solved_final"] and r["converged"], r
+            assert r["tip_error"] < 1e-3 and r["closest"] and r["joint_change"] < 0.5, r

@@ -24,7 +24,7 @@ import numpy as np
 
 from .geometry import RobotGeometry
 
-SOLID = (190, 194, 202)
+SOLID = (128, 134, 148)
 NEAR_LIMIT = (235, 85, 35)
 GHOST_COLORS = np.array([(66, 135, 245), (46, 184, 92), (166, 86, 222), (242, 177, 30), (0, 172, 193),
                          (232, 68, 140), (120, 144, 30), (90, 100, 230), (200, 120, 60), (40, 150, 150)],
