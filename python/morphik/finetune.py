@@ -183,5 +183,3 @@ def adapted_network(net: torch.nn.Module, packed: "PackedChains", fingerprint: s
     adapted, summary = finetune_network(net, packed, steps=steps, progress=progress)
     save_finetuned(adapted, path, {**summary, "fingerprint": fingerprint})
     return adapted, False
-
-
