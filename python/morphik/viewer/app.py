@@ -156,8 +156,17 @@ class ViewerApp:
 
     # frames ------------------------------------------------------------------------------------------
     def default_target(self) -> np.ndarray:
-        """The tip pose (base frame) at mid-range joints."""
-        return np.asarray(self.chain.fk(self.chain.mid[None]))[0]
+        """The tip pose (base frame) at mid-range joints, unless that is near a singularity (a straight arm):
+        then the best-conditioned of 32 fixed random configurations with the tip above the base."""
+        c = self.chain
+        Q = np.concatenate([c.mid[None], c.random_q(32, np.random.default_rng(0))])
+        J = np.array(c.jacobian(Q), dtype=np.float64)
+        J[:, :3, :] /= max(c.reach, 1e-9)
+        w = np.sqrt(np.clip(np.linalg.det(J @ np.transpose(J, (0, 2, 1))), 0, None))
+        T = np.asarray(c.fk(Q))
+        w = np.where(T[:, 2, 3] > 0.1 * c.reach, w, 0.0)
+        k = 0 if w[0] >= 0.5 * w.max() else int(np.argmax(w))
+        return T[k]
 
     @property
     def url(self) -> str:
@@ -186,8 +195,8 @@ class ViewerApp:
         b0 = self.T_world_base[:3, 3]
         lo, hi = g.bounds(np.stack([self.q_ref]))
         floor = float(min(b0[2], lo[2]))
-        # frame the chain's workspace around its base (the arm, the target and the ghosts stay in view)
-        centre = b0 + np.array([0.1, 0.0, 0.35]) * reach
+        # frame the workspace between the base and the target (the arm, the target and the ghosts stay in view)
+        centre = 0.5 * (b0 + np.array([0.0, 0.0, 0.3 * reach])) + 0.5 * self._world(self.target)[:3, 3]
         radius = 0.85 * reach
         fov = np.radians(45.0)
         view_dir = np.array([1.0, 0.8, 0.55])
