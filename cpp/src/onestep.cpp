@@ -1,0 +1,148 @@
+#include "morphik/onestep.hpp"
+
+#include <algorithm>
+#include <stdexcept>
+#include <utility>
+
+#include "morphik/parallel.hpp"
+
+namespace morphik {
+
+namespace {
+
+constexpr long kTargetsPerChunk = 16;   // encoder: targets per task
+constexpr long kRowsPerChunk = 256;     // head: samples per task (its scratch stays in L2)
+constexpr long kMinTargetsPerThread = 64;
+constexpr long kMinRowsPerThread = 512;
+
+void check_size(const std::vector<float>& a, long n, const char* name) {
+  if ((long)a.size() != n)
+    throw std::invalid_argument(std::string("OneStepForward: ") + name + " has " + std::to_string(a.size()) +
+                                " entries, expected " + std::to_string(n));
+}
+
+// Whether `isa`'s kernels are compiled in and this CPU (and OS) runs them.
+bool cpu_runs(const std::string& isa) {
+  if (isa == "generic") return true;
+#if defined(MORPHIK_ONESTEP_HAS_avx2) || defined(MORPHIK_ONESTEP_HAS_avx512)
+  __builtin_cpu_init();
+  const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+#endif
+#if defined(MORPHIK_ONESTEP_HAS_avx2)
+  if (isa == "avx2") return avx2;
+#endif
+#if defined(MORPHIK_ONESTEP_HAS_avx512)
+  if (isa == "avx512")
+    return avx2 && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
+           __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw");
+#endif
+  return false;
+}
+
+onestep_detail::Kernels kernels_of(const std::string& isa) {
+#if defined(MORPHIK_ONESTEP_HAS_avx512)
+  if (isa == "avx512") return onestep_detail::kernels_avx512();
+#endif
+#if defined(MORPHIK_ONESTEP_HAS_avx2)
+  if (isa == "avx2") return onestep_detail::kernels_avx2();
+#endif
+  (void)isa;
+  return onestep_detail::kernels_generic();
+}
+
+}  // namespace
+
+std::vector<std::string> OneStepForward::available_isas() {
+  std::vector<std::string> out;
+  for (const char* isa : {"generic", "avx2", "avx512"})
+    if (cpu_runs(isa)) out.push_back(isa);
+  return out;
+}
+
+OneStepForward::OneStepForward(OneStepWeights w, const std::string& isa) : w_(std::move(w)) {
+  const OneStepSizes& s = w_.size;
+  if (s.n_heads < 1 || s.d < 1 || s.d % s.n_heads != 0)
+    throw std::invalid_argument("OneStepForward: n_heads must divide d_model");
+  if (s.layers < 0 || s.ff < 0 || s.keys < 0 || s.cond < 0 || s.width < 0 || s.blocks < 0 || s.mlp < 0 ||
+      s.n_max < 0)
+    throw std::invalid_argument("OneStepForward: sizes must be >= 0");
+  const long d = s.d, L = s.layers, ff = s.ff, K = s.keys, C = s.cond, W = s.width, nb = s.blocks, m = s.mlp,
+             n = s.n_max, nm = s.n_mod();
+  check_size(w_.query_w, 9 * d, "query_w");
+  check_size(w_.query_b, d, "query_b");
+  check_size(w_.norm1_w, L * d, "norm1_w");
+  check_size(w_.norm1_b, L * d, "norm1_b");
+  check_size(w_.in_proj_w, L * d * 3 * d, "in_proj_w");
+  check_size(w_.in_proj_b, L * 3 * d, "in_proj_b");
+  check_size(w_.out_proj_w, L * d * d, "out_proj_w");
+  check_size(w_.out_proj_b, L * d, "out_proj_b");
+  check_size(w_.norm2_w, L * d, "norm2_w");
+  check_size(w_.norm2_b, L * d, "norm2_b");
+  check_size(w_.linear1_w, L * d * ff, "linear1_w");
+  check_size(w_.linear1_b, L * ff, "linear1_b");
+  check_size(w_.linear2_w, L * ff * d, "linear2_w");
+  check_size(w_.linear2_b, L * d, "linear2_b");
+  check_size(w_.keys, L * K * d, "keys");
+  check_size(w_.values, L * K * d, "values");
+  check_size(w_.key_bias, K, "key_bias");
+  check_size(w_.norm_w, d, "norm_w");
+  check_size(w_.norm_b, d, "norm_b");
+  check_size(w_.cond_w, d * C, "cond_w");
+  check_size(w_.cond_part, C, "cond_part");
+  check_size(w_.ada_w, C * nm, "ada_w");
+  check_size(w_.ada_b, nm, "ada_b");
+  check_size(w_.x_w, n * W, "x_w");
+  check_size(w_.x_b, W, "x_b");
+  check_size(w_.mlp1_w, nb * W * m, "mlp1_w");
+  check_size(w_.mlp1_b, nb * m, "mlp1_b");
+  check_size(w_.mlp2_w, nb * m * W, "mlp2_w");
+  check_size(w_.mlp2_b, nb * W, "mlp2_b");
+  check_size(w_.out_w, W * n, "out_w");
+  check_size(w_.out_b, n, "out_b");
+  check_size(w_.mask, n, "mask");
+
+  std::string chosen = isa;
+  if (isa == "auto") {
+    chosen = available_isas().back();
+  } else {
+    const auto av = available_isas();
+    if (std::find(av.begin(), av.end(), isa) == av.end()) {
+      std::string names;
+      for (const auto& a : av) names += (names.empty() ? "" : ", ") + a;
+      throw std::invalid_argument("OneStepForward: isa '" + isa + "' is not available here (auto, " + names + ")");
+    }
+  }
+  k_ = kernels_of(chosen);
+  v_ = onestep_detail::View{s,
+                            w_.query_w.data(), w_.query_b.data(), w_.norm1_w.data(), w_.norm1_b.data(),
+                            w_.in_proj_w.data(), w_.in_proj_b.data(), w_.out_proj_w.data(), w_.out_proj_b.data(),
+                            w_.norm2_w.data(), w_.norm2_b.data(), w_.linear1_w.data(), w_.linear1_b.data(),
+                            w_.linear2_w.data(), w_.linear2_b.data(), w_.keys.data(), w_.values.data(),
+                            w_.key_bias.data(), w_.norm_w.data(), w_.norm_b.data(), w_.cond_w.data(),
+                            w_.cond_part.data(), w_.ada_w.data(), w_.ada_b.data(), w_.x_w.data(), w_.x_b.data(),
+                            w_.mlp1_w.data(), w_.mlp1_b.data(), w_.mlp2_w.data(), w_.mlp2_b.data(),
+                            w_.out_w.data(), w_.out_b.data(), w_.mask.data()};
+}
+
+void OneStepForward::modulation(const double* Tc, long B, float* ada) const {
+  const long n_mod = w_.size.n_mod();
+  const long chunks = (B + kTargetsPerChunk - 1) / kTargetsPerChunk;
+  parallel_for(chunks, [&](long c) {
+    const long b0 = c * kTargetsPerChunk, b1 = std::min(B, b0 + kTargetsPerChunk);
+    k_.modulation(v_, Tc + 16 * b0, b1 - b0, ada + b0 * n_mod);
+  }, std::max(1L, kMinTargetsPerThread / kTargetsPerChunk));
+}
+
+void OneStepForward::forward(const double* Tc, const float* z, long B, long S, float* out) const {
+  if (B <= 0 || S <= 0) return;
+  std::vector<float> ada((size_t)B * w_.size.n_mod());
+  modulation(Tc, B, ada.data());
+  const long rows = B * S;
+  const long chunks = (rows + kRowsPerChunk - 1) / kRowsPerChunk;
+  parallel_for(chunks, [&](long c) {
+    const long r0 = c * kRowsPerChunk, r1 = std::min(rows, r0 + kRowsPerChunk);
+    k_.head(v_, ada.data(), S, r0, r1, z, out);
+  }, std::max(1L, kMinRowsPerThread / kRowsPerChunk));
+}
+
+}  // namespace morphik

@@ -1,0 +1,164 @@
+// The one-step network's kernels in Eigen. This file is compiled once per instruction set: MORPHIK_ISA names
+// the variant (generic, avx2, avx512) and the build renames Eigen's namespace per variant (-DEigen=Eigen_<isa>),
+// so that the variants' inline Eigen code, built with different instruction sets, never merges at link time.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"  // GCC 12 on the AVX-512 intrinsics Eigen inlines
+#endif
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+
+#include "morphik/onestep.hpp"
+
+#ifndef MORPHIK_ISA
+#define MORPHIK_ISA generic
+#endif
+#define MORPHIK_CAT2(a, b) a##b
+#define MORPHIK_CAT(a, b) MORPHIK_CAT2(a, b)
+#define MORPHIK_STR2(a) #a
+#define MORPHIK_STR(a) MORPHIK_STR2(a)
+
+namespace morphik {
+namespace onestep_detail {
+namespace MORPHIK_ISA {
+namespace {
+
+using MatF = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using RowF = Eigen::Matrix<float, 1, Eigen::Dynamic>;
+using CMap = Eigen::Map<const MatF>;
+using CRow = Eigen::Map<const RowF>;
+
+// LayerNorm of each row, in place: (x - mean) / sqrt(var + eps), var the mean squared deviation.
+void layer_norm(MatF& x, float eps) {
+  const float inv_n = 1.0f / (float)x.cols();
+  for (Eigen::Index r = 0; r < x.rows(); ++r) {
+    auto row = x.row(r);
+    const float mu = row.sum() * inv_n;
+    row.array() -= mu;
+    const float var = row.squaredNorm() * inv_n;
+    row /= std::sqrt(var + eps);
+  }
+}
+
+void layer_norm(MatF& x, const float* g, const float* b, float eps) {
+  layer_norm(x, eps);
+  x.array().rowwise() *= CRow(g, x.cols()).array();
+  x.rowwise() += CRow(b, x.cols());
+}
+
+// out = x W + b, W (in, out) row-major at w
+void linear(const MatF& x, const float* w, const float* b, Eigen::Index n_out, MatF& out) {
+  out.noalias() = x * CMap(w, x.cols(), n_out);
+  out.rowwise() += CRow(b, n_out);
+}
+
+void gelu_exact(MatF& x) {  // 0.5 x (1 + erf(x / sqrt 2)), torch's F.gelu
+  const float c = (float)(1.0 / std::sqrt(2.0));
+  float* p = x.data();
+  for (Eigen::Index i = 0; i < x.size(); ++i) p[i] = 0.5f * p[i] * (1.0f + std::erf(p[i] * c));
+}
+
+void gelu_tanh(MatF& x) {  // 0.5 x (1 + tanh(sqrt(2/pi) (x + 0.044715 x^3))), GELU(approximate="tanh")
+  const float c = (float)std::sqrt(2.0 / 3.14159265358979323846);
+  auto a = x.array();
+  a = 0.5f * a * (1.0f + (c * (a + 0.044715f * a * a * a)).tanh());
+}
+
+void modulation(const View& w, const double* Tc, long nb, float* ada_out) {
+  const OneStepSizes& s = w.s;
+  const int d = s.d, dh = s.dh(), h = s.n_heads, K = s.keys, ff = s.ff;
+  const float scale = 1.0f / std::sqrt((float)dh);
+  // query token input: position, then the first two rotation columns one after the other (rotation_6d)
+  static const int kFeature[9] = {3, 7, 11, 0, 4, 8, 1, 5, 9};
+  MatF feat(nb, 9);
+  for (long b = 0; b < nb; ++b)
+    for (int k = 0; k < 9; ++k) feat(b, k) = (float)Tc[16 * b + kFeature[k]];
+  MatF x, y, a, f, att(nb, d);
+  linear(feat, w.query_w, w.query_b, d, x);  // (nb, d)
+  const CRow key_bias(w.key_bias, K);
+  RowF sc(K);
+  for (int l = 0; l < s.layers; ++l) {
+    a = x;
+    layer_norm(a, w.norm1_w + l * d, w.norm1_b + l * d, 1e-5f);
+    linear(a, w.in_proj_w + (long)l * d * 3 * d, w.in_proj_b + l * 3 * d, 3 * d, y);  // (nb, 3d): q | k | v
+    for (long b = 0; b < nb; ++b) {
+      for (int j = 0; j < h; ++j) {
+        const long kv = ((long)l * h + j) * K * dh;
+        const CMap Kc(w.keys + kv, K, dh), Vc(w.values + kv, K, dh);
+        const auto q = y.row(b).segment(j * dh, dh);
+        const auto k = y.row(b).segment(d + j * dh, dh);
+        const auto v = y.row(b).segment(2 * d + j * dh, dh);
+        sc.noalias() = q * Kc.transpose();
+        sc = sc * scale + key_bias;                 // padded robot tokens: -inf
+        const float sq = q.dot(k) * scale;          // the query's own key
+        const float m = K > 0 ? std::max(sc.maxCoeff(), sq) : sq;
+        sc = (sc.array() - m).exp().matrix();
+        const float eq = std::exp(sq - m);
+        auto o = att.row(b).segment(j * dh, dh);
+        o.noalias() = sc * Vc;
+        o = (o + eq * v) / (sc.sum() + eq);
+      }
+    }
+    linear(att, w.out_proj_w + (long)l * d * d, w.out_proj_b + l * d, d, a);
+    x += a;
+    a = x;
+    layer_norm(a, w.norm2_w + l * d, w.norm2_b + l * d, 1e-5f);
+    linear(a, w.linear1_w + (long)l * d * ff, w.linear1_b + l * ff, ff, f);
+    gelu_exact(f);
+    linear(f, w.linear2_w + (long)l * ff * d, w.linear2_b + l * d, d, a);
+    x += a;
+  }
+  layer_norm(x, w.norm_w, w.norm_b, 1e-5f);
+  MatF pre = x * CMap(w.cond_w, d, s.cond);
+  pre.rowwise() += CRow(w.cond_part, s.cond);
+  pre.array() = pre.array() / (1.0f + (-pre.array()).exp());  // SiLU
+  Eigen::Map<MatF> ada(ada_out, nb, s.n_mod());
+  ada.noalias() = pre * CMap(w.ada_w, s.cond, s.n_mod());
+  ada.rowwise() += CRow(w.ada_b, s.n_mod());
+}
+
+void head(const View& w, const float* ada_all, long S, long r0, long r1, const float* z, float* out_all) {
+  const OneStepSizes& s = w.s;
+  const long R = r1 - r0, W = s.width, n_max = s.n_max, n_mod = s.n_mod();
+  const CRow mask(w.mask, n_max);
+  MatF zm = CMap(z + r0 * n_max, R, n_max);
+  zm.array().rowwise() *= mask.array();
+  MatF hid, y, a, dlt;
+  linear(zm, w.x_w, w.x_b, W, hid);  // (R, W)
+  // y = LN(hid) (1 + scale) + shift with the chunks [shift, scale] at offset o of each row's target
+  auto modulate = [&](long o) {
+    y = hid;
+    layer_norm(y, 1e-6f);
+    for (long r = 0; r < R; ++r) {
+      const float* m = ada_all + ((r0 + r) / S) * n_mod + o;
+      y.row(r).array() = y.row(r).array() * (1.0f + CRow(m + W, W).array()) + CRow(m, W).array();
+    }
+  };
+  for (int i = 0; i < s.blocks; ++i) {
+    const long o = 3L * i * W;
+    modulate(o);
+    linear(y, w.mlp1_w + (long)i * W * s.mlp, w.mlp1_b + (long)i * s.mlp, s.mlp, a);
+    gelu_tanh(a);
+    linear(a, w.mlp2_w + (long)i * s.mlp * W, w.mlp2_b + (long)i * W, W, dlt);
+    for (long r = 0; r < R; ++r) {  // hid += gate * mlp
+      const float* gate = ada_all + ((r0 + r) / S) * n_mod + o + 2 * W;
+      hid.row(r).array() += CRow(gate, W).array() * dlt.row(r).array();
+    }
+  }
+  modulate(3L * s.blocks * W);
+  Eigen::Map<MatF> out(out_all + r0 * n_max, R, n_max);
+  out.noalias() = y * CMap(w.out_w, W, n_max);
+  out.rowwise() += CRow(w.out_b, n_max);
+  out += zm;
+  out.array().rowwise() *= mask.array();
+}
+
+}  // namespace
+}  // namespace MORPHIK_ISA
+
+Kernels MORPHIK_CAT(kernels_, MORPHIK_ISA)() {
+  return Kernels{MORPHIK_STR(MORPHIK_ISA), &MORPHIK_ISA::modulation, &MORPHIK_ISA::head};
+}
+
+}  // namespace onestep_detail
+}  // namespace morphik
