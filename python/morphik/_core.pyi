@@ -101,3 +101,38 @@ def dls_packed(w: ArrayLike, p: ArrayLike, M: ArrayLike, dof: ArrayLike, lower: 
 def self_collision_packed(w: ArrayLike, p: ArrayLike, M: ArrayLike, dof: ArrayLike, q: ArrayLike, radii: ArrayLike,
                           margin: float = 0.0) -> tuple[NDArray[np.bool_], _F]:
     """Capsule self-collision of packed chains, one q (B, N) and radii (B, N) each."""
+
+_F32 = NDArray[np.float32]
+
+class _OneStepForward:
+    """The one-step network's forward pass for one cached robot: `morphik.fastpath.FastOneStep`'s C++ backend
+    (build it with `FastOneStep(net, chain)`, or from `FastOneStep.cpp_arrays()`).
+
+    float32 weights, matrices (in, out); per-layer arrays stacked on a first axis of L layers, head-block arrays on
+    one of `blocks`; keys/values (L, h, K, dh) and key_valid (K,) from `OneStepIK.robot_cache`. isa: "auto" (the
+    fastest this CPU runs), "generic", "avx2" or "avx512"; ValueError for one not available here.
+    """
+
+    def __init__(self, *, n_heads: int, query_w: ArrayLike, query_b: ArrayLike, norm1_w: ArrayLike,
+                 norm1_b: ArrayLike, in_proj_w: ArrayLike, in_proj_b: ArrayLike, out_proj_w: ArrayLike,
+                 out_proj_b: ArrayLike, norm2_w: ArrayLike, norm2_b: ArrayLike, linear1_w: ArrayLike,
+                 linear1_b: ArrayLike, linear2_w: ArrayLike, linear2_b: ArrayLike, keys: ArrayLike, values: ArrayLike,
+                 key_valid: ArrayLike, norm_w: ArrayLike, norm_b: ArrayLike, cond_w: ArrayLike, cond_part: ArrayLike,
+                 ada_w: ArrayLike, ada_b: ArrayLike, x_w: ArrayLike, x_b: ArrayLike, mlp1_w: ArrayLike,
+                 mlp1_b: ArrayLike, mlp2_w: ArrayLike, mlp2_b: ArrayLike, out_w: ArrayLike, out_b: ArrayLike,
+                 mask: ArrayLike, isa: str = "auto") -> None: ...
+    @property
+    def n_max(self) -> int: ...
+    @property
+    def n_mod(self) -> int: ...
+    @property
+    def isa(self) -> str:
+        """The instruction set of the kernels in use: generic, avx2 or avx512."""
+    @staticmethod
+    def available_isas() -> list[str]:
+        """Instruction sets compiled in that this CPU runs, best last (isa="auto" takes the last)."""
+    def modulation(self, Tc: ArrayLike) -> _F32:
+        """AdaLN modulation (B, n_mod) float32 of canonical targets Tc (B, 4, 4)."""
+    def forward(self, Tc: ArrayLike, z: ArrayLike) -> _F32:
+        """Normalised joint values (B, S, n_max) float32, unclamped, for canonical targets Tc (B, 4, 4) and noise
+        z (B, S, n_max); large batches are split over get_num_threads() threads."""
