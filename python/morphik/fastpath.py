@@ -5,6 +5,10 @@ thread pool stalls when another process holds a core. `FastOneStep` holds the we
 the robot's cached encoding (`OneStepIK.robot_cache`), so one call is the query token through the encoder
 plus one head evaluation per sample, in about sixty NumPy calls. It must match the torch model (a parity test
 holds it to 1e-4); torch stays the path for training, large batches and GPUs.
+
+The same pass runs in C++ (`morphik._core._OneStepForward`, Eigen, GIL released, large batches over the core's
+threads): `FastOneStep(net, chain)` uses it when the compiled core has it (`backend="auto"`), and
+`backend="numpy"` keeps the NumPy implementation, the reference the C++ one is tested against.
 """
 from __future__ import annotations
 
@@ -15,7 +19,7 @@ import torch
 
 from .chain import Chain, pack
 
-__all__ = ["FastOneStep"]
+__all__ = ["FastOneStep", "BACKENDS"]
 
 try:  # exact GELU needs erf; SciPy is a dependency of Pinocchio's stack but keep a fallback
     from scipy.special import erf as _erf
@@ -48,11 +52,20 @@ def _rot6d(R: np.ndarray) -> np.ndarray:
     return R[..., :, :2].transpose(0, 2, 1).reshape(R.shape[0], 6)
 
 
-class FastOneStep:
-    """`OneStepIK` for one robot as float32 NumPy: `fast(Tc (B,4,4), z (B,S,9)) -> x (B,S,9)` normalised joints."""
+BACKENDS = ("auto", "cpp", "numpy")
 
-    def __init__(self, net: torch.nn.Module, chain: Chain):
+
+class FastOneStep:
+    """`OneStepIK` for one robot in float32: `fast(Tc (B,4,4), z (B,S,9)) -> x (B,S,9)` normalised joints.
+
+    `backend`: "cpp" (the compiled `_OneStepForward`), "numpy", or "auto" (C++ when the core has it);
+    `self.backend` says which one runs."""
+
+    def __init__(self, net: torch.nn.Module, chain: Chain, backend: str = "auto"):
         from .model import chain_tensors
+
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
 
         c = net.config
         self.n_heads, self.d, self.W = c.n_heads, c.d_model, c.head_width
@@ -86,6 +99,32 @@ class FastOneStep:
                       sd[f"blocks.{i}.mlp.2.weight"].T.copy(), sd[f"blocks.{i}.mlp.2.bias"]) for i in range(self.blocks)]
         self.out_w, self.out_b = sd["out.weight"].T.copy(), sd["out.bias"]
         self.scale = np.float32(1.0 / math.sqrt(self.d // self.n_heads))
+        self.valid = valid
+        self.cpp = None
+        if backend != "numpy":
+            from . import _core
+
+            if hasattr(_core, "_OneStepForward"):
+                self.cpp = _core._OneStepForward(**self.cpp_arrays())
+            elif backend == "cpp":
+                raise RuntimeError("the compiled core has no _OneStepForward: rebuild morphik (pip install -e .)")
+        self.backend = "cpp" if self.cpp is not None else "numpy"
+
+    def cpp_arrays(self) -> dict:
+        """The weights and the robot cache as `_core._OneStepForward`'s keyword arguments (layers, blocks stacked)."""
+        st = lambda key, arrs: np.ascontiguousarray(np.stack([a[key] for a in arrs]))  # noqa: E731
+        L = self.layers
+        head = [dict(w1=w1, b1=b1, w2=w2, b2=b2) for w1, b1, w2, b2 in self.head]
+        return dict(
+            n_heads=self.n_heads, query_w=self.q_w, query_b=self.q_b,
+            norm1_w=st("g1", L), norm1_b=st("b1", L), in_proj_w=st("w_in", L), in_proj_b=st("b_in", L),
+            out_proj_w=st("w_o", L), out_proj_b=st("b_o", L), norm2_w=st("g2", L), norm2_b=st("b2", L),
+            linear1_w=st("w1", L), linear1_b=st("c1", L), linear2_w=st("w2", L), linear2_b=st("c2", L),
+            keys=np.ascontiguousarray(np.stack(self.keys)), values=np.ascontiguousarray(np.stack(self.values)),
+            key_valid=self.valid, norm_w=self.gn, norm_b=self.bn, cond_w=self.cond_wq, cond_part=self.cond_part,
+            ada_w=self.ada_w, ada_b=self.ada_b, x_w=self.x_w, x_b=self.x_b,
+            mlp1_w=st("w1", head), mlp1_b=st("b1", head), mlp2_w=st("w2", head), mlp2_b=st("b2", head),
+            out_w=self.out_w, out_b=self.out_b, mask=self.mask)
 
     def modulation(self, Tc: np.ndarray) -> np.ndarray:
         """AdaLN modulation `(B, n_mod)` for canonical targets `Tc (B,4,4)`."""
@@ -109,6 +148,12 @@ class FastOneStep:
         return cond @ self.ada_w + self.ada_b
 
     def __call__(self, Tc: np.ndarray, z: np.ndarray) -> np.ndarray:
+        if self.cpp is not None:
+            return self.cpp.forward(Tc, z)
+        return self.numpy_forward(Tc, z)
+
+    def numpy_forward(self, Tc: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """The NumPy implementation (the reference of the C++ backend)."""
         W = self.W
         ada = self.modulation(Tc)[:, None, :]                                                     # (B, 1, n_mod)
         z = z.astype(np.float32) * self.mask

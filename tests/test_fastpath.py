@@ -1,0 +1,187 @@
+"""The one-step model's fast paths (morphik.fastpath): the C++ forward pass (`_core._OneStepForward`, every
+instruction set this CPU runs) and the NumPy one agree with the torch model, through `encode` + `head` and
+through `robot_cache` + `encode_query` + `head`, to 1e-4; bad input raises ValueError."""
+import numpy as np
+import pytest
+import torch
+
+from morphik import _core, robots
+from morphik.chain import pack
+from morphik.fastpath import FastOneStep
+from morphik.model import chain_tensors
+from morphik.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
+from morphik.training import toy_chains
+
+TOL = 1e-4
+ISAS = _core._OneStepForward.available_isas()
+
+
+def random_net(preset=None, seed=0):
+    """A network with every parameter drawn from N(0, 0.1^2): the zero-initialised AdaLN and output layers of a
+    fresh model would hide most of the head."""
+    torch.manual_seed(seed)
+    net = OneStepIK(OneStepConfig(**ONESTEP_PRESETS[preset]) if preset else OneStepConfig())
+    with torch.no_grad():
+        for p in net.parameters():
+            torch.nn.init.normal_(p, std=0.1)
+    return net.eval()
+
+
+def chains():
+    """A 6-, a 7- (Panda, canonical) and a 9-DoF chain."""
+    P = toy_chains(2, dofs=(6, 9), seed=3)
+    return {6: P.chain(0), 7: robots.get("panda").chain().canonical().chain, 9: P.chain(1)}
+
+
+CHAINS = chains()
+
+
+def inputs(chain, B, S, seed=0):
+    rng = np.random.default_rng(seed)
+    Tc = chain.fk(chain.random_q(B, rng))
+    z = rng.standard_normal((B, S, 9), dtype=np.float32)
+    return Tc, z
+
+
+def torch_outputs(net, chain, Tc, z):
+    """(encode + head, robot_cache + encode_query + head) of the torch model, as NumPy."""
+    ch = chain_tensors(pack([chain]), dtype=torch.float32)
+    T = torch.as_tensor(Tc, dtype=torch.float32)
+    zt = torch.from_numpy(z)
+    B = Tc.shape[0]
+    with torch.inference_mode():
+        full = ch.index(torch.zeros(B, dtype=torch.long))
+        ada, mask = net.encode(full, T)
+        x_full = net.head(ada, mask, zt)
+        ada_q, mask_q = net.encode_query(net.robot_cache(ch), T)
+        x_query = net.head(ada_q, mask_q, zt)
+    return x_full.numpy(), x_query.numpy(), ada_q.numpy()
+
+
+@pytest.fixture(scope="module")
+def default_net():
+    return random_net()
+
+
+@pytest.mark.parametrize("dof", [6, 7, 9])
+def test_cpp_numpy_and_torch_agree(default_net, dof):
+    """Every backend, every instruction set, both torch paths: outputs (and modulations) within 1e-4."""
+    chain = CHAINS[dof]
+    Tc, z = inputs(chain, 5, 7, seed=dof)
+    x_full, x_query, ada = torch_outputs(default_net, chain, Tc, z)
+    ref = FastOneStep(default_net, chain, backend="numpy")
+    x_np = ref(Tc, z)
+    assert ref.backend == "numpy"
+    assert np.abs(ada).max() > 0.1 and np.abs(x_full - z).max() > 0.1  # the head is exercised
+    assert np.abs(x_full - x_query).max() <= TOL
+    assert np.abs(x_np - x_full).max() <= TOL and np.abs(ref.modulation(Tc) - ada).max() <= TOL
+    arrays = ref.cpp_arrays()
+    for isa in ISAS:
+        f = _core._OneStepForward(**arrays, isa=isa)
+        assert f.isa == isa
+        x = f.forward(Tc, z)
+        assert x.dtype == np.float32 and x.shape == (5, 7, 9)
+        assert np.abs(f.modulation(Tc) - ada).max() <= TOL, isa
+        assert np.abs(x - x_full).max() <= TOL and np.abs(x - x_query).max() <= TOL, isa
+        assert np.abs(x - x_np).max() <= TOL, isa
+        assert np.all(x[..., dof:] == 0.0), isa  # padded joint slots stay exactly 0
+
+
+def test_tiny_preset_agrees():
+    """The `tiny` preset (one layer, two heads, two head blocks) through the default backend."""
+    net = random_net("tiny", seed=1)
+    chain = CHAINS[7]
+    Tc, z = inputs(chain, 4, 16, seed=11)
+    x_full, x_query, _ = torch_outputs(net, chain, Tc, z)
+    fast = FastOneStep(net, chain)
+    assert fast.backend == "cpp"
+    x = fast(Tc, z)
+    assert np.abs(x - x_full).max() <= TOL and np.abs(x - x_query).max() <= TOL
+    assert np.abs(x - FastOneStep(net, chain, backend="numpy")(Tc, z)).max() <= TOL
+    for isa in ISAS:
+        f = _core._OneStepForward(**fast.cpp_arrays(), isa=isa)
+        assert np.abs(f.forward(Tc, z) - x_full).max() <= TOL, isa
+
+
+@pytest.mark.parametrize("B,S", [(1, 1), (1, 16), (3, 100), (1, 700), (70, 16)])
+def test_batch_shapes_and_threads(default_net, B, S):
+    """Samples of one target spread over several tasks, and batches split over threads, give the NumPy result;
+    the thread count does not change a bit of it."""
+    chain = CHAINS[6]
+    fast = FastOneStep(default_net, chain, backend="cpp")
+    Tc, z = inputs(chain, B, S, seed=B + S)
+    x_np = FastOneStep(default_net, chain, backend="numpy")(Tc, z)
+    old = _core.get_num_threads()
+    try:
+        _core.set_num_threads(1)
+        one = fast(Tc, z)
+        _core.set_num_threads(2)
+        two = fast(Tc, z)
+    finally:
+        _core.set_num_threads(old)
+    assert np.array_equal(one, two)
+    assert np.abs(one - x_np).max() <= TOL
+
+
+def test_empty_batches(default_net):
+    fast = FastOneStep(default_net, CHAINS[7], backend="cpp")
+    assert fast(np.zeros((0, 4, 4)), np.zeros((0, 5, 9), np.float32)).shape == (0, 5, 9)
+    Tc, _ = inputs(CHAINS[7], 2, 1)
+    assert fast(Tc, np.zeros((2, 0, 9), np.float32)).shape == (2, 0, 9)
+
+
+def test_wrong_call_shapes_raise(default_net):
+    """Tc must be (B, 4, 4) and z (B, S, 9): anything else raises ValueError naming the argument."""
+    fast = FastOneStep(default_net, CHAINS[7], backend="cpp")
+    Tc, z = inputs(CHAINS[7], 3, 4)
+    bad = [(Tc[0], z, "Tc"), (Tc[:, :3], z, "Tc"), (Tc.reshape(3, 16), z, "Tc"), (Tc, z[:2], "z"),
+           (Tc, z[..., :8], "z"), (Tc, z[:, 0], "z"), (Tc, z[None], "z")]
+    for T, zz, name in bad:
+        with pytest.raises(ValueError, match=rf"^{name} must have shape \("):
+            fast(T, zz)
+    with pytest.raises(ValueError, match=r"^Tc must have shape \(B, 4, 4\), got \(4, 4\)$"):
+        fast.cpp.modulation(Tc[0])
+    Tn = Tc.copy()
+    Tn[1, 0, 3] = np.nan
+    zn = z.copy()
+    zn[2, 1, 0] = np.inf
+    for T, zz, name in [(Tn, z, "Tc"), (Tc, zn, "z")]:
+        with pytest.raises(ValueError, match=f"{name} contains NaN or inf"):
+            fast(T, zz)
+
+
+def test_wrong_weight_shapes_raise(default_net):
+    """Every weight array of the wrong shape raises ValueError (not a crash); so do NaN weights, an unknown
+    instruction set and an unknown backend."""
+    arrays = FastOneStep(default_net, CHAINS[7], backend="numpy").cpp_arrays()
+    _core._OneStepForward(**arrays)
+    for name, a in arrays.items():
+        if name == "n_heads":
+            continue
+        for bad in (a.reshape(-1)[:-1] if a.ndim == 1 else a[..., :-1], a[None], a.reshape(-1)[None]):
+            with pytest.raises(ValueError, match=r"must have shape \(|n_heads must divide"):
+                _core._OneStepForward(**dict(arrays, **{name: bad}))
+    with pytest.raises(ValueError, match="n_heads must divide"):
+        _core._OneStepForward(**dict(arrays, n_heads=3))
+    nan = arrays["ada_w"].copy()
+    nan[0, 0] = np.nan
+    with pytest.raises(ValueError, match="ada_w contains NaN or inf"):
+        _core._OneStepForward(**dict(arrays, ada_w=nan))
+    with pytest.raises(ValueError, match="isa 'sse9' is not available"):
+        _core._OneStepForward(**arrays, isa="sse9")
+    with pytest.raises(ValueError, match="backend must be one of"):
+        FastOneStep(default_net, CHAINS[7], backend="gpu")
+
+
+def test_model_seeds_use_the_cpp_backend(default_net):
+    """ModelSeeds' fast path (FastOneStep with its default backend) runs in C++ and draws what torch draws."""
+    from morphik.seeds import ModelSeeds
+
+    chain = CHAINS[7]
+    Tc, _ = inputs(chain, 3, 1, seed=5)
+    fast = ModelSeeds(default_net, chain)
+    slow = ModelSeeds(default_net, chain, fast_path_samples=0)
+    assert fast.fast.backend == "cpp"
+    a = fast(Tc, 16, np.random.default_rng(9))
+    b = slow(Tc, 16, np.random.default_rng(9))
+    assert a.shape == (3, 16, 7) and np.abs(a - b).max() < 1e-3
