@@ -1,0 +1,203 @@
+"""Distillation of the flow model into the one-step student (`morphik.distill`): it learns on real data, it
+continues from a student export and from states written before the device options existed, the device data
+path resumes exactly, and the GPU script `scripts/train_gpu.sh` runs end to end on CPU with the tiny preset."""
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from morphik import zoo
+from morphik.chain import PackedChains
+from morphik.checkpoint import load_checkpoint, load_state, save_state
+from morphik.distill import DistillConfig, distill, distillation_loss
+from morphik.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
+
+ROOT = Path(__file__).resolve().parents[1]
+TEACHER = ROOT / "models" / "morphik-cpu-xs.pt"
+pytestmark = pytest.mark.skipif(not TEACHER.exists(), reason="needs the shipped teacher models/morphik-cpu-xs.pt")
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def _pool(per_dof: int, start: int = 200) -> PackedChains:
+    """Zoo robots of the train range (indices >= 200 of each class), `per_dof` of each DoF."""
+    return PackedChains.concatenate([zoo.generate_packed(d, per_dof, start=start) for d in zoo.DOFS])
+
+
+@pytest.fixture(scope="module")
+def pools():
+    return _pool(2), _pool(2, start=0)   # train, held-out
+
+
+def _cfg(tmp, **kw) -> DistillConfig:
+    base = dict(preset="tiny", teacher=str(TEACHER), teacher_steps=4, run_dir=str(tmp), export_path=None, steps=6,
+                targets_per_step=16, draws=2, warmup_steps=1, bf16=False, eval_every_steps=10**9, eval_robots=4,
+                eval_targets=2, log_every=2, ckpt_every_minutes=1e9, export_every_minutes=1e9, threads=1,
+                device="cpu")
+    base.update(kw)
+    return DistillConfig(**base)
+
+
+def _run(cfg, pools, **kw):
+    train, held = pools
+    return distill(cfg, train_pool=lambda: train, eval_pool=lambda: held, progress=False, **kw)
+
+
+def _params(model):
+    return torch.cat([p.detach().reshape(-1) for p in model.parameters()])
+
+
+def test_distillation_lowers_the_students_loss(tmp_path):
+    """On eight real zoo robots, 100 steps bring the EMA student's objective well below where it started
+    (the student starts as x = z, the teacher's map is far from that)."""
+    from morphik.distill import DeviceData, _load_teacher
+
+    train = _pool(2)
+    cfg = _cfg(tmp_path, steps=100, targets_per_step=32, draws=4, lr=3e-3, warmup_steps=10, lambda_fk=0.25)
+    teacher, _ = _load_teacher(cfg.teacher)
+    data = DeviceData(train, "cpu")
+    g = torch.Generator().manual_seed(123)
+    batches = [data.batch(64, g) for _ in range(3)]
+
+    def objective(net):
+        gz = torch.Generator().manual_seed(5)
+        with torch.no_grad():
+            return float(np.mean([distillation_loss(net, teacher, ch, T, cfg, gz)[1]["loss"]
+                                  for ch, T, _ in batches]))
+
+    torch.manual_seed(cfg.seed)
+    start = OneStepIK(OneStepConfig(**ONESTEP_PRESETS[cfg.preset]))   # as distill() builds it
+    out = distill(cfg, train_pool=lambda: train, eval_pool=lambda: _pool(1, start=0), progress=False)
+    before, after = objective(start), objective(out["ema"])
+    assert out["progress"]["step"] == 100 and out["stop"] == "steps"
+    assert after < 0.7 * before, (before, after)
+
+
+@pytest.mark.parametrize("data", ["online", "device"])
+def test_resume_continues_exactly(tmp_path, pools, data):
+    """8 steps at once equal 4 steps, a checkpoint and 4 resumed steps (both data sources, CPU)."""
+    a = _run(_cfg(tmp_path / "a", steps=8, data=data), pools)
+    _run(_cfg(tmp_path / "b", steps=4, data=data), pools)
+    b = _run(_cfg(tmp_path / "b", steps=8, data=data), pools, resume=True)
+    assert b["progress"]["step"] == 8 and b["data"] == data
+    assert torch.equal(_params(a["ema"]), _params(b["ema"]))
+
+
+def test_states_from_before_the_device_options_resume(tmp_path, pools):
+    """A last.pt whose train_config and rng lack the newer keys (device, data, init_from, curve_path,
+    zoo_per_class, rng device) resumes: on the CPU with the C++-filtered data, as it was written."""
+    _run(_cfg(tmp_path, steps=4), pools)
+    path = tmp_path / "last.pt"
+    st = load_state(path)
+    for key in ("device", "data", "init_from", "curve_path", "zoo_per_class"):
+        st["train_config"].pop(key)
+    st["rng"].pop("device")
+    save_state(st, path)
+    cfg = DistillConfig.from_dict(st["train_config"])
+    assert cfg.device == "auto" and cfg.data == "auto" and cfg.zoo_per_class == 0
+    cfg.steps = 8
+    out = _run(cfg, pools, resume=True, device="cpu")
+    assert out["progress"]["step"] == 8 and out["data"] == "online"
+
+
+def test_init_from_an_export_keeps_progress_with_a_fresh_optimiser(tmp_path, pools):
+    """--init-from: the export's EMA weights, progress and held-out history carry on; the optimiser is new and
+    warms up again from the export's step."""
+    exp = tmp_path / "a.pt"
+    a = _run(_cfg(tmp_path / "a", steps=6, export_path=str(exp), eval_every_steps=2), pools)
+    start = load_checkpoint(exp)
+    cfg = _cfg(tmp_path / "b", steps=6, init_from=str(exp))
+    b0 = _run(cfg, pools)   # no step to take: the run starts where the export ended
+    assert b0["progress"]["step"] == 6 and b0["progress"]["samples"] == a["progress"]["samples"]
+    assert torch.equal(_params(b0["ema"]), _params(start))
+    cfg = _cfg(tmp_path / "c", steps=12, init_from=str(exp), warmup_steps=4, lr=1e-3)
+    c = _run(cfg, pools)
+    st = load_state(tmp_path / "c" / "last.pt")
+    assert c["progress"]["step"] == 12 and st["progress"]["warmup_from"] == 6
+    assert st["optimizer"]["state"][0]["step"] == 6          # a fresh optimiser took 6 steps
+    recs = [json.loads(x) for x in (tmp_path / "c" / "metrics.jsonl").read_text().splitlines()]
+    lr = {r["step"]: r["lr"] for r in recs if r["kind"] == "train"}
+    assert lr[8] == pytest.approx(1e-3 * 2 / 4) and lr[12] == pytest.approx(1e-3)
+    evals = [r for r in recs if r["kind"] == "eval"]
+    assert evals[0]["step"] == 0 and evals[-1]["step"] == 6  # the export's curve, then this run's first eval
+
+
+def test_cli_init_from_takes_the_exports_recipe(tmp_path, monkeypatch):
+    """`--init-from` on the command line: the export's recipe (teacher steps, FK weight, model) carries on,
+    where and how it ran (threads, intervals, paths) does not, and flags given override it."""
+    from morphik.distill import main
+
+    monkeypatch.setenv("MORPHIK_CACHE_DIR", str(tmp_path / "cache"))
+    exp = tmp_path / "a.pt"
+    common = ["--runs", str(tmp_path), "--device", "cpu", "--zoo-per-class", "201", "--eval-robots", "4",
+              "--no-progress", "--no-bf16", "--log-every", "2", "--targets-per-step", "8", "--draws", "2"]
+    main(["--name", "a", "--preset", "tiny", "--teacher", str(TEACHER), "--teacher-steps", "3", "--lambda-fk", "0.5",
+          "--threads", "1", "--steps", "4", "--export", str(exp), *common])
+    main(["--name", "b", "--init-from", str(exp), "--steps", "8", "--lr", "2e-4", "--export", "none", *common])
+    cfg = load_state(tmp_path / "b" / "last.pt")["train_config"]
+    assert cfg["teacher_steps"] == 3 and cfg["lambda_fk"] == 0.5 and cfg["lr"] == 2e-4 and cfg["preset"] == "tiny"
+    assert cfg["init_from"] == str(exp) and cfg["run_dir"] == str(tmp_path / "b") and cfg["export_path"] is None
+    assert cfg["model"]["d_model"] == 32 and cfg["threads"] == 1 and cfg["ckpt_every_minutes"] == 5.0
+    assert load_state(tmp_path / "b" / "last.pt")["progress"]["step"] == 8
+
+
+def test_init_from_refuses_a_flow_model(tmp_path, pools):
+    from morphik.errors import CheckpointError
+
+    with pytest.raises(CheckpointError, match="one-step"):
+        _run(_cfg(tmp_path, init_from=str(TEACHER)), pools)
+
+
+def test_train_gpu_script_rehearsal_on_cpu(tmp_path):
+    """scripts/train_gpu.sh OUT end to end on CPU, tiny preset, limits in seconds: the export appears while the
+    run goes on (periodic exports), then OUT holds the export (<= 16 MiB), metrics, curve and state; the export
+    loads and samples in one step; a second call into the same OUT resumes it."""
+    out = tmp_path / "out"
+    env = dict(os.environ, DEVICE="cpu", DATA="device", PRESET="tiny", INIT="", TARGETS="16", DRAWS="2",
+               TRAIN_SECONDS="5", EXPORT_EVERY_SECONDS="1.5", TOTAL_SECONDS="300", EVAL_ROBOTS="8", EVAL_EVERY="20",
+               LOG_EVERY="2", ZOO_PER_CLASS="210", BF16="0", THREADS="1", PYTHON=sys.executable,
+               MORPHIK_CACHE_DIR=str(tmp_path / "cache"), NAME="student")
+    export = out / "student.pt"
+    proc = subprocess.Popen(["bash", str(ROOT / "scripts" / "train_gpu.sh"), str(out)], env=env, cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    seen_while_running = False
+    deadline = time.time() + 120
+    while proc.poll() is None and time.time() < deadline:
+        if export.exists() and (out / "curve.png").exists():
+            seen_while_running = True
+        time.sleep(0.2)
+    log = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 0, log
+    assert seen_while_running, log
+    for name in ("student.pt", "metrics.jsonl", "curve.png", "last.pt", "train_gpu.log"):
+        assert (out / name).exists(), name
+    assert export.stat().st_size <= 16 * 2**20 and (out / "curve.png").read_bytes()[:4] == b"\x89PNG"
+    recs = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert any(r["kind"] == "train" for r in recs) and any(r["kind"] == "eval" for r in recs)
+    net = load_checkpoint(export)
+    assert isinstance(net, OneStepIK) and net.metadata["progress"]["step"] > 0
+    held = _pool(1, start=0)
+    T = torch.as_tensor(np.stack([held.chain(i).fk(held.chain(i).random_q(1, np.random.default_rng(i)))[0]
+                                  for i in range(len(held))]), dtype=torch.float32)
+    th = net.sample(held, T, n_samples=4, steps=1, generator=torch.Generator().manual_seed(0))
+    assert th.shape == (len(held), 4, 9) and torch.isfinite(th).all()
+    lo, up = torch.as_tensor(held.lower, dtype=th.dtype), torch.as_tensor(held.upper, dtype=th.dtype)
+    assert bool(((th >= lo[:, None] - 1e-5) & (th <= up[:, None] + 1e-5)).all())
+    step = load_state(out / "last.pt")["progress"]["step"]
+    again = subprocess.run(["bash", str(ROOT / "scripts" / "train_gpu.sh"), str(out)], cwd=ROOT, text=True,
+                           env=dict(env, TRAIN_SECONDS="0.5"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           timeout=120)
+    assert again.returncode == 0 and "resuming" in again.stdout, again.stdout
+    assert load_state(out / "last.pt")["progress"]["step"] > step
