@@ -350,10 +350,15 @@ class ViewerApp:
                 if K == 0:
                     node.visible = False
                     continue
+                # a ghost link where the best solution's link is (same upstream joints) would only z-fight
+                # with it: drawn fully transparent
+                same = (np.linalg.norm(pos[i, 1:] - pos[i, :1], axis=1) < 0.01 * self.chain.reach) & \
+                    (np.abs(np.sum(wxyz[i, 1:] * wxyz[i, :1], axis=1)) > np.cos(np.radians(4.0)))
                 node.batched_wxyzs = wxyz[i, 1:].astype(np.float32)
                 node.batched_positions = pos[i, 1:].astype(np.float32)
                 node.batched_scales = sc[i, 1:].astype(np.float32)
                 node.batched_colors = colors
+                node.batched_opacities = np.where(same, 0.0, 1.0).astype(np.float32)
                 node.visible = True
             self.status.content = self._status_text(out, K)
         self.q_best = out["q"]
