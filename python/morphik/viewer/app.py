@@ -106,6 +106,7 @@ class ViewerApp:
         host, port: where to serve (the next free port when `port` is taken).
         meshes: False draws capsules even where the URDF has meshes.
         show_timing: False leaves the timings out of the panel (screenshots: same seed, same image).
+        verbose: False silences viser's banner.
     """
 
     MAX_GHOSTS = 32
@@ -147,7 +148,8 @@ class ViewerApp:
         self.requested_port = int(port)
         self.port = free_port(host, int(port))
         self.host = host
-        self.server = viser.ViserServer(host=host, port=self.port, verbose=False)
+        with self._quiet():
+            self.server = viser.ViserServer(host=host, port=self.port, verbose=False)
         self.port = self.server.get_port()
         self._build_scene()
         self._build_gui(ghosts, samples, closest)
@@ -398,7 +400,15 @@ class ViewerApp:
             self._stop = True
             self._cv.notify_all()
         self._worker.join(timeout=10)
-        self.server.stop()
+        with self._quiet():
+            self.server.stop()
+
+    def _quiet(self):
+        """viser prints its banner and "Server stopped" whatever its `verbose`; silenced unless `verbose`."""
+        import contextlib
+        import io
+
+        return contextlib.nullcontext() if self.verbose else contextlib.redirect_stdout(io.StringIO())
 
     def __enter__(self) -> "ViewerApp":
         return self
