@@ -16,11 +16,17 @@ AXIS_COLORS = {0: (255, 32, 96), 1: (32, 223, 128), 2: (32, 128, 255)}
 """The gizmo's (drei PivotControls) axis colours: x, y, z."""
 
 
-def camera_of(app) -> tuple:
-    """(position, look_at, up, vertical fov [rad]) of the first connected browser's camera."""
-    clients = list(app.server.get_clients().values())
-    if not clients:
-        raise RuntimeError("no browser is connected to the viewer")
+def camera_of(app, timeout: float = 15.0) -> tuple:
+    """(position, look_at, up, vertical fov [rad]) of the first connected browser's camera (a browser counts
+    as connected once it has reported its camera)."""
+    end = time.monotonic() + timeout
+    while True:
+        clients = list(app.server.get_clients().values())
+        if clients and clients[0].camera.fov > 0:
+            break
+        if time.monotonic() > end:
+            raise RuntimeError("no browser has reported its camera to the viewer")
+        time.sleep(0.1)
     cam = clients[0].camera
     return (np.asarray(cam.position, dtype=np.float64), np.asarray(cam.look_at, dtype=np.float64),
             np.asarray(cam.up_direction, dtype=np.float64), float(cam.fov))
