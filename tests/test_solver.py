@@ -96,12 +96,15 @@ def test_closest_to_returns_nearest_converged_candidate(solvers):
         ok = np.flatnonzero(s.converged[0])
         assert res.converged[0] and len(ok) >= 2
         d = np.linalg.norm(s.joint_angles[0][ok] - ref_angles, axis=1)
-        assert np.linalg.norm(res.joint_angles[0] - ref_angles) <= d.min() + 1e-6
+        # the final DLS steps move the pick by the last sub-millimetre of error: ~1e-4 rad
+        assert np.linalg.norm(res.joint_angles[0] - ref_angles) <= d.min() + 1e-3
     best = solver.solve(X, samples=16, polish_steps=20, seed=5)
     assert best.converged[0]
     # a reference configuration that solves the target: continuity, it comes back (polished by final steps only)
     res = solver.solve(X, samples=16, closest_to=best.q[0], seed=6)
     np.testing.assert_allclose(res.joint_angles[0], best.joint_angles[0], atol=1e-5)
+    assert res.position_error[0] < 1e-6  # the final polish takes the pick to machine precision
+
 
 
 def test_closest_to_wraps_continuous_joints():

@@ -21,6 +21,15 @@ from .solver import IKResult, SampleSet, Solver, SolverOptions
 
 __version__ = "0.2.0"
 
+
+def __getattr__(name: str):
+    """`morphik.view(solver)`: the 3D viewer, imported on first use (its dependencies are the `viewer` extra)."""
+    if name == "view":
+        from .viewer import view
+
+        return view
+    raise AttributeError(f"module 'morphik' has no attribute {name!r}")
+
 __all__ = [
     # solving
     "Solver", "SolverOptions", "IKResult", "SampleSet",

@@ -30,12 +30,22 @@ if TYPE_CHECKING:  # pragma: no cover
     from .chain import PackedChains
 
 __all__ = ["ADAPT_STEPS", "ADAPT_BATCH_SIZE", "ADAPT_LR", "FINETUNE_OPTIMIZER", "FineTuner", "finetune_network",
-           "adapted_network", "save_finetuned", "cache_path", "base_tag"]
+           "adapted_network", "save_finetuned", "cache_path", "base_tag", "adapt_steps", "ADAPT_STEPS_ONE_STEP"]
 
 log = logging.getLogger("morphik.finetune")
 
 ADAPT_STEPS = 1000
-"""The fine-tuning budget of `Solver.finetune()` and `Solver(..., adapt=True)` (about a minute on 2 cores)."""
+"""The fine-tuning budget of `Solver.finetune()` and `Solver(..., adapt=True)` for a flow network."""
+ADAPT_STEPS_ONE_STEP = 300
+"""The same budget for a one-step network (its step is cheaper to converge: the anchored FK objective has no
+time variable; 300 steps fit in the 60 s target on 2 cores, models/morphik-cpu-fast.md)."""
+
+
+def adapt_steps(net: torch.nn.Module) -> int:
+    """The default fine-tuning budget for `net` (read at call time, so tests can patch the constants)."""
+    from .onestep import OneStepIK
+
+    return ADAPT_STEPS_ONE_STEP if isinstance(net, OneStepIK) else ADAPT_STEPS
 ADAPT_BATCH_SIZE = 256
 """Targets per fine-tuning step."""
 ADAPT_LR = 3e-4
@@ -70,6 +80,23 @@ def save_finetuned(net: torch.nn.Module, path: Union[str, os.PathLike], info: Op
                                        progress=dict(info or {}), finetune_format=FINETUNE_FORMAT), path)
 
 
+def one_step_objective(net: torch.nn.Module, draws: int):
+    """For a one-step network, the anchored FK objective (`training.anchored`: a frozen copy of `net` keeps the
+    draws in their solution branches); None (the flow-matching objective) for a flow network."""
+    from .onestep import OneStepIK
+    from .training.anchored import AnchorConfig, anchored_fk_loss
+
+    if not isinstance(net, OneStepIK):
+        return None
+    anchor = copy.deepcopy(net).float().eval().requires_grad_(False)
+    cfg = AnchorConfig()
+
+    def objective(model, chains, targets, theta, generator):
+        return anchored_fk_loss(model, anchor, chains, targets, cfg, draws=draws, generator=generator)
+
+    return objective
+
+
 class FineTuner:
     """Fine-tuning state for one robot: a trainable copy of `net`, its EMA, AdamW and the data stream.
 
@@ -88,9 +115,10 @@ class FineTuner:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         device = next(net.parameters()).device
-        model = copy.deepcopy(net).float().train()
+        model = copy.deepcopy(net).float().train().requires_grad_(True)  # `net` may be a frozen EMA
         self.step = TrainStep(model, loss=loss, draws=draws, grad_clip=1.0, ema_decay=ema_decay,
-                              optimizer={**FINETUNE_OPTIMIZER, "lr": lr}, ema=ema_copy(model))
+                              optimizer={**FINETUNE_OPTIMIZER, "lr": lr}, ema=ema_copy(model),
+                              objective=one_step_objective(net, draws))
         self.data = OnlineData(packed, device=device)
         self.gen = torch.Generator()
         self.gen.manual_seed(seed)
@@ -148,7 +176,7 @@ def finetune_network(net: torch.nn.Module, packed: "PackedChains", steps: Option
     Returns:
         (the fine-tuned network, eval mode, on `net`'s device; summary: finetune_steps, seconds, final_loss).
     """
-    steps = ADAPT_STEPS if steps is None else int(steps)
+    steps = adapt_steps(net) if steps is None else int(steps)
     if steps < 0:
         raise ValueError(f"steps must be >= 0, got {steps}")
     if len(packed) != 1:

@@ -8,6 +8,8 @@ robot's length unit. With `early_stop`, a sample stops iterating once it is in s
 """
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 
 from . import _core
@@ -38,11 +40,14 @@ class Polisher:
         self.position_weight, self.orientation_weight = float(position_weight), float(orientation_weight)
         self.early_stop = bool(early_stop) and _supports(_core.dls, "pos_tol")
 
-    def __call__(self, theta: np.ndarray, Tc: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def __call__(self, theta: np.ndarray, Tc: np.ndarray, steps: int, early_stop: Optional[bool] = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`steps` DLS steps; `early_stop` None: the polisher's setting (False: every sample takes every step,
+        e.g. the final polish that takes converged solutions down to machine precision)."""
         theta = np.ascontiguousarray(theta, dtype=np.float64)
         Tc = np.ascontiguousarray(Tc, dtype=np.float64)
         kw = {}
-        if self.early_stop:
+        if self.early_stop and early_stop is not False:
             kw = dict(pos_tol=self.position_tolerance * self.scale if self.position_weight > 0 else float("inf"),
                       rot_tol=self.orientation_tolerance if self.orientation_weight > 0 else float("inf"))
         out = _core.dls(self._w, self._p, self._M, self._lo, self._hi, theta, Tc, int(steps), self.damping,

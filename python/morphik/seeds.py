@@ -70,7 +70,7 @@ class ModelSeeds:
     """
 
     def __init__(self, net: torch.nn.Module, chain: Chain, flow_steps: int = 10, threads: Optional[int] = None,
-                 bf16: bool = False, fast_path_samples: int = FAST_PATH_SAMPLES):
+                 bf16: bool = False, fast_path_samples: int = FAST_PATH_SAMPLES, noise_scale: float = 1.0):
         from .model import chain_tensors
         from .onestep import OneStepIK
 
@@ -86,6 +86,7 @@ class ModelSeeds:
         self.one_step = isinstance(net, OneStepIK)
         self.cache = self.fast = None
         self.bf16 = bool(bf16)
+        self.noise_scale = float(noise_scale)
         self.fast_path_samples = int(fast_path_samples)
         lo, hi = chain.lower, chain.upper
         self._mid, self._half = 0.5 * (lo + hi), 0.5 * (hi - lo)
@@ -110,6 +111,8 @@ class ModelSeeds:
                 for k in range(0, samples, MODEL_CHUNK):
                     kk = min(samples, k + MODEL_CHUNK) - k
                     z = rng.standard_normal((b, kk, self.n_max), dtype=np.float32)
+                    if self.noise_scale != 1.0:
+                        z *= np.float32(self.noise_scale)
                     if self.fast is not None and b * kk <= self.fast_path_samples:
                         x = np.clip(self.fast(Tc[s:s + per], z)[..., :self.n], -1.0, 1.0)
                         out[s:s + per, k:k + kk] = np.clip(self._mid + self._half * x, self.lower, self.upper)

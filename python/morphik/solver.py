@@ -61,6 +61,8 @@ class SolverOptions:
         early_stop: each sample stops iterating once it is within the tolerances.
         seed: default seed of a call's random draws (None: a fresh draw every call); `seed=` of a call wins.
         threads: torch threads for the model (None: leave torch's setting alone; switching per call costs).
+        noise_scale: the prior's temperature: noise draws are `noise_scale * N(0, I)` (above 1 spreads the
+            samples over more solution branches, at fewer samples in spec; results/sampler.md).
         bf16: run large model batches in bfloat16 (AMX CPUs, GPUs); small batches always run in float32 NumPy.
     """
 
@@ -78,6 +80,7 @@ class SolverOptions:
     early_stop: bool = True
     seed: Optional[int] = None
     threads: Optional[int] = None
+    noise_scale: float = 1.0
     bf16: bool = False
 
 
@@ -262,7 +265,8 @@ class Solver:
     def _install(self, net: torch.nn.Module) -> None:
         self._net = net.eval()
         self._model_seeds = ModelSeeds(net, self.canonical.chain, flow_steps=self.options.flow_steps,
-                                       threads=self.options.threads, bf16=self.options.bf16)
+                                       threads=self.options.threads, bf16=self.options.bf16,
+                                       noise_scale=self.options.noise_scale)
 
     # stages -----------------------------------------------------------------------------------------
     def rng(self, seed: Optional[int] = None) -> np.random.Generator:
@@ -406,7 +410,7 @@ class Solver:
         r = np.arange(B)
         th_sel, ep_sel, eo_sel, ok_sel = theta[r, pick], ep[r, pick], eo[r, pick], ok[r, pick]
         if polish_steps > 0 and self.options.final_steps > 0:
-            th2, ep2, eo2 = pol(th_sel, Tc, self.options.final_steps)
+            th2, ep2, eo2 = pol(th_sel, Tc, self.options.final_steps, early_stop=False)
             spec = self._converged(th2, ep2, eo2)
             better = (pol.score(ep2, eo2) < pol.score(ep_sel, eo_sel)) & (spec | ~ok_sel)
             th_sel[better], ep_sel[better], eo_sel[better], ok_sel[better] = th2[better], ep2[better], eo2[better], spec[better]
@@ -455,11 +459,11 @@ class Solver:
                  save: Optional[Union[str, os.PathLike]] = None, **kwargs: Any) -> dict:
         """Fine-tune the network to this robot alone and install the result (what `adapt=True` spends by default).
 
-        `steps` None: the default budget (`morphik.finetune.ADAPT_STEPS`). Interrupting keeps the last good
+        `steps` None: the default budget (`morphik.finetune.adapt_steps(net)`). Interrupting keeps the last good
         weights; `save` writes a checkpoint `Solver(..., checkpoint=save)` loads. Returns a summary."""
-        from .finetune import ADAPT_STEPS, finetune_network, save_finetuned
+        from .finetune import finetune_network, save_finetuned
 
-        net, summary = finetune_network(self.net, self._packed, steps=ADAPT_STEPS if steps is None else steps,
+        net, summary = finetune_network(self.net, self._packed, steps=steps,
                                         progress=progress, **kwargs)
         self._install(net)
         if save is not None:

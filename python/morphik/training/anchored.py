@@ -24,7 +24,7 @@ __all__ = ["AnchorConfig", "anchored_fk_loss"]
 class AnchorConfig:
     """Weights of the anchored objective."""
 
-    lambda_anchor: float = 1.0
+    lambda_anchor: float = 4.0
     lambda_fk: float = 1.0
     w_pos: float = 5.0
     w_ori: float = 1.0
