@@ -24,8 +24,9 @@ __all__ = ["SeedSource", "ModelSeeds", "UniformSeeds", "ConfigurationSeeds", "MO
 MODEL_CHUNK = 8192
 """Samples per network call: larger requests run in chunks so memory stays bounded."""
 FAST_PATH_SAMPLES = 1024
-"""Calls of up to this many samples run the one-step model in NumPy (`FastOneStep`: no torch dispatch);
-larger ones in torch, where the matrix products dominate (bfloat16 on CPUs with AMX; see `ModelSeeds`)."""
+"""With the NumPy fallback of `FastOneStep`, calls of up to this many samples run there and larger ones in
+torch. The compiled forward pass (`FastOneStep.backend == "cpp"`) is faster than torch at every size on the
+CPU (tests/test_fastpath.py, results/sampler.md), so it takes every call unless `bf16` asks for torch's AMX path."""
 
 
 class SeedSource(Protocol):
@@ -65,7 +66,8 @@ class ModelSeeds:
     """Seeds from the learned prior for one canonical chain.
 
     A one-step network (`OneStepIK`) keeps the robot's encoding (`robot_cache`) from construction on, so
-    each call costs the query token's pass through the encoder plus one head evaluation per sample. A flow
+    each call costs the query token's pass through the encoder plus one head evaluation per sample; on the
+    CPU it runs in the compiled forward pass (`morphik.fastpath.FastOneStep`, no torch dispatch). A flow
     network (`MorphIK`) runs its encoder per target and `flow_steps` Euler steps.
     """
 
@@ -97,6 +99,8 @@ class ModelSeeds:
                 self.cache = net.robot_cache(self.tensors)
             if self.device.type == "cpu":
                 self.fast = FastOneStep(net, chain)
+                if self.fast.backend == "cpp" and not self.bf16:
+                    self.fast_path_samples = 1 << 62
         self.n_max = int(self.tensors.w.shape[1])
 
     def __call__(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
