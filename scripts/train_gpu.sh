@@ -22,7 +22,8 @@
 # (the whole script, build included: training stops in time for its last export), TARGETS [16384] and
 # DRAWS [4] (samples per step = TARGETS x DRAWS; large, as a GPU step costs about the same up to ~10^5 samples),
 # LR [1e-3] (2x the CPU run's 1024-sample steps; not tuned on a GPU), WARMUP [200] steps, DEVICE [auto], DATA [auto:
-# on the device when it is a GPU; "device" forces that on CPU too], BF16 [1],
+# on the device when it is a GPU; "device" forces that on CPU too], BF16 [1], COMPILE [0: torch.compile the
+# student and the teacher's map; untried on a GPU, costs a minute or two of compilation],
 # THREADS [4], EVAL_EVERY [500] steps, EVAL_ROBOTS [64], LOG_EVERY [10] steps, INIT [models/morphik-cpu-fast.pt;
 # empty: start from the teacher], RESUME [a last.pt to continue], PRESET [cpu-fast] and TEACHER
 # [models/morphik-cpu-xs.pt] (runs from the teacher), ZOO_PER_CLASS [zoo default], NAME [morphik-gpu],
@@ -122,6 +123,7 @@ args=(--runs "$(dirname "$OUT")" --name "$(basename "$OUT")" --export "$OUT/$NAM
       --warmup-steps "${WARMUP:-200}" --threads "${THREADS:-4}" --eval-every "${EVAL_EVERY:-500}"
       --eval-robots "${EVAL_ROBOTS:-64}" --log-every "${LOG_EVERY:-10}" --no-progress)
 if [ "${BF16:-1}" = 1 ]; then args+=(--bf16); else args+=(--no-bf16); fi
+if [ "${COMPILE:-0}" = 1 ]; then args+=(--compile); else args+=(--no-compile); fi
 if [ -n "${ZOO_PER_CLASS:-}" ]; then args+=(--zoo-per-class "$ZOO_PER_CLASS"); fi
 if [ -n "${RESUME:-}" ] && [ "$(cd "$(dirname "$RESUME")" && pwd)/$(basename "$RESUME")" != "$OUT/last.pt" ]; then
   cp "$RESUME" "$OUT/last.pt"

@@ -97,16 +97,16 @@ def test_resume_continues_exactly(tmp_path, pools, data):
 
 def test_states_from_before_the_device_options_resume(tmp_path, pools):
     """A last.pt whose train_config and rng lack the newer keys (device, data, init_from, curve_path,
-    zoo_per_class, rng device) resumes: on the CPU with the C++-filtered data, as it was written."""
+    zoo_per_class, compile, rng device) resumes: on the CPU with the C++-filtered data, as it was written."""
     _run(_cfg(tmp_path, steps=4), pools)
     path = tmp_path / "last.pt"
     st = load_state(path)
-    for key in ("device", "data", "init_from", "curve_path", "zoo_per_class"):
+    for key in ("device", "data", "init_from", "curve_path", "zoo_per_class", "compile"):
         st["train_config"].pop(key)
     st["rng"].pop("device")
     save_state(st, path)
     cfg = DistillConfig.from_dict(st["train_config"])
-    assert cfg.device == "auto" and cfg.data == "auto" and cfg.zoo_per_class == 0
+    assert cfg.device == "auto" and cfg.data == "auto" and cfg.zoo_per_class == 0 and not cfg.compile
     cfg.steps = 8
     out = _run(cfg, pools, resume=True, device="cpu")
     assert out["progress"]["step"] == 8 and out["data"] == "online"

@@ -86,6 +86,7 @@ class DistillConfig:
                                    # "device" on CUDA, "online" on CPU
     init_from: Optional[str] = None  # a student export the run started from (fresh optimiser)
     curve_path: Optional[str] = None  # learning-curve PNG, written with every export
+    compile: bool = False          # torch.compile the student's training forward and the teacher's map
 
     @staticmethod
     def from_dict(d: dict) -> "DistillConfig":
@@ -215,16 +216,16 @@ def fk_losses(chains: ChainTensors, x: torch.Tensor, targets: torch.Tensor, beta
 
 
 def distillation_loss(student: torch.nn.Module, teacher: MorphIK, chains: ChainTensors, targets: torch.Tensor,
-                      cfg: DistillConfig, generator: Optional[torch.Generator] = None, as_tensors: bool = False
-                      ) -> tuple[torch.Tensor, dict]:
+                      cfg: DistillConfig, generator: Optional[torch.Generator] = None, as_tensors: bool = False,
+                      teacher_fn=None) -> tuple[torch.Tensor, dict]:
     """The student's objective on one batch of targets `(B,4,4)`, `cfg.draws` noise draws each.
 
     Returns (loss, parts): parts "loss", "mse", "pos", "ori" as floats, or as detached 0-d tensors with
-    `as_tensors` (no device synchronisation)."""
+    `as_tensors` (no device synchronisation). `teacher_fn` replaces `teacher_map` (a compiled copy of it)."""
     B = targets.shape[0]
     n = chains.w.shape[1]
     z = torch.randn(B, cfg.draws, n, generator=generator, device=targets.device) * chains.mask[:, None, :].float()
-    x_t = teacher_map(teacher, chains, targets, z, cfg.teacher_steps, bf16=cfg.bf16)
+    x_t = (teacher_fn or teacher_map)(teacher, chains, targets, z, cfg.teacher_steps, bf16=cfg.bf16)
     with torch.autocast(device_type=targets.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
         x_s = student(chains, targets, z)
     x_s = x_s.float()
@@ -427,6 +428,10 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[dev.index] if dev.type == "cuda" else None)
+    teacher_fn = None
+    if cfg.compile:   # fewer, fused kernels; the first steps pay the compilation (a minute or two)
+        net = torch.compile(net)
+        teacher_fn = torch.compile(teacher_map)
 
     full = train_pool()
     pool = full if cfg.pool <= 0 else full.subset(slice(0, min(cfg.pool, len(full))))
@@ -511,7 +516,7 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
         for gp in opt.param_groups:
             gp["lr"] = lr
         ch, targets, _theta = data.batch(cfg.targets_per_step, gen)
-        loss, parts = distillation_loss(net, teacher, ch, targets, cfg, gen, as_tensors=True)
+        loss, parts = distillation_loss(net, teacher, ch, targets, cfg, gen, as_tensors=True, teacher_fn=teacher_fn)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         gn = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
@@ -597,6 +602,8 @@ def main(argv: Optional[list] = None) -> None:
     ap.add_argument("--data", choices=("auto", "online", "device"), default=None,
                     help="online: CPU draws with the C++ filter; device: draws, torch filter and FK on the device")
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None, help="bf16 autocast")
+    ap.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,
+                    help="torch.compile the student's training forward and the teacher's map")
     ap.add_argument("--eval-every", type=int, default=None, help="steps between held-out evaluations")
     ap.add_argument("--eval-robots", type=int, default=None)
     ap.add_argument("--log-every", type=int, default=None, help="steps between metrics lines (and time checks)")
@@ -634,7 +641,8 @@ def main(argv: Optional[list] = None) -> None:
                       ("targets_per_step", "targets_per_step"), ("draws", "draws"), ("lr", "lr"),
                       ("warmup_steps", "warmup_steps"), ("lambda_fk", "lambda_fk"), ("w_ori", "w_ori"),
                       ("pool", "pool"), ("zoo_per_class", "zoo_per_class"), ("steps", "steps"),
-                      ("threads", "threads"), ("device", "device"), ("data", "data"), ("bf16", "bf16"), ("eval_every", "eval_every_steps"),
+                      ("threads", "threads"), ("device", "device"), ("data", "data"), ("compile", "compile"),
+                      ("bf16", "bf16"), ("eval_every", "eval_every_steps"),
                       ("eval_robots", "eval_robots"), ("log_every", "log_every"), ("ckpt_every", "ckpt_every_minutes"),
                       ("export_every", "export_every_minutes"), ("seed", "seed")):
         if getattr(a, flag) is not None:
@@ -646,7 +654,7 @@ def main(argv: Optional[list] = None) -> None:
 
 
 _RUN_FIELDS = ("run_dir", "export_path", "ckpt_every_minutes", "export_every_minutes", "device", "data", "threads",
-               "curve_path", "init_from", "steps")
+               "curve_path", "init_from", "steps", "compile")
 """DistillConfig fields that say where and how a run runs rather than what it learns (`--init-from` resets them)."""
 
 
