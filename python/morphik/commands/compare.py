@@ -103,6 +103,8 @@ def build_parser(prog: str = "morphik compare") -> argparse.ArgumentParser:
     ap.add_argument("--batch", type=positive_int, default=512, help="targets per robot in one batch call (solve rates)")
     ap.add_argument("--distinct-targets", type=nonnegative_int, default=2, help="targets per robot for the distinct count")
     ap.add_argument("--samples", type=positive_int, default=16)
+    ap.add_argument("--track-steps", type=nonnegative_int, default=16,
+                    help="tracking: targets along a path of small joint steps per robot, solved from the previous solution")
     ap.add_argument("--tracik-timeout", type=positive_float, default=0.005)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--single-threads", type=nonnegative_int, default=1, help="threads for single-target calls (0: leave as is)")
@@ -132,7 +134,8 @@ def run(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
     if args.per_class:
         entries = [e for d in ev.DOFS for e in [x for x in entries if x.dof == d][:args.per_class]]
     methods = ["morphik", "TRAC-IK", "random DLS"] if TracIK else ["morphik", "random DLS"]
-    acc = {m: dict(solved=[[] for _ in LEVELS], t1=[], tb=[], distinct=[], n_sol=[]) for m in methods}
+    acc = {m: dict(solved=[[] for _ in LEVELS], t1=[], tb=[], distinct=[], n_sol=[], track_t=[], track_ok=[])
+           for m in methods}
     ratios, skipped, notes = [], [], []
     t_start = time.time()
     for e in tqdm(entries, desc="robots", unit="robot"):
@@ -178,6 +181,37 @@ def run(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
                     acc[name]["t1"].append(time.perf_counter() - t0)
         if tr is not None:
             acc["TRAC-IK"]["t1"] += list(run_tracik(T1)[1])
+        # tracking: a path of small joint steps (0.02 rad rms per joint), each target solved from the last solution
+        if args.track_steps:
+            q = chain.random_q(1, rng)[0]
+            path = [q]
+            for _ in range(args.track_steps):
+                q = np.clip(q + rng.normal(0, 0.02, chain.n), chain.lower, chain.upper)
+                path.append(q)
+            Tp = chain.fk(np.array(path))
+            with torch.inference_mode(), threads(args.single_threads):
+                prev = chain.to_pinocchio_q(path[0])[0]
+                for X in Tp[1:]:
+                    t0 = time.perf_counter()
+                    res = ours.solve(X, samples=args.samples, q_init=prev)
+                    acc["morphik"]["track_t"].append(time.perf_counter() - t0)
+                    ep, eo = judge.errors(res.q, X[None])
+                    ok = bool(ep[0] < 1e-3 and eo[0] < np.radians(1))
+                    acc["morphik"]["track_ok"].append(ok)
+                    prev = res.q[0]
+            if tr is not None:
+                prev = path[0]
+                for X in Tp[1:]:
+                    t0 = time.perf_counter()
+                    q = tr.ik(X[:3, 3], X[:3, :3], seed_jnt_values=prev)
+                    acc["TRAC-IK"]["track_t"].append(time.perf_counter() - t0)
+                    ok = q is not None
+                    if ok:
+                        q = wrap_into_limits(chain, q)
+                        ep, eo = judge.errors(chain.to_pinocchio_q(q), X[None])
+                        ok = bool(ep[0] < 1e-3 and eo[0] < np.radians(1))
+                        prev = q
+                    acc["TRAC-IK"]["track_ok"].append(ok)
         # batch call: solve rates and per-target time
         per_robot_t = {}
         with torch.inference_mode():
@@ -263,6 +297,12 @@ def run(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
             + ev.markdown_table(head, rows) +
             f"\nSingle-target time ratio morphik / TRAC-IK: median over robots of the per-robot median {ratio:.2f}; "
             f"ratio of means {mean_ratio:.2f} (aim <= 1). {time.time() - t_start:.0f} s.\n")
+    if args.track_steps:
+        trows = [[m, f"{100 * np.mean(acc[m]['track_ok']):.1f}%", f"{1e3 * np.median(acc[m]['track_t']):.3f}",
+                  f"{1e3 * np.percentile(acc[m]['track_t'], 95):.3f}"] for m in methods if acc[m]["track_t"]]
+        text += ("\n## Tracking\n\nEach robot: a path of " f"{args.track_steps}" " small joint steps (0.02 rad rms per "
+                 "joint); morphik solves each target with `q_init` = its previous solution, TRAC-IK with `qinit` "
+                 "= its previous solution.\n\n" + ev.markdown_table(["method", "solved 1 mm / 1°", "median ms", "p95 ms"], trows))
     if skipped:
         text += "\nSkipped: " + "; ".join(skipped) + "\n"
     if notes:
