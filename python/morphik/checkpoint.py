@@ -29,8 +29,9 @@ __all__ = ["FORMAT_VERSION", "build_checkpoint", "save_state", "load_state", "ex
 
 FORMAT_VERSION = 1
 """Version of the checkpoint dict's layout; `load_state` refuses others."""
-DEFAULT_MODEL = "morphik-cpu-xs"
-"""File stem of the shipped checkpoint (`models/<DEFAULT_MODEL>.pt`)."""
+DEFAULT_MODEL = "morphik-cpu-fast"
+"""File stem of the shipped checkpoint (`models/<DEFAULT_MODEL>.pt`): the one-step student. Its teacher, the flow
+model `models/morphik-cpu-xs.pt`, ships beside it (distillation and the flow baselines load it by path)."""
 
 
 def build_checkpoint(model_config: dict, ema: dict, *, train_config: Optional[dict] = None,
