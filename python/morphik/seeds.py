@@ -115,7 +115,7 @@ class ModelSeeds:
                 for k in range(0, samples, MODEL_CHUNK):
                     kk = min(samples, k + MODEL_CHUNK) - k
                     z = rng.standard_normal((b, kk, self.n_max), dtype=np.float32)
-                    if self.noise_scale != 1.0:
+                    if self.noise_scale != 1.0 and self.one_step:  # a flow's ODE starts from N(0, I)
                         z *= np.float32(self.noise_scale)
                     if self.fast is not None and b * kk <= self.fast_path_samples:
                         x = np.clip(self.fast(Tc[s:s + per], z)[..., :self.n], -1.0, 1.0)
