@@ -104,3 +104,19 @@ def test_chain_uses_the_validator():
     import morphik.chain
 
     assert not hasattr(morphik.chain, "_as_poses")  # one validator
+
+
+def test_quaternion_matrix_matches_pinocchio_in_both_orders():
+    """The one quaternion -> matrix map agrees with Pinocchio's (Eigen) for (w,x,y,z) and (x,y,z,w) input."""
+    import pinocchio as pin
+
+    from morphik.poses import quaternion_matrix
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        x, y, z, w = rng.normal(size=4)
+        R = pin.Quaternion(w, x, y, z).normalized().toRotationMatrix()
+        np.testing.assert_allclose(quaternion_matrix([w, x, y, z], scalar_first=True), R, atol=1e-12)
+        np.testing.assert_allclose(quaternion_matrix([x, y, z, w], scalar_first=False), R, atol=1e-12)
+    batch = rng.normal(size=(5, 4))
+    assert quaternion_matrix(batch).shape == (5, 3, 3)

@@ -48,10 +48,9 @@ def pose_from_xyz_quat(xyz: Sequence[float], quat_xyzw: Sequence[float]) -> np.n
     nq = np.linalg.norm(q)
     if nq < 1e-9:
         raise InvalidTarget("--quat has zero norm")
-    x, y, z, w = q / nq
-    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    from .poses import quaternion_matrix
+
+    R = quaternion_matrix(q, scalar_first=False)
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, t
     return T

@@ -81,3 +81,20 @@ def as_poses(targets: Any, name: str = "targets", *, allow_empty: bool = False) 
         raise InvalidTarget(f"{name} {_listed(bad)} have a 3x3 block that is not a rotation "
                             f"(R R^T != I or det R != 1; first: det {det[bad[0]]:.6g})")
     return np.ascontiguousarray(T)
+
+
+def quaternion_matrix(q: Any, scalar_first: bool = True) -> np.ndarray:
+    """Rotation matrices `(..., 3, 3)` of quaternions `(..., 4)`, normalised here: (w, x, y, z) with
+    `scalar_first`, else (x, y, z, w) (ROS, URDF tools, Eigen's coeffs()). The one quaternion -> matrix map of
+    the package (the zoo's tool orientations and `morphik solve --quat` use it)."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    if scalar_first:
+        w, x, y, z = np.moveaxis(q, -1, 0)
+    else:
+        x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)

@@ -111,12 +111,9 @@ def _project_out(v: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 def _quaternion_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrices `(R,3,3)` of quaternions `(R,4)` (w, x, y, z; normalised here)."""
-    a, b, c, d = _unit(q).T
-    return np.stack([
-        np.stack([a * a + b * b - c * c - d * d, 2 * (b * c - a * d), 2 * (b * d + a * c)], -1),
-        np.stack([2 * (b * c + a * d), a * a - b * b + c * c - d * d, 2 * (c * d - a * b)], -1),
-        np.stack([2 * (b * d - a * c), 2 * (c * d + a * b), a * a - b * b - c * c + d * d], -1),
-    ], 1)
+    from .poses import quaternion_matrix
+
+    return quaternion_matrix(q, scalar_first=True)
 
 
 def sample_raw(dof: int, indices: Iterable[int], seed: int = 0) -> dict:
