@@ -130,12 +130,28 @@ def test_adapted_network_caches_by_fingerprint_and_base(ur5, tmp_path, monkeypat
     assert not hit and load_checkpoint(path) is not None
 
 
-def test_solver_budget_is_one_constant():
-    """Solver.finetune() and adapt=True spend the same budget: ADAPT_STEPS (batch ADAPT_BATCH_SIZE, lr ADAPT_LR)."""
-    import inspect
+def test_solver_budget_is_one_constant(ur5, tmp_path, monkeypatch):
+    """Solver.finetune() and adapt=True spend the same budget, read from one constant per network kind at call
+    time (flow: ADAPT_STEPS x ADAPT_BATCH_SIZE; one-step: ADAPT_STEPS_ONE_STEP x ADAPT_BATCH_SIZE_ONE_STEP)."""
+    from morphik.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
 
-    sig = inspect.signature(finetune.finetune_network)
-    assert sig.parameters["steps"].default is None  # None: ADAPT_STEPS, read at call time
-    assert sig.parameters["batch_size"].default == finetune.ADAPT_BATCH_SIZE
-    assert sig.parameters["lr"].default == finetune.ADAPT_LR == finetune.FINETUNE_OPTIMIZER["lr"]
-    assert inspect.signature(finetune.adapted_network).parameters["steps"].default is None
+    flow, one = tiny_net(), OneStepIK(OneStepConfig(**ONESTEP_PRESETS["tiny"]))
+    assert finetune.adapt_steps(flow) == finetune.ADAPT_STEPS
+    assert finetune.adapt_steps(one) == finetune.ADAPT_STEPS_ONE_STEP
+    assert finetune.adapt_batch_size(one) == finetune.ADAPT_BATCH_SIZE_ONE_STEP
+    monkeypatch.setattr(finetune, "ADAPT_STEPS_ONE_STEP", 2)
+    monkeypatch.setattr(finetune, "ADAPT_BATCH_SIZE_ONE_STEP", 8)
+    monkeypatch.setenv("MORPHIK_CACHE_DIR", str(tmp_path))
+    seen = []
+    real = finetune.FineTuner.run
+
+    def spy(self, steps, progress=True):
+        seen.append((steps, self.batch_size))
+        return real(self, steps, progress=False)
+
+    monkeypatch.setattr(finetune.FineTuner, "run", spy)
+    s = Solver(ur5.pinocchio_model(), tip=ur5.tip, base=ur5.base, checkpoint=one)
+    assert s.finetune(progress=False)["finetune_steps"] == 2
+    Solver(ur5.pinocchio_model(), tip=ur5.tip, base=ur5.base, checkpoint=one, adapt=True)
+    assert seen == [(2, 8), (2, 8)]
+

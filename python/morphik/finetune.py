@@ -30,15 +30,25 @@ if TYPE_CHECKING:  # pragma: no cover
     from .chain import PackedChains
 
 __all__ = ["ADAPT_STEPS", "ADAPT_BATCH_SIZE", "ADAPT_LR", "FINETUNE_OPTIMIZER", "FineTuner", "finetune_network",
-           "adapted_network", "save_finetuned", "cache_path", "base_tag", "adapt_steps", "ADAPT_STEPS_ONE_STEP"]
+           "adapted_network", "save_finetuned", "cache_path", "base_tag", "adapt_steps", "adapt_batch_size", "ADAPT_STEPS_ONE_STEP",
+           "ADAPT_BATCH_SIZE_ONE_STEP"]
 
 log = logging.getLogger("morphik.finetune")
 
 ADAPT_STEPS = 1000
 """The fine-tuning budget of `Solver.finetune()` and `Solver(..., adapt=True)` for a flow network."""
-ADAPT_STEPS_ONE_STEP = 300
-"""The same budget for a one-step network (its step is cheaper to converge: the anchored FK objective has no
-time variable; 300 steps fit in the 60 s target on 2 cores, models/morphik-cpu-fast.md)."""
+ADAPT_STEPS_ONE_STEP = 200
+"""The same budget for a one-step network, at `ADAPT_BATCH_SIZE_ONE_STEP` targets per step: the anchored FK
+objective converges in far fewer steps (raw error on an unseen KUKA KR6: 11.8% -> 4.9% of reach in 100 steps;
+models/morphik-cpu-fast.md), and 200 steps fit the 60 s target on 2 cores."""
+ADAPT_BATCH_SIZE_ONE_STEP = 128
+
+
+def adapt_batch_size(net: torch.nn.Module) -> int:
+    """Targets per fine-tuning step for `net`."""
+    from .onestep import OneStepIK
+
+    return ADAPT_BATCH_SIZE_ONE_STEP if isinstance(net, OneStepIK) else ADAPT_BATCH_SIZE
 
 
 def adapt_steps(net: torch.nn.Module) -> int:
@@ -46,6 +56,8 @@ def adapt_steps(net: torch.nn.Module) -> int:
     from .onestep import OneStepIK
 
     return ADAPT_STEPS_ONE_STEP if isinstance(net, OneStepIK) else ADAPT_STEPS
+
+
 ADAPT_BATCH_SIZE = 256
 """Targets per fine-tuning step."""
 ADAPT_LR = 3e-4
@@ -166,7 +178,7 @@ class FineTuner:
 
 
 def finetune_network(net: torch.nn.Module, packed: "PackedChains", steps: Optional[int] = None,
-                     batch_size: int = ADAPT_BATCH_SIZE, lr: float = ADAPT_LR, draws: int = FINETUNE_DRAWS,
+                     batch_size: Optional[int] = None, lr: float = ADAPT_LR, draws: int = FINETUNE_DRAWS,
                      ema_decay: float = FINETUNE_EMA_DECAY, seed: int = 0, loss: Optional[LossConfig] = None,
                      progress: bool = True, name: str = "robot") -> tuple[torch.nn.Module, dict]:
     """Fine-tune a copy of `net` on the one chain in `packed` for `steps` steps (None: `ADAPT_STEPS`).
@@ -181,6 +193,7 @@ def finetune_network(net: torch.nn.Module, packed: "PackedChains", steps: Option
         raise ValueError(f"steps must be >= 0, got {steps}")
     if len(packed) != 1:
         raise ValueError(f"fine-tuning takes one packed chain, got {len(packed)}")
+    batch_size = adapt_batch_size(net) if batch_size is None else int(batch_size)
     tuner = FineTuner(net, packed, batch_size=batch_size, lr=lr, draws=draws, ema_decay=ema_decay, seed=seed,
                       loss=loss, name=name)
     tuner.run(steps, progress=progress)
