@@ -351,7 +351,8 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
 
     `device` overrides `cfg.device`; `max_minutes` bounds the training loop's wall time, `stop_at` (a
     `time.time()` value, 0: none) the moment it stops; either way it checkpoints and exports first."""
-    from .checkpoint import export_model, load_state, save_state
+    from ._threads import set_threads
+    from .checkpoint import build_checkpoint, export_model, load_state, save_state
     from .training import EvalSet, OnlineData
 
     world = int(os.environ.get("WORLD_SIZE", 1))
@@ -370,7 +371,7 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
     if data_kind == "online" and dev.type != "cpu":
         raise ValueError("data='online' draws on the CPU; on a GPU use data='device' (or 'auto')")
     if cfg.threads > 0:
-        torch.set_num_threads(cfg.threads)
+        set_threads(cfg.threads, core=False)
     zoo_kw = {"per_class": cfg.zoo_per_class} if cfg.zoo_per_class > 0 else {}
     if train_pool is None:
         from .zoo import load_zoo
@@ -462,10 +463,9 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
         if world > 1:
             gens = [None] * world
             torch.distributed.all_gather_object(gens, gen.get_state())
-        return {"format_version": 1, "model_config": asdict(mcfg), "train_config": asdict(cfg),
-                "model": model.state_dict(), "ema": ema.state_dict(), "optimizer": opt.state_dict(),
-                "progress": dict(prog), "rng": {"data": gens, "torch": torch.get_rng_state(), "device": dev.type},
-                "metrics": history}
+        return build_checkpoint(asdict(mcfg), ema.state_dict(), train_config=asdict(cfg), progress=prog,
+                                metrics=history, model=model.state_dict(), optimizer=opt.state_dict(),
+                                rng={"data": gens, "torch": torch.get_rng_state(), "device": dev.type})
 
     def save(export: bool) -> None:
         st = full_state()
