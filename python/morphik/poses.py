@@ -22,6 +22,10 @@ BOTTOM_ROW_TOLERANCE = 1e-9
 _SHOWN = 10  # how many offending indices a message lists
 
 
+_EYE3 = np.eye(3)
+_BOTTOM = np.array([0.0, 0.0, 0.0, 1.0])
+
+
 def _is_se3(x: Any) -> bool:
     """A `pinocchio.SE3` (duck-typed on `.homogeneous`, so pinocchio is not imported for plain arrays)."""
     return not isinstance(x, np.ndarray) and type(x).__name__ == "SE3" and hasattr(x, "homogeneous")
@@ -48,8 +52,8 @@ def as_poses(targets: Any, name: str = "targets", *, allow_empty: bool = False) 
             or a bottom row other than [0, 0, 0, 1].
     """
     if _is_se3(targets):
-        targets = [targets]
-    if isinstance(targets, (list, tuple)) and targets and all(_is_se3(t) for t in targets):
+        targets = np.asarray(targets.homogeneous, dtype=np.float64)[None]
+    elif isinstance(targets, (list, tuple)) and targets and all(_is_se3(t) for t in targets):
         targets = np.stack([np.asarray(t.homogeneous, dtype=np.float64) for t in targets])
     try:
         T = np.asarray(targets, dtype=np.float64)
@@ -65,13 +69,13 @@ def as_poses(targets: Any, name: str = "targets", *, allow_empty: bool = False) 
     finite = np.isfinite(T).all(axis=(1, 2))
     if not finite.all():
         raise InvalidTarget(f"{name} {_listed(np.flatnonzero(~finite))} contain NaN or inf")
-    bottom = np.abs(T[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
+    bottom = np.abs(T[:, 3, :] - _BOTTOM).max(axis=1)
     bad = np.flatnonzero(bottom > BOTTOM_ROW_TOLERANCE)
     if bad.size:
         raise InvalidTarget(f"{name} {_listed(bad)} have a bottom row other than [0, 0, 0, 1] "
                             f"(first: {T[bad[0], 3].tolist()}); a pose is a rigid transform")
     R = T[:, :3, :3]
-    ortho = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
+    ortho = np.abs(R @ R.transpose(0, 2, 1) - _EYE3).max(axis=(1, 2))
     # det by the triple product: np.linalg.det costs ~20x more on the batch-1 path
     det = (R[:, 0, 0] * (R[:, 1, 1] * R[:, 2, 2] - R[:, 1, 2] * R[:, 2, 1])
            - R[:, 0, 1] * (R[:, 1, 0] * R[:, 2, 2] - R[:, 1, 2] * R[:, 2, 0])

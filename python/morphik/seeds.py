@@ -104,6 +104,24 @@ class ModelSeeds:
         self.n_max = int(self.tensors.w.shape[1])
 
     def __call__(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
+        B = Tc.shape[0]
+        if self.fast is not None and B * samples <= min(self.fast_path_samples, MODEL_CHUNK):
+            return self._fast(Tc, samples, rng)  # the batch-1 path: no torch, no thread switch, one call
+        return self._chunked(Tc, samples, rng)
+
+    def _noise(self, shape: tuple, rng: np.random.Generator) -> np.ndarray:
+        z = rng.standard_normal(shape, dtype=np.float32)
+        if self.noise_scale != 1.0 and self.one_step:  # a flow's ODE starts from N(0, I)
+            z *= np.float32(self.noise_scale)
+        return z
+
+    def _fast(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
+        x = self.fast(Tc, self._noise((Tc.shape[0], samples, self.n_max), rng))[..., :self.n]
+        np.clip(x, -1.0, 1.0, out=x)
+        theta = self._mid + self._half * x
+        return np.clip(theta, self.lower, self.upper, out=theta)
+
+    def _chunked(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
         from ._threads import threads
 
         B = Tc.shape[0]
@@ -114,9 +132,7 @@ class ModelSeeds:
                 b = min(B, s + per) - s
                 for k in range(0, samples, MODEL_CHUNK):
                     kk = min(samples, k + MODEL_CHUNK) - k
-                    z = rng.standard_normal((b, kk, self.n_max), dtype=np.float32)
-                    if self.noise_scale != 1.0 and self.one_step:  # a flow's ODE starts from N(0, I)
-                        z *= np.float32(self.noise_scale)
+                    z = self._noise((b, kk, self.n_max), rng)
                     if self.fast is not None and b * kk <= self.fast_path_samples:
                         x = np.clip(self.fast(Tc[s:s + per], z)[..., :self.n], -1.0, 1.0)
                         out[s:s + per, k:k + kk] = np.clip(self._mid + self._half * x, self.lower, self.upper)
