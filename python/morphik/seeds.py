@@ -99,6 +99,7 @@ class ModelSeeds:
                 self.cache = net.robot_cache(self.tensors)
             if self.device.type == "cpu":
                 self.fast = FastOneStep(net, chain)
+                self._forward = self.fast.cpp.forward if self.fast.cpp is not None else self.fast
                 if self.fast.backend == "cpp" and not self.bf16:
                     self.fast_path_samples = 1 << 62
         self.n_max = int(self.tensors.w.shape[1])
@@ -116,10 +117,10 @@ class ModelSeeds:
         return z
 
     def _fast(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
-        x = self.fast(Tc, self._noise((Tc.shape[0], samples, self.n_max), rng))[..., :self.n]
-        np.clip(x, -1.0, 1.0, out=x)
-        theta = self._mid + self._half * x
-        return np.clip(theta, self.lower, self.upper, out=theta)
+        x = self._forward(Tc, self._noise((Tc.shape[0], samples, self.n_max), rng))
+        theta = self._mid + self._half * x[..., :self.n]      # then clamped to the limits: clip(x, -1, 1)
+        np.minimum(theta, self.upper, out=theta)
+        return np.maximum(theta, self.lower, out=theta)
 
     def _chunked(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
         from ._threads import threads
