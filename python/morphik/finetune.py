@@ -37,10 +37,11 @@ log = logging.getLogger("morphik.finetune")
 
 ADAPT_STEPS = 1000
 """The fine-tuning budget of `Solver.finetune()` and `Solver(..., adapt=True)` for a flow network."""
-ADAPT_STEPS_ONE_STEP = 200
+ADAPT_STEPS_ONE_STEP = 600
 """The same budget for a one-step network, at `ADAPT_BATCH_SIZE_ONE_STEP` targets per step: the anchored FK
-objective converges in far fewer steps (raw error on an unseen KUKA KR6: 11.8% -> 4.9% of reach in 100 steps;
-models/morphik-cpu-fast.md), and 200 steps fit the 60 s target on 2 cores."""
+objective converges in far fewer steps than flow matching (dev arms KUKA KR6 / Trossen vx300s: raw error
+15.7% -> 4.9% and 11.8% -> 3.6% of reach in 200 steps, 10 s each on 2 cores; models/morphik-cpu-fast.md), so
+600 steps stay well inside the 60 s target."""
 ADAPT_BATCH_SIZE_ONE_STEP = 128
 
 
