@@ -55,7 +55,9 @@ class SolverOptions:
         refine_candidates: how many of a failing target's best seeds get those extra steps.
         restarts: targets still failing after the refinement get this many fresh seeds, uniform within the
             limits, polished `restart_steps` steps; they replace the target's worst samples (0 disables).
-            A last resort, as TRAC-IK's random restarts: it costs time only on hard targets.
+            A last resort, as TRAC-IK's random restarts: it costs time only on hard targets. Up to
+            `restart_rounds` rounds, each on the targets the previous ones left unsolved (0.3-0.4% of the dev
+            arms' targets after one round, with either seed source).
         final_steps: DLS steps on each selected solution (B of them, cheap), taking converged solutions from
             the tolerance down to near machine precision (adaptive damping converges quadratically there).
         early_stop: each sample stops iterating once it is within the tolerances.
@@ -79,6 +81,7 @@ class SolverOptions:
     refine_candidates: int = 4
     restarts: int = 16
     restart_steps: int = 60
+    restart_rounds: int = 3
     final_steps: int = 5
     early_stop: bool = True
     seed: Optional[int] = None
@@ -313,7 +316,9 @@ class Solver:
             th, e_p, e_o = pol(theta[rows, cols], Tc[rows], opt.refine_steps)
             theta[rows, cols], ep[rows, cols], eo[rows, cols] = th, e_p, e_o
             failing = np.flatnonzero(~pol.in_spec(ep, eo).any(axis=1))
-        if opt.restarts > 0 and failing.size:
+        for _ in range(opt.restart_rounds if opt.restarts > 0 else 0):
+            if not failing.size:
+                break
             k = min(opt.restarts, theta.shape[1])
             starts = self.uniform(Tc[failing], k, rng).reshape(-1, self.chain.n)
             rows = np.repeat(failing, k)
@@ -325,6 +330,7 @@ class Solver:
             r, j = np.nonzero(better)
             rr, cc, src = failing[r], worst[r, j], r * k + j
             theta[rr, cc], ep[rr, cc], eo[rr, cc] = th[src], e_p[src], e_o[src]
+            failing = failing[~pol.in_spec(ep[failing], eo[failing]).any(axis=1)]
 
     def _collision_free(self, q_pin: np.ndarray) -> np.ndarray:
         import pinocchio as pin
