@@ -111,6 +111,64 @@ def format_table(res: dict) -> str:
     return "\n".join(lines)
 
 
+def polish_sweep(manifest: Optional[str], steps=(3, 5, 10, 20), targets: int = 6) -> str:
+    """`sample(T, n=128, polish_steps=P)` for model and uniform seeds: in spec, distinct, ms (results/polish_budget.md)."""
+    from .solver import Solver
+
+    rows: dict = {}
+    for name, model, tip, base in _robots(manifest):
+        S = {k: Solver(model, tip=tip, base=base, seeds=k) for k in ("model", "uniform")}
+        ch = S["model"].chain
+        T = ch.fk(ch.random_q(targets, np.random.default_rng(0)))
+        for P in steps:
+            for k, s in S.items():
+                s.sample(T[0], n=128, polish_steps=P)
+                ins, dis, ts = [], [], []
+                for i in range(targets):
+                    t0 = time.perf_counter()
+                    ss = s.sample(T[i], n=128, polish_steps=P, seed=i)
+                    ts.append(time.perf_counter() - t0)
+                    ins.append(int(ss.converged.sum()))
+                    dis.append(len(ss.distinct()))
+                r = rows.setdefault((P, k), {"in": [], "dis": [], "ms": [], "dis7": []})
+                r["in"].append(np.mean(ins))
+                r["dis"].append(np.mean(dis))
+                r["ms"].append(np.median(ts) * 1e3)
+                if ch.n == 7:
+                    r["dis7"].append(np.mean(dis))
+    lines = ["| polish_steps | seeds | in spec / 128 | distinct | distinct 7-DoF | median ms per call |", "|---|---|---|---|---|---|"]
+    for (P, k), r in sorted(rows.items()):
+        d7 = np.mean(r["dis7"]) if r["dis7"] else float("nan")
+        lines.append(f"| {P} | {k} | {np.mean(r['in']):.1f} | {np.mean(r['dis']):.1f} | {d7:.1f} | {np.mean(r['ms']):.2f} |")
+    return "\n".join(lines)
+
+
+def noise_sweep(manifest: Optional[str], scales=(1.0, 1.25, 1.5), targets: int = 6) -> str:
+    """The one-step prior's noise scale: sample(128) in spec / distinct and raw best-of-16 (results/noise_scale.md)."""
+    from .solver import Solver, SolverOptions
+
+    res: dict = {}
+    for name, model, tip, base in _robots(manifest):
+        for sc in scales:
+            s = Solver(model, tip=tip, base=base, options=SolverOptions(noise_scale=sc))
+            ch = s.chain
+            T = ch.fk(ch.random_q(targets, np.random.default_rng(0)))
+            xs = [s.sample(T[i], n=128, seed=i) for i in range(targets)]
+            raw = s.solve(T, polish_steps=0, seed=0)
+            r = res.setdefault(sc, {"in": [], "dis": [], "dis7": [], "raw": []})
+            r["in"].append(np.mean([x.converged.sum() for x in xs]))
+            d = np.mean([len(x.distinct()) for x in xs])
+            r["dis"].append(d)
+            if ch.n == 7:
+                r["dis7"].append(d)
+            r["raw"].append(np.mean(raw.position_error) / ch.reach * 100)
+    lines = ["| noise_scale | in spec / 128 | distinct | distinct 7-DoF | raw best-of-16 pos % reach |", "|---|---|---|---|---|"]
+    for sc, r in res.items():
+        d7 = np.mean(r["dis7"]) if r["dis7"] else float("nan")
+        lines.append(f"| {sc} | {np.mean(r['in']):.1f} | {np.mean(r['dis']):.1f} | {d7:.1f} | {np.mean(r['raw']):.2f} |")
+    return "\n".join(lines)
+
+
 def main(argv: Optional[list] = None) -> None:
     """`python scripts/sampler_table.py`: the sampler table (markdown) on a manifest's robots."""
     ap = argparse.ArgumentParser(prog="morphik sampler-table", description=__doc__,
@@ -123,11 +181,21 @@ def main(argv: Optional[list] = None) -> None:
     ap.add_argument("--batch", type=int, default=512)
     ap.add_argument("--threads", type=int, default=1, help="torch and C++ threads")
     ap.add_argument("--out", default=None, help="also write the table to this markdown file")
+    ap.add_argument("--sweep", choices=("samplers", "polish", "noise"), default="samplers",
+                    help="samplers: the table above; polish: sample()'s polish budget for model and uniform seeds; "
+                         "noise: the one-step prior's noise scale")
     a = ap.parse_args(argv)
     from ._threads import set_threads
     from .checkpoint import load_checkpoint
 
     set_threads(a.threads)
+    if a.sweep != "samplers":
+        table = polish_sweep(a.manifest) if a.sweep == "polish" else noise_sweep(a.manifest)
+        print(table)
+        if a.out:
+            with open(a.out, "w") as f:
+                f.write(table + "\n")
+        return
     flow = load_checkpoint(a.flow)
     samplers: dict[str, Any] = {"uniform seeds": (flow, 1, "uniform")}
     for k in a.flow_steps:

@@ -64,10 +64,8 @@ class SolverOptions:
         seed: default seed of a call's random draws (None: a fresh draw every call); `seed=` of a call wins.
         threads: torch threads for the model (None: leave torch's setting alone; switching per call costs).
         noise_scale: the one-step prior's temperature: its noise draws are `noise_scale * N(0, I)` (a flow
-            model's ODE always starts from N(0, I)). Above 1 spreads the
-            samples over more solution branches at fewer samples in spec (results/noise_scale.md: on the dev
-            arms 1.25 gives 7% more distinct solutions and a 9% lower raw error than 1.0; on held-out generated
-            robots its raw error is 4% higher).
+            model's ODE always starts from N(0, I)). Above 1 spreads the samples over more solution branches
+            at fewer samples in spec; 1.25 measured best on the dev arms (results/noise_scale.md).
         bf16: run large model batches in bfloat16 (AMX CPUs, GPUs); small batches always run in float32 NumPy.
     """
 
