@@ -66,7 +66,7 @@ class SolverOptions:
         noise_scale: the one-step prior's temperature: its noise draws are `noise_scale * N(0, I)` (a flow
             model's ODE always starts from N(0, I)). Above 1 spreads the samples over more solution branches
             at fewer samples in spec; 1.25 measured best on the dev arms (results/noise_scale.md).
-        bf16: run large model batches in bfloat16 (AMX CPUs, GPUs); small batches always run in float32 NumPy.
+        bf16: run the model in torch with bfloat16 (GPUs); on the CPU the compiled float32 forward pass is faster.
     """
 
     position_tolerance: float = 1e-3
