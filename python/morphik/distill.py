@@ -33,10 +33,12 @@ from typing import Any, Optional
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from . import kinematics
+from .flow import euler
 from .model import ChainTensors, MorphIK, chain_tensors
+from .training.loss import pose_losses
+from .training.monitor import sample_errors
 from .onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
 
 __all__ = ["DistillConfig", "DeviceData", "teacher_map", "distillation_loss", "distill", "evaluate_sampler",
@@ -192,10 +194,7 @@ def teacher_map(teacher: MorphIK, chains: ChainTensors, targets: torch.Tensor, z
     """The teacher's Euler ODE endpoint `(B,S,9)` in normalised joints for noise `z (B,S,9)`, clamped to [-1, 1]."""
     with torch.autocast(device_type=z.device.type, dtype=torch.bfloat16, enabled=bf16):
         cond = teacher.encode(chains, targets)
-        x = z * cond.mask[:, None, :].to(z.dtype)
-        for k in range(steps):
-            t = torch.full(z.shape[:2], k / steps, device=z.device, dtype=z.dtype)
-            x = x + teacher.velocity(cond, x, t).float() / steps
+        x = euler(lambda x_t, t: teacher.velocity(cond, x_t, t), z * cond.mask[:, None, :].to(z.dtype), steps)
     return x.float().clamp(-1.0, 1.0)
 
 
@@ -206,13 +205,7 @@ def fk_losses(chains: ChainTensors, x: torch.Tensor, targets: torch.Tensor, beta
     rows = torch.arange(B, device=x.device).repeat_interleave(S)
     ch = chains.index(rows)
     T_hat = kinematics.fk(ch.w, ch.p, ch.M, ch.to_theta(x.reshape(B * S, n)))
-    T_tgt = targets[rows]
-    pos = F.smooth_l1_loss(T_hat[:, :3, 3], T_tgt[:, :3, 3], reduction="none", beta=beta).mean(-1)
-    qh = kinematics.quaternion_from_matrix(T_hat[:, :3, :3])
-    qt = kinematics.quaternion_from_matrix(T_tgt[:, :3, :3])
-    ori = torch.minimum(F.smooth_l1_loss(qh, qt, reduction="none", beta=beta).mean(-1),
-                        F.smooth_l1_loss(-qh, qt, reduction="none", beta=beta).mean(-1))
-    return pos, ori
+    return pose_losses(T_hat, targets[rows], beta=beta)
 
 
 def distillation_loss(student: torch.nn.Module, teacher: MorphIK, chains: ChainTensors, targets: torch.Tensor,
@@ -248,15 +241,9 @@ def evaluate_sampler(net: torch.nn.Module, es: Any, samples: int = 16, steps: in
     dev = next(net.parameters()).device
     g = torch.Generator(device=dev).manual_seed(seed)
     th = net.sample(es.chains.to(dev), es.targets.to(dev), n_samples=samples, steps=steps, generator=g).double().cpu()
-    B, S, n = th.shape
-    ch = es.chains.to(dtype=torch.float64)
-    rows = torch.arange(B).repeat_interleave(S)
-    c = ch.index(rows)
-    Th = kinematics.fk(c.w, c.p, c.M, th.reshape(B * S, n))
-    pos, ori = kinematics.pose_error(Th, es.targets.double()[rows])
-    pos, ori = pos.reshape(B, S), ori.reshape(B, S)
+    pos, ori = sample_errors(es.chains.to(dtype=torch.float64), th, es.targets.double())
     best = pos.argmin(1)
-    ar = torch.arange(B)
+    ar = torch.arange(pos.shape[0])
     p, o = (pos[ar, best] * 100).numpy(), np.degrees(ori[ar, best].numpy())
     return {"pos_median": float(np.median(p)), "pos_mean": float(p.mean()), "ori_median": float(np.median(o)),
             "ori_mean": float(o.mean()), "ori_best_median": float(np.median(np.degrees(ori.min(1).values.numpy()))),

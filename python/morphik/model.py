@@ -20,6 +20,7 @@ from typing import Any, NamedTuple, Optional
 import torch
 from torch import nn
 
+from .flow import euler
 from .kinematics import rotation_6d
 
 __all__ = ["ModelConfig", "MODEL_PRESETS", "MorphIK", "ChainTensors", "Conditioning", "chain_tensors"]
@@ -251,10 +252,7 @@ class MorphIK(nn.Module):
         cond = self.encode(chains, targets)
         B = targets.shape[0]
         x = torch.randn(B, n_samples, self.config.n_max, generator=generator, device=p0.device, dtype=p0.dtype)
-        x = x * cond.mask[:, None, :]
-        for k in range(steps):
-            t = torch.full((B, n_samples), k / steps, device=p0.device, dtype=p0.dtype)
-            x = x + self.velocity(cond, x, t).to(x.dtype) / steps
+        x = euler(lambda x_t, t: self.velocity(cond, x_t, t), x * cond.mask[:, None, :], steps)
         return chains.to_theta(x.clamp(-1.0, 1.0))
 
     def config_dict(self) -> dict:

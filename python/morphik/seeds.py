@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from .chain import Chain, PackedChains, pack
+from .flow import euler
 
 __all__ = ["SeedSource", "ModelSeeds", "UniformSeeds", "ConfigurationSeeds", "MODEL_CHUNK"]
 
@@ -117,8 +118,11 @@ class ModelSeeds:
         return z
 
     def _fast(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
-        x = self._forward(Tc, self._noise((Tc.shape[0], samples, self.n_max), rng))
-        theta = self._mid + self._half * x[..., :self.n]      # then clamped to the limits: clip(x, -1, 1)
+        return self._to_theta(self._forward(Tc, self._noise((Tc.shape[0], samples, self.n_max), rng)))
+
+    def _to_theta(self, x: np.ndarray) -> np.ndarray:
+        """Normalised joints `(..., n_max)` -> canonical angles `(..., n)`, clamped to the limits (= clip(x, -1, 1))."""
+        theta = self._mid + self._half * x[..., :self.n]
         np.minimum(theta, self.upper, out=theta)
         return np.maximum(theta, self.lower, out=theta)
 
@@ -135,8 +139,7 @@ class ModelSeeds:
                     kk = min(samples, k + MODEL_CHUNK) - k
                     z = self._noise((b, kk, self.n_max), rng)
                     if self.fast is not None and b * kk <= self.fast_path_samples:
-                        x = np.clip(self.fast(Tc[s:s + per], z)[..., :self.n], -1.0, 1.0)
-                        out[s:s + per, k:k + kk] = np.clip(self._mid + self._half * x, self.lower, self.upper)
+                        out[s:s + per, k:k + kk] = self._to_theta(self._forward(Tc[s:s + per], z))
                     else:
                         T = torch.as_tensor(Tc[s:s + per], dtype=self.dtype, device=self.device)
                         out[s:s + per, k:k + kk] = self._draw(T, torch.from_numpy(z).to(self.device, self.dtype))
@@ -153,9 +156,6 @@ class ModelSeeds:
                 x = self.net.head(ada, mask, z).float()
         else:
             cond = self.net.encode(ch, T)
-            x = z
-            for i in range(self.flow_steps):
-                t = torch.full(z.shape[:2], i / self.flow_steps, device=z.device, dtype=z.dtype)
-                x = x + self.net.velocity(cond, x, t).to(x.dtype) / self.flow_steps
+            x = euler(lambda x_t, t: self.net.velocity(cond, x_t, t), z, self.flow_steps)
         theta = ch.to_theta(x.clamp(-1.0, 1.0))[..., :self.n]
         return np.clip(theta.double().cpu().numpy(), self.lower, self.upper)
