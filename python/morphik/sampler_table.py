@@ -101,14 +101,13 @@ def measure(samplers: dict, manifest: Optional[str], targets: int, batch: int, s
 
 def format_table(res: dict) -> str:
     """Markdown table of `measure`'s figures."""
-    head = ("| sampler | raw best-of-16 pos % reach | raw ori ° | solved 1 mm/1° | batch-1 ms | batch-512 poses/s "
-            "| sample(128): in spec | distinct | distinct 7-DoF | ms |")
-    lines = [head, "|" + "---|" * 10]
-    for k, r in res.items():
-        lines.append(f"| {k} | {r['raw_pos']:.2f} | {r['raw_ori']:.1f} | {r['solved']:.1%} | {r['t1']:.2f} | "
-                     f"{r['pps']:.0f} | {r['in_spec']:.1f} | {r['distinct']:.1f} | {r['distinct7']:.1f} | "
-                     f"{r['t_sample']:.2f} |")
-    return "\n".join(lines)
+    from .evaluation.report import markdown_table
+
+    head = ["sampler", "raw best-of-16 pos % reach", "raw ori °", "solved 1 mm/1°", "batch-1 ms", "batch-512 poses/s",
+            "sample(128): in spec", "distinct", "distinct 7-DoF", "ms"]
+    return markdown_table(head, [[k, f"{r['raw_pos']:.2f}", f"{r['raw_ori']:.1f}", f"{r['solved']:.1%}", f"{r['t1']:.2f}",
+                                  f"{r['pps']:.0f}", f"{r['in_spec']:.1f}", f"{r['distinct']:.1f}", f"{r['distinct7']:.1f}",
+                                  f"{r['t_sample']:.2f}"] for k, r in res.items()])
 
 
 def polish_sweep(manifest: Optional[str], steps=(3, 5, 10, 20), targets: int = 6) -> str:
@@ -136,11 +135,11 @@ def polish_sweep(manifest: Optional[str], steps=(3, 5, 10, 20), targets: int = 6
                 r["ms"].append(np.median(ts) * 1e3)
                 if ch.n == 7:
                     r["dis7"].append(np.mean(dis))
-    lines = ["| polish_steps | seeds | in spec / 128 | distinct | distinct 7-DoF | median ms per call |", "|---|---|---|---|---|---|"]
-    for (P, k), r in sorted(rows.items()):
-        d7 = np.mean(r["dis7"]) if r["dis7"] else float("nan")
-        lines.append(f"| {P} | {k} | {np.mean(r['in']):.1f} | {np.mean(r['dis']):.1f} | {d7:.1f} | {np.mean(r['ms']):.2f} |")
-    return "\n".join(lines)
+    from .evaluation.report import markdown_table
+
+    return markdown_table(["polish_steps", "seeds", "in spec / 128", "distinct", "distinct 7-DoF", "median ms per call"],
+                          [[P, k, f"{np.mean(r['in']):.1f}", f"{np.mean(r['dis']):.1f}", f"{_mean(r['dis7']):.1f}",
+                            f"{np.mean(r['ms']):.2f}"] for (P, k), r in sorted(rows.items())])
 
 
 def noise_sweep(manifest: Optional[str], scales=(1.0, 1.25, 1.5), targets: int = 6) -> str:
@@ -162,11 +161,16 @@ def noise_sweep(manifest: Optional[str], scales=(1.0, 1.25, 1.5), targets: int =
             if ch.n == 7:
                 r["dis7"].append(d)
             r["raw"].append(np.mean(raw.position_error) / ch.reach * 100)
-    lines = ["| noise_scale | in spec / 128 | distinct | distinct 7-DoF | raw best-of-16 pos % reach |", "|---|---|---|---|---|"]
-    for sc, r in res.items():
-        d7 = np.mean(r["dis7"]) if r["dis7"] else float("nan")
-        lines.append(f"| {sc} | {np.mean(r['in']):.1f} | {np.mean(r['dis']):.1f} | {d7:.1f} | {np.mean(r['raw']):.2f} |")
-    return "\n".join(lines)
+    from .evaluation.report import markdown_table
+
+    return markdown_table(["noise_scale", "in spec / 128", "distinct", "distinct 7-DoF", "raw best-of-16 pos % reach"],
+                          [[sc, f"{np.mean(r['in']):.1f}", f"{np.mean(r['dis']):.1f}", f"{_mean(r['dis7']):.1f}",
+                            f"{np.mean(r['raw']):.2f}"] for sc, r in res.items()])
+
+
+def _mean(values: list) -> float:
+    """The mean, NaN for no values (a manifest without 7-DoF arms)."""
+    return float(np.mean(values)) if values else float("nan")
 
 
 def main(argv: Optional[list] = None) -> None:
@@ -189,12 +193,10 @@ def main(argv: Optional[list] = None) -> None:
     from .checkpoint import load_checkpoint
 
     set_threads(a.threads)
+    from .evaluation.report import print_and_write
+
     if a.sweep != "samplers":
-        table = polish_sweep(a.manifest) if a.sweep == "polish" else noise_sweep(a.manifest)
-        print(table)
-        if a.out:
-            with open(a.out, "w") as f:
-                f.write(table + "\n")
+        print_and_write(polish_sweep(a.manifest) if a.sweep == "polish" else noise_sweep(a.manifest), a.out)
         return
     flow = load_checkpoint(a.flow)
     samplers: dict[str, Any] = {"uniform seeds": (flow, 1, "uniform")}
@@ -203,11 +205,7 @@ def main(argv: Optional[list] = None) -> None:
     student = load_checkpoint(a.student) if a.student else None
     if student is not None:
         samplers["one-step student"] = (student, 1, "model")
-    table = format_table(measure(samplers, a.manifest, a.targets, a.batch))
-    print(table)
-    if a.out:
-        with open(a.out, "w") as f:
-            f.write(table + "\n")
+    print_and_write(format_table(measure(samplers, a.manifest, a.targets, a.batch)), a.out)
 
 
 if __name__ == "__main__":

@@ -95,19 +95,15 @@ def main(argv: Optional[list] = None) -> None:
     a = ap.parse_args(argv)
     from .._threads import set_threads
     from ..checkpoint import load_checkpoint
+    from .report import markdown_table, print_and_write
 
     set_threads(1)
     net = load_checkpoint(a.checkpoint)
     res = compare_groups(net, _real_chains(a.manifest), _generated_chains(a.per_class), a.targets)
-    lines = ["| group | targets | raw pos % reach (mean / median) | raw ori ° (mean) | within 30° |", "|---|---|---|---|---|"]
-    for k, r in res.items():
-        lines.append(f"| {k} | {r['targets']} | {r['pos_mean']:.2f} / {r['pos_median']:.2f} | {r['ori_mean']:.1f} | "
-                     f"{r['within_30deg']:.1%} |")
-    table = "\n".join(lines)
-    print(table)
-    if a.out:
-        with open(a.out, "w") as f:
-            f.write(table + "\n")
+    rows = [[k, r["targets"], f"{r['pos_mean']:.2f} / {r['pos_median']:.2f}", f"{r['ori_mean']:.1f}",
+             f"{r['within_30deg']:.1%}"] for k, r in res.items()]
+    print_and_write(markdown_table(["group", "targets", "raw pos % reach (mean / median)", "raw ori ° (mean)",
+                                    "within 30°"], rows), a.out)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@ import os
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
-__all__ = ["paper_tables_path", "paper_tables", "PAPER_TABLES", "markdown_table", "cell", "display_command"]
+__all__ = ["paper_tables_path", "paper_tables", "PAPER_TABLES", "markdown_table", "cell", "display_command",
+           "print_and_write"]
 
 
 def paper_tables_path() -> Optional[Path]:
@@ -45,3 +46,12 @@ def markdown_table(head: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 def display_command(script: str, argv: Sequence[str]) -> str:
     """The command line for a results file: absolute paths shortened to their file name (no machine paths)."""
     return " ".join(["python", script] + [os.path.basename(a) if os.path.isabs(a) else a for a in argv])
+
+
+def print_and_write(text: str, path: Optional[str] = None) -> None:
+    """Print a results table, and write it to `path` (a markdown file) when one is given."""
+    text = text.rstrip("\n") + "\n"
+    print(text, end="")
+    if path:
+        with open(path, "w") as f:
+            f.write(text)
