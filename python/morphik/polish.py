@@ -77,8 +77,3 @@ class Polisher:
         if self.orientation_weight > 0:
             s = s + eo / self.orientation_tolerance
         return s
-
-    @property
-    def canonical_chain(self):
-        return self.canonical.chain
-

@@ -64,19 +64,18 @@ def measure(samplers: dict, manifest: Optional[str], targets: int, batch: int, s
             r["raw_pos"].append(float(np.mean(raw.position_error / reach * 100)))
             r["raw_ori"].append(float(np.degrees(np.mean(raw.orientation_error))))
             s.solve(T[:1])
-        for key in solvers:  # single-target calls, samplers interleaved per target
-            out[key]["_t"] = []
-            out[key]["_ok"] = []
+        t1 = {key: [] for key in solvers}  # single-target calls, samplers interleaved per target
+        ok = {key: [] for key in solvers}
         for i in range(targets):
             for key, s in solvers.items():
                 t0 = time.perf_counter()
                 res = s.solve(T[i])
-                out[key]["_t"].append(time.perf_counter() - t0)
-                out[key]["_ok"].append(bool(res.converged[0]))
+                t1[key].append(time.perf_counter() - t0)
+                ok[key].append(bool(res.converged[0]))
         for key, s in solvers.items():
             r = out[key]
-            r["t1"].append(float(np.median(r.pop("_t")) * 1e3))
-            r["solved"].append(float(np.mean(r.pop("_ok"))))
+            r["t1"].append(float(np.median(t1[key]) * 1e3))
+            r["solved"].append(float(np.mean(ok[key])))
             s.solve(Tb)
             ts = []
             for _ in range(3):
