@@ -37,6 +37,7 @@ import torch
 from . import kinematics
 from .flow import euler
 from .model import ChainTensors, MorphIK, chain_tensors
+from .training.loop import StopOnSignal
 from .training.loss import pose_losses
 from .training.monitor import sample_errors
 from .onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
@@ -324,14 +325,6 @@ def plot_curve(metrics_path: str, png_path: str, title: Optional[str] = None) ->
     atomic_write(png_path, lambda tmp: fig.savefig(tmp, dpi=90))
 
 
-class _Stop:
-    def __init__(self) -> None:
-        self.flag = False
-
-    def __call__(self, signum, frame) -> None:
-        self.flag = True
-
-
 def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, train_pool=None, eval_pool=None,
             progress: bool = True, device: Optional[str] = None, stop_at: float = 0.0) -> dict:
     """Run (or resume) a distillation; returns {"progress", "metrics", "stop", "ema", "device", "data"}.
@@ -483,7 +476,7 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
                  ref["ori_median"])
         do_eval()
 
-    stopper = _Stop()
+    stopper = StopOnSignal()
     old = {s: signal.signal(s, stopper) for s in (signal.SIGINT, signal.SIGTERM)}
     t0, wall0 = time.time(), prog["wall_s"]
     last_ckpt = last_export = prog["wall_s"]

@@ -47,8 +47,8 @@ def _load_pool(size: int, pool_fn: Callable[[], Any]):
     return full.subset(slice(0, n))
 
 
-class _Stop:
-    """SIGINT/SIGTERM handler: ask the loop to checkpoint and stop after the current step."""
+class StopOnSignal:
+    """SIGINT/SIGTERM handler: ask a training loop to checkpoint and stop after the current step."""
 
     def __init__(self):
         self.flag = False
@@ -151,7 +151,7 @@ def train(cfg: TrainConfig, model_cfg: Optional[ModelConfig] = None, resume: boo
             with open(metrics_path, "a") as f:
                 f.write(json.dumps(rec) + "\n")
 
-    stopper = _Stop()
+    stopper = StopOnSignal()
     old_handlers = {}
     for s in (signal.SIGINT, signal.SIGTERM):
         try:
