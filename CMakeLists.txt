@@ -24,6 +24,7 @@ pybind11_add_module(_core MODULE
   cpp/src/kinematics.cpp
   cpp/src/canonical.cpp
   cpp/src/dls.cpp
+  cpp/src/pipeline.cpp
   cpp/src/capsules.cpp
   cpp/src/onestep.cpp)
 target_include_directories(_core PRIVATE cpp/include)

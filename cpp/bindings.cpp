@@ -16,6 +16,7 @@
 #include "morphik/kinematics.hpp"
 #include "morphik/onestep.hpp"
 #include "morphik/parallel.hpp"
+#include "morphik/pipeline.hpp"
 
 namespace py = pybind11;
 using namespace morphik;
@@ -179,6 +180,54 @@ DLSOptions dls_options(double damping, double pos_weight, double rot_weight, boo
   o.pos_tol = pos_tol;
   o.rot_tol = rot_tol;
   return o;
+}
+
+// Candidates theta (B,S,n) for targets (B,4,4): the pipeline's stages per target, over threads by target.
+py::tuple run_pipeline(const ChainView& c, const Arr& lower, const Arr& upper, const Arr& theta, const Arr& targets,
+                       const PipelineOptions& opt, double scale, std::uint64_t seed) {
+  require_shape(theta, {{kAny, "B"}, {kAny, "S"}, {c.n, "n"}}, "theta");
+  const py::ssize_t B = theta.shape(0), S = theta.shape(1);
+  const int n = c.n;
+  require(S >= 1, "theta needs at least one candidate per target");
+  require_shape(targets, {{B, "B"}, 4, 4}, "targets");
+  require_shape(lower, {{n, "n"}}, "lower");
+  require_shape(upper, {{n, "n"}}, "upper");
+  require_finite(theta, "theta");
+  require_finite(targets, "targets");
+  require_finite(lower, "lower");
+  require_finite(upper, "upper");
+  require_limits(lower, upper);
+  require(opt.polish_steps >= 0 && opt.refine_steps >= 0 && opt.restarts >= 0 && opt.restart_rounds >= 0 &&
+          opt.restart_steps >= 0 && opt.final_steps >= 0 && opt.refine_candidates >= 0, "step counts must be >= 0");
+  require_number(opt.dls.damping, true, "damping");
+  require_number(opt.dls.pos_weight, true, "pos_weight");
+  require_number(opt.dls.rot_weight, true, "rot_weight");
+  require(opt.pos_spec > 0 && opt.rot_spec > 0, "pos_spec and rot_spec must be > 0");
+  require(scale > 0 && std::isfinite(scale), "scale must be a positive number");
+  py::array_t<double> th({B, S, (py::ssize_t)n}), ep({B, S}), eo({B, S}), sel({B, (py::ssize_t)n}), sep(B), seo(B);
+  py::array_t<bool> ok({B, S}), sok(B);
+  py::array_t<long long> pick(B);
+  std::copy(theta.data(), theta.data() + B * S * n, th.mutable_data());
+  double *thd = th.mutable_data(), *epd = ep.mutable_data(), *eod = eo.mutable_data(), *seld = sel.mutable_data();
+  double *sepd = sep.mutable_data(), *seod = seo.mutable_data();
+  bool *okd = ok.mutable_data(), *sokd = sok.mutable_data();
+  long long* pd = pick.mutable_data();
+  const double *lo = lower.data(), *hi = upper.data(), *Td = targets.data();
+  {
+    py::gil_scoped_release release;
+    parallel_for(B, [&](long b) {
+      const Selected r = solve_candidates(c, lo, hi, thd + b * S * n, (int)S, pose_from(Td + 16 * b), opt,
+                                          seed ^ (0xD1B54A32D192ED03ULL * (std::uint64_t)(b + 1)), epd + b * S,
+                                          eod + b * S, okd + b * S, seld + b * n);
+      for (py::ssize_t s = 0; s < S; ++s) epd[b * S + s] /= scale;
+      pd[b] = r.pick;
+      sepd[b] = r.ep / scale;
+      seod[b] = r.eo;
+      sokd[b] = r.ok;
+    }, std::max<long>(1, 256 / S));
+  }
+  if (!opt.select) return py::make_tuple(th, ep, eo, ok);
+  return py::make_tuple(th, ep, eo, ok, pick, sel, sep, seo, sok);
 }
 
 py::tuple run_collision(const Packed* packed, const ChainView* single, const Arr& q, const Arr& radii, double margin) {
@@ -365,6 +414,38 @@ PYBIND11_MODULE(_core, m) {
     parallel_for(B, [&](long b) { link_points(c, qd + b * c.n, o + b * 3 * (c.n + 1)); }, 2048);
     return out;
   }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("q"), "Moved axis points then the tool: (B, n+1, 3).");
+
+  m.def("solve_candidates", [](const Arr& w, const Arr& p, const Arr& M, const Arr& lower, const Arr& upper,
+                               const Arr& theta, const Arr& targets, int polish_steps, double damping,
+                               double pos_weight, double rot_weight, double pos_spec, double rot_spec, bool early_stop,
+                               int refine_steps, int refine_candidates, int restarts, int restart_rounds,
+                               int restart_steps, int final_steps, bool select, double scale, std::uint64_t seed) {
+    const ChainView c = chain_of(w, p, M);
+    PipelineOptions opt;
+    opt.dls = dls_options(damping, pos_weight, rot_weight, true, early_stop && pos_weight > 0 ? pos_spec : INFINITY,
+                          early_stop && rot_weight > 0 ? rot_spec : INFINITY);
+    if (!early_stop) opt.dls.pos_tol = opt.dls.rot_tol = 0.0;
+    opt.pos_spec = pos_spec;
+    opt.rot_spec = rot_spec;
+    opt.polish_steps = polish_steps;
+    opt.refine_steps = refine_steps;
+    opt.refine_candidates = refine_candidates;
+    opt.restarts = restarts;
+    opt.restart_rounds = restart_rounds;
+    opt.restart_steps = restart_steps;
+    opt.final_steps = final_steps;
+    opt.select = select;
+    return run_pipeline(c, lower, upper, theta, targets, opt, scale, seed);
+  }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("lower"), py::arg("upper"), py::arg("theta"),
+     py::arg("targets"), py::kw_only(), py::arg("polish_steps"), py::arg("damping"), py::arg("pos_weight"),
+     py::arg("rot_weight"), py::arg("pos_spec"), py::arg("rot_spec"), py::arg("early_stop"), py::arg("refine_steps"),
+     py::arg("refine_candidates"), py::arg("restarts"), py::arg("restart_rounds"), py::arg("restart_steps"),
+     py::arg("final_steps"), py::arg("select") = true, py::arg("scale") = 1.0, py::arg("seed") = 0,
+     "The candidate stages of a solve per target (polish, refine, uniform restarts, select, final polish) on\n"
+     "canonical candidates theta (B,S,n) towards targets (B,4,4); tolerances pos_spec (chain units), rot_spec [rad].\n"
+     "Returns (theta (B,S,n), pos_err (B,S), rot_err (B,S), ok (B,S)) and, with select, (pick (B,), selected (B,n),\n"
+     "pos_err (B,), rot_err (B,), ok (B,)); position errors divided by `scale` (the canonical chain's units -> the\n"
+     "robot's). Restart draws follow `seed` (per target, independent of the thread count).");
 
   m.def("dls", [](const Arr& w, const Arr& p, const Arr& M, const Arr& lower, const Arr& upper, const Arr& q0,
                   const Arr& targets, int steps, double damping, double pos_weight, double rot_weight, bool adaptive,

@@ -479,6 +479,10 @@ def binding_calls():
         "fk_packed": (_core.fk_packed, dict(packed, q=q9)),
         "dls_packed": (_core.dls_packed, dict(packed, lower=P.lower, upper=P.upper, q0=q9, targets=T)),
         "self_collision_packed": (_core.self_collision_packed, dict(packed, q=q9, radii=P.radii)),
+        "solve_candidates": (_core.solve_candidates, dict(
+            one, lower=c.lower, upper=c.upper, theta=np.stack([q, q, q], axis=1), targets=T, polish_steps=2,
+            damping=0.05, pos_weight=1.0, rot_weight=1.0, pos_spec=1e-3, rot_spec=0.0175, early_stop=True,
+            refine_steps=3, refine_candidates=2, restarts=2, restart_rounds=1, restart_steps=3, final_steps=2)),
     }
 
 
@@ -496,7 +500,8 @@ def wrong_shapes(a, rows_free=False):
 
 # n (or B and N) come from w, and B of dls from q0: a wrong one is reported through the arrays that disagree
 SIZE_DEFINING = {(name, "w") for name in ("fk", "fk_jacobian", "link_points", "dls", "self_collision", "canonicalize",
-                                          "reach", "fk_packed", "dls_packed", "self_collision_packed")} | {("dls", "q0")}
+                                          "reach", "fk_packed", "dls_packed", "self_collision_packed",
+                                          "solve_candidates")} | {("dls", "q0"), ("solve_candidates", "theta")}
 ROWS_FREE = {("fk", "q"), ("fk_jacobian", "q"), ("link_points", "q"), ("self_collision", "q")}
 
 
@@ -514,6 +519,8 @@ def test_every_binding_rejects_wrong_shapes(name):
     fn, kwargs = binding_calls()[name]
     fn(**kwargs)
     for arg, value in kwargs.items():
+        if np.ndim(value) == 0:  # scalar options
+            continue
         pattern = r"must have shape \(|joints|joint slots" if (name, arg) in SIZE_DEFINING else rf"^{arg} must have shape \("
         for bad in wrong_shapes(value, rows_free=(name, arg) in ROWS_FREE):
             with pytest.raises(ValueError, match=pattern):

@@ -85,6 +85,25 @@ def test_distillation_lowers_the_students_loss(tmp_path):
     assert after < 0.7 * before, (before, after)
 
 
+def test_winner_takes_all_term_is_each_targets_best_draw(tmp_path):
+    """lambda_wta adds the FK loss of each target's most accurate draw only (draws grouped per target), so the
+    other draws keep the teacher's branches."""
+    from morphik.distill import DeviceData, _load_teacher, fk_losses
+
+    cfg = _cfg(tmp_path, draws=4, lambda_d=0.0, lambda_fk=0.0, lambda_wta=1.0)
+    teacher, _ = _load_teacher(cfg.teacher)
+    ch, T, _ = DeviceData(_pool(1), "cpu").batch(6, torch.Generator().manual_seed(0))
+    torch.manual_seed(0)
+    net = OneStepIK(OneStepConfig(**ONESTEP_PRESETS["tiny"]))
+    with torch.no_grad():
+        loss, _ = distillation_loss(net, teacher, ch, T, cfg, torch.Generator().manual_seed(9))
+        z = torch.randn(6, 4, ch.w.shape[1], generator=torch.Generator().manual_seed(9)) * ch.mask[:, None, :].float()
+        pos, ori = fk_losses(ch, net(ch, T, z).float(), T, cfg.beta)
+    per_target = (cfg.w_pos * pos + cfg.w_ori * ori).reshape(6, 4)
+    assert float(loss) == pytest.approx(float(per_target.min(dim=1).values.mean()), rel=1e-6)
+    assert float(loss) < float(per_target.mean()) - 1e-3
+
+
 @pytest.mark.parametrize("data", ["online", "device"])
 def test_resume_continues_exactly(tmp_path, pools, data):
     """8 steps at once equal 4 steps, a checkpoint and 4 resumed steps (both data sources, CPU)."""

@@ -40,6 +40,19 @@ def fk_jacobian(w: ArrayLike, p: ArrayLike, M: ArrayLike, q: ArrayLike) -> tuple
 def link_points(w: ArrayLike, p: ArrayLike, M: ArrayLike, q: ArrayLike) -> _F:
     """Moved axis points then the tool: (B, n + 1, 3)."""
 
+def solve_candidates(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike, upper: ArrayLike, theta: ArrayLike,
+                     targets: ArrayLike, *, polish_steps: int, damping: float, pos_weight: float, rot_weight: float,
+                     pos_spec: float, rot_spec: float, early_stop: bool, refine_steps: int, refine_candidates: int,
+                     restarts: int, restart_rounds: int, restart_steps: int, final_steps: int, select: bool = True,
+                     scale: float = 1.0, seed: int = 0) -> tuple:
+    """A solve's candidate stages per target on canonical candidates theta (B, S, n) towards targets (B, 4, 4):
+    polish_steps DLS steps on each (early stop at pos_spec / rot_spec when early_stop), refine_steps more on
+    the best refine_candidates of a target none reached, up to restart_rounds rounds of restarts uniform seeds
+    (restart_steps each, replacing the worst candidates where better; drawn from `seed`, per target), then
+    with select the most accurate in-spec candidate and final_steps full steps on it (kept where better).
+
+    Returns (theta (B, S, n), pos_err (B, S), rot_err (B, S), ok (B, S) bool) and, with select, (pick (B,) int64,
+    selected (B, n), pos_err (B,), rot_err (B,), ok (B,)); position errors divided by scale."""
 @overload
 def dls(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike, upper: ArrayLike, q0: ArrayLike,
         targets: ArrayLike, steps: int = 3, damping: float = 0.05, pos_weight: float = 1.0, rot_weight: float = 1.0,

@@ -8,7 +8,9 @@ become more accurate than its teacher.
 
 Loss per sample: `lambda_d * MSE(x_s(z), x_T(z)) + lambda_fk * (w_p * L_pos + w_o * L_ori)` with `x_T(z)` the
 teacher's `teacher_steps`-step Euler endpoint (clamped to the limits, no gradient) and the FK terms the
-paper's smooth-L1 position and sign-invariant quaternion losses on FK(x_s(z)).
+paper's smooth-L1 position and sign-invariant quaternion losses on FK(x_s(z)); `lambda_wta` adds the same
+FK loss on each target's most accurate draw only (winner takes all: the raw best-of-16 a solve selects is
+what improves, while the other draws stay on the teacher's branches).
 
 Data: the zoo's training robots, online (uniform q within limits, capsule self-collision filter, torch FK):
 on CPU `morphik.training.OnlineData` (the C++ filter); on a GPU `DeviceData`, the same recipe made on the
@@ -64,6 +66,7 @@ class DistillConfig:
     ema_decay: float = 0.999
     lambda_d: float = 1.0
     lambda_fk: float = 2.0
+    lambda_wta: float = 0.0        # FK loss on the best of each target's draws only (winner takes all)
     w_pos: float = 5.0
     w_ori: float = 1.0
     beta: float = 0.1              # smooth-L1 transition (reach units / quaternion units)
@@ -227,8 +230,13 @@ def distillation_loss(student: torch.nn.Module, teacher: MorphIK, chains: ChainT
     dof = chains.dof.float()[:, None]
     mse = (((x_s - x_t) ** 2) * mask).sum(-1) / dof
     pos, ori = fk_losses(chains, x_s, targets, cfg.beta)
-    fk = (cfg.w_pos * pos + cfg.w_ori * ori).mean()
+    per_sample = cfg.w_pos * pos + cfg.w_ori * ori
+    fk = per_sample.mean()
     loss = cfg.lambda_d * mse.mean() + cfg.lambda_fk * fk
+    if cfg.lambda_wta > 0:
+        # best-of-draws objective: only each target's most accurate draw is pulled onto the target, so the
+        # other draws keep the teacher's branches (an FK loss on every draw collapses them onto one)
+        loss = loss + cfg.lambda_wta * per_sample.view(B, cfg.draws).min(dim=1).values.mean()
     parts = {"loss": loss.detach(), "mse": mse.detach().mean(), "pos": pos.detach().mean(), "ori": ori.detach().mean()}
     if not as_tensors:
         parts = {k: float(v) for k, v in parts.items()}
@@ -246,7 +254,11 @@ def evaluate_sampler(net: torch.nn.Module, es: Any, samples: int = 16, steps: in
     best = pos.argmin(1)
     ar = torch.arange(pos.shape[0])
     p, o = (pos[ar, best] * 100).numpy(), np.degrees(ori[ar, best].numpy())
-    return {"pos_median": float(np.median(p)), "pos_mean": float(p.mean()), "ori_median": float(np.median(o)),
+    # the solver's own rule (morphik.polish.Polisher.score): 1 mm of a 1 m arm weighs as much as 1 degree
+    sel = (pos * 1000 + torch.rad2deg(ori)).argmin(1)
+    sp, so = (pos[ar, sel] * 100).numpy(), np.degrees(ori[ar, sel].numpy())
+    return {"sel_pos_mean": float(sp.mean()), "sel_ori_mean": float(so.mean()), "sel_pos_median": float(np.median(sp)),
+            "sel_ori_median": float(np.median(so)),"pos_median": float(np.median(p)), "pos_mean": float(p.mean()), "ori_median": float(np.median(o)),
             "ori_mean": float(o.mean()), "ori_best_median": float(np.median(np.degrees(ori.min(1).values.numpy()))),
             "rand_pos_median": float(np.median(es.random_pos))}
 
@@ -465,8 +477,9 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
                **res}
         history.append(rec)
         log_json(rec)
-        log.info("eval step %d: held-out pos %.2f%% (random %.2f%%) ori %.1f deg, best ori %.1f deg", prog["step"],
-                 res["pos_median"], res["rand_pos_median"], res["ori_median"], res["ori_best_median"])
+        log.info("eval step %d: held-out pos %.2f%% (random %.2f%%) ori %.1f deg, best ori %.1f deg; solver's "
+                 "rule: mean pos %.2f%% ori %.1f deg", prog["step"], res["pos_median"], res["rand_pos_median"],
+                 res["ori_median"], res["ori_best_median"], res["sel_pos_mean"], res["sel_ori_mean"])
         return rec
 
     if is_main and state is None:
@@ -572,6 +585,8 @@ def main(argv: Optional[list] = None) -> None:
     ap.add_argument("--lr", type=float, default=None)
     ap.add_argument("--warmup-steps", type=int, default=None)
     ap.add_argument("--lambda-fk", type=float, default=None)
+    ap.add_argument("--lambda-wta", type=float, default=None,
+                    help="weight of the FK loss on each target's best draw (winner takes all)")
     ap.add_argument("--w-ori", type=float, default=None)
     ap.add_argument("--pool", type=int, default=None, help="training robots (0: the whole train split)")
     ap.add_argument("--zoo-per-class", type=int, default=None,
@@ -620,6 +635,7 @@ def main(argv: Optional[list] = None) -> None:
     for flag, key in (("preset", "preset"), ("teacher", "teacher"), ("teacher_steps", "teacher_steps"),
                       ("targets_per_step", "targets_per_step"), ("draws", "draws"), ("lr", "lr"),
                       ("warmup_steps", "warmup_steps"), ("lambda_fk", "lambda_fk"), ("w_ori", "w_ori"),
+                      ("lambda_wta", "lambda_wta"),
                       ("pool", "pool"), ("zoo_per_class", "zoo_per_class"), ("steps", "steps"),
                       ("threads", "threads"), ("device", "device"), ("data", "data"), ("compile", "compile"),
                       ("bf16", "bf16"), ("eval_every", "eval_every_steps"),

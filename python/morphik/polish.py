@@ -55,6 +55,32 @@ class Polisher:
         q, ep, eo = out[0], out[1], out[2]
         return q, ep[:, -1] / self.scale, np.array(eo[:, -1])
 
+    @property
+    def fused(self) -> bool:
+        """Whether the compiled core runs a solve's candidate stages in one call (`candidates`)."""
+        return hasattr(_core, "solve_candidates")
+
+    def candidates(self, theta: np.ndarray, Tc: np.ndarray, steps: int, *, refine_steps: int, refine_candidates: int,
+                   restarts: int, restart_rounds: int, restart_steps: int, final_steps: int, select: bool = True,
+                   seed: int = 0) -> tuple:
+        """A solve's candidate stages in one C++ call, per target of `Tc (B,4,4)` on its candidates
+        `theta (B,S,n)`: `steps` DLS steps on each, `refine_steps` more on the best `refine_candidates` of a
+        target none reached, up to `restart_rounds` rounds of `restarts` uniform restarts (`restart_steps`
+        each, replacing the worst candidates where better), then (with `select`) the most accurate in-spec
+        candidate and `final_steps` full steps on it, kept where they improve it. The same stages as
+        `Solver.refine` and `most_accurate`; restart draws follow `seed`.
+
+        Returns (theta, pos_err [m], ori_err [rad], ok) per candidate and, with `select`, (pick (B,),
+        selected theta (B,n), its pos_err, ori_err and ok)."""
+        return _core.solve_candidates(
+            self._w, self._p, self._M, self._lo, self._hi, np.ascontiguousarray(theta, dtype=np.float64),
+            np.ascontiguousarray(Tc, dtype=np.float64), polish_steps=int(steps), damping=self.damping,
+            pos_weight=self.position_weight, rot_weight=self.orientation_weight,
+            pos_spec=self.position_tolerance * self.scale, rot_spec=self.orientation_tolerance,
+            early_stop=self.early_stop, refine_steps=int(refine_steps), refine_candidates=int(refine_candidates),
+            restarts=int(restarts), restart_rounds=int(restart_rounds), restart_steps=int(restart_steps),
+            final_steps=int(final_steps), select=bool(select), scale=self.scale, seed=int(seed))
+
     def errors(self, theta: np.ndarray, Tc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position [m] and orientation [rad] errors without moving (a zero-step polish)."""
         _, ep, eo = self(theta, Tc, 0)

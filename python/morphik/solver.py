@@ -398,6 +398,19 @@ class Solver:
         if extra:
             theta = np.concatenate([theta] + [e[:, None, :] for e in extra], axis=1)
         S = theta.shape[1]
+        if self.geometry_model is None and pol.fused:  # every stage in one C++ call (collision checks need pinocchio)
+            o = self.options
+            out = pol.candidates(theta, Tc, polish_steps, refine_steps=o.refine_steps,
+                                 refine_candidates=o.refine_candidates,
+                                 restarts=o.restarts, restart_rounds=o.restart_rounds, restart_steps=o.restart_steps,
+                                 final_steps=o.final_steps, select=ref is None, seed=int(rng.integers(1 << 62)))
+            if ref is None:
+                theta, ep, eo, ok, _, th_sel, ep_sel, eo_sel, ok_sel = out
+                angles, q = self.to_user(th_sel)
+                return IKResult(q=q, joint_angles=angles, position_error=ep_sel, orientation_error=eo_sel,
+                                converged=ok_sel, samples=SampleSet(theta, ep, eo, ok, self.to_user, self._continuous))
+            theta, ep, eo, ok = out
+            return self._select(theta, ep, eo, ok, ref, Tc, polish_steps)
         Tk = np.repeat(Tc, S, axis=0)
         if polish_steps > 0:
             th, ep, eo = pol(theta.reshape(B * S, n), Tk, polish_steps)
@@ -408,6 +421,13 @@ class Solver:
         if polish_steps > 0:
             self.refine(theta, ep, eo, Tc, rng)
         ok = self._converged(theta, ep, eo)
+        return self._select(theta, ep, eo, ok, ref, Tc, polish_steps)
+
+    def _select(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, ok: np.ndarray,
+                        ref: Optional[np.ndarray], Tc: np.ndarray, polish_steps: int) -> IKResult:
+        """The select stage in Python (nearest `ref`, or the most accurate without one), the final polish and
+        the map back."""
+        pol, B = self.polisher, theta.shape[0]
         accuracy = pol.score(ep, eo)
         if ref is not None:
             pick = nearest(self.canonical.to_original_q(theta), self.canonical.to_original_q(ref), ok, accuracy,

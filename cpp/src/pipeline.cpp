@@ -1,0 +1,137 @@
+#include "morphik/pipeline.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <vector>
+
+namespace morphik {
+
+namespace {
+
+// splitmix64: seeds and advances the per-target stream (deterministic, independent of thread count).
+std::uint64_t splitmix(std::uint64_t& s) {
+  std::uint64_t z = (s += 0x9E3779B97F4A7C15ULL);
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+  return z ^ (z >> 31);
+}
+
+double uniform01(std::uint64_t& s) { return (double)(splitmix(s) >> 11) * 0x1.0p-53; }
+
+struct Polish {
+  const ChainView& c;
+  const double *lower, *upper;
+  std::vector<double> pe, re;
+  // `steps` DLS steps on q (n, in place); returns the final (position, orientation) errors.
+  void operator()(double* q, const Pose& T, const DLSOptions& o, int steps, double& ep, double& eo) {
+    DLSOptions opt = o;
+    opt.steps = steps;
+    pe.resize(steps + 1);
+    re.resize(steps + 1);
+    dls(c, lower, upper, q, T, opt, pe.data(), re.data());
+    ep = pe[steps];
+    eo = re[steps];
+  }
+};
+
+}  // namespace
+
+bool in_spec(const PipelineOptions& opt, double ep, double eo) {
+  return (opt.dls.pos_weight == 0.0 || ep < opt.pos_spec) && (opt.dls.rot_weight == 0.0 || eo < opt.rot_spec);
+}
+
+double spec_score(const PipelineOptions& opt, double ep, double eo) {
+  double s = 0.0;
+  if (opt.dls.pos_weight > 0.0) s += ep / opt.pos_spec;
+  if (opt.dls.rot_weight > 0.0) s += eo / opt.rot_spec;
+  return s;
+}
+
+Selected solve_candidates(const ChainView& c, const double* lower, const double* upper, double* theta, int S,
+                          const Pose& T, const PipelineOptions& opt, std::uint64_t stream, double* ep, double* eo,
+                          bool* ok, double* selected) {
+  const int n = c.n;
+  Polish polish{c, lower, upper, {}, {}};
+  std::vector<double> score(S);
+  auto any_ok = [&] {
+    for (int s = 0; s < S; ++s)
+      if (ok[s]) return true;
+    return false;
+  };
+  auto update = [&](int s) {
+    ok[s] = in_spec(opt, ep[s], eo[s]);
+    score[s] = spec_score(opt, ep[s], eo[s]);
+  };
+  for (int s = 0; s < S; ++s) {
+    polish(theta + s * n, T, opt.dls, opt.polish_steps, ep[s], eo[s]);
+    update(s);
+  }
+  std::vector<int> order(S);
+  std::vector<double> start(n);
+  if (opt.polish_steps > 0 && !any_ok()) {
+    if (opt.refine_steps > 0) {  // more steps on the best few
+      const int k = std::min(opt.refine_candidates, S);
+      std::iota(order.begin(), order.end(), 0);
+      std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return score[a] < score[b]; });
+      for (int j = 0; j < k; ++j) {
+        const int s = order[j];
+        polish(theta + s * n, T, opt.dls, opt.refine_steps, ep[s], eo[s]);
+        update(s);
+      }
+    }
+    const int k = std::min(opt.restarts, S);
+    std::vector<double> start_ep(k), start_eo(k), starts(k * n);
+    for (int round = 0; k > 0 && round < opt.restart_rounds && !any_ok(); ++round) {
+      for (int j = 0; j < k; ++j) {  // fresh uniform seeds, polished
+        double* q = starts.data() + j * n;
+        for (int i = 0; i < n; ++i) q[i] = lower[i] + (upper[i] - lower[i]) * uniform01(stream);
+        polish(q, T, opt.dls, opt.restart_steps, start_ep[j], start_eo[j]);
+      }
+      // the j-th start replaces the j-th worst candidate where it scores better
+      std::iota(order.begin(), order.end(), 0);
+      std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return score[a] > score[b]; });
+      std::vector<int> worst(order.begin(), order.begin() + k);
+      for (int j = 0; j < k; ++j) {
+        const int s = worst[j];
+        if (spec_score(opt, start_ep[j], start_eo[j]) < score[s]) {
+          std::copy(starts.begin() + j * n, starts.begin() + (j + 1) * n, theta + s * n);
+          ep[s] = start_ep[j];
+          eo[s] = start_eo[j];
+          update(s);
+        }
+      }
+    }
+  }
+  Selected out;
+  if (!opt.select) return out;
+  double best = INFINITY;
+  for (int s = 0; s < S; ++s) {  // the most accurate in-spec candidate, else the most accurate one
+    const double v = ok[s] ? score[s] : score[s] + 1e12;
+    if (v < best) {
+      best = v;
+      out.pick = s;
+    }
+  }
+  out.ep = ep[out.pick];
+  out.eo = eo[out.pick];
+  out.ok = ok[out.pick];
+  std::copy(theta + out.pick * n, theta + (out.pick + 1) * n, selected);
+  if (opt.polish_steps > 0 && opt.final_steps > 0) {  // down to machine precision, kept where it is better
+    std::copy(selected, selected + n, start.begin());
+    DLSOptions full = opt.dls;
+    full.pos_tol = full.rot_tol = 0.0;
+    double e_p, e_o;
+    polish(start.data(), T, full, opt.final_steps, e_p, e_o);
+    const bool spec = in_spec(opt, e_p, e_o);
+    if (spec_score(opt, e_p, e_o) < spec_score(opt, out.ep, out.eo) && (spec || !out.ok)) {
+      std::copy(start.begin(), start.end(), selected);
+      out.ep = e_p;
+      out.eo = e_o;
+      out.ok = spec;
+    }
+  }
+  return out;
+}
+
+}  // namespace morphik
