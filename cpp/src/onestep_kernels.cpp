@@ -5,6 +5,7 @@
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"  // GCC 12 on the AVX-512 intrinsics Eigen inlines
 #endif
 #include <Eigen/Core>
+#include <unsupported/Eigen/SpecialFunctions>
 #include <algorithm>
 #include <cmath>
 
@@ -52,10 +53,10 @@ void linear(const MatF& x, const float* w, const float* b, Eigen::Index n_out, M
   out.rowwise() += CRow(b, n_out);
 }
 
-void gelu_exact(MatF& x) {  // 0.5 x (1 + erf(x / sqrt 2)), torch's F.gelu
+void gelu_exact(MatF& x) {  // 0.5 x (1 + erf(x / sqrt 2)), torch's F.gelu; Eigen's vectorised float erf
   const float c = (float)(1.0 / std::sqrt(2.0));
-  float* p = x.data();
-  for (Eigen::Index i = 0; i < x.size(); ++i) p[i] = 0.5f * p[i] * (1.0f + std::erf(p[i] * c));
+  auto a = x.array();
+  a = 0.5f * a * (1.0f + (a * c).erf());
 }
 
 void gelu_tanh(MatF& x) {  // 0.5 x (1 + tanh(sqrt(2/pi) (x + 0.044715 x^3))), GELU(approximate="tanh")
