@@ -511,6 +511,18 @@ PYBIND11_MODULE(_core, m) {
   }, py::arg("w"), py::arg("p"), py::arg("lower"), py::arg("upper"), py::arg("M"),
      "Canonical form: dict(w, p, lower, upper, M, base, flips, offsets, scale).");
 
+  m.def("pose_defects", [](const Arr& T, double rot_tol, double bottom_tol) {
+    require_shape(T, {{kAny, "B"}, 4, 4}, "T");
+    const py::ssize_t B = T.shape(0);
+    py::array_t<signed char> out(B);
+    signed char* o = out.mutable_data();
+    const double* t = T.data();
+    for (py::ssize_t b = 0; b < B; ++b) o[b] = pose_defect(t + 16 * b, rot_tol, bottom_tol);
+    return out;
+  }, py::arg("T"), py::arg("rot_tol"), py::arg("bottom_tol"),
+     "Per matrix of T (B,4,4): 0 a rigid transform, 1 NaN/inf entries, 2 a bottom row off [0,0,0,1] by more\n"
+     "than bottom_tol, 3 a 3x3 block with |R R^T - I| or |det R - 1| above rot_tol (int8 (B,)).");
+
   m.def("reach", [](const Arr& w, const Arr& p, const Arr& M) { return reach(chain_of(w, p, M)); },
         py::arg("w"), py::arg("p"), py::arg("M"), "Canonical path length (axis points then tool).");
 

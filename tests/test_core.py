@@ -479,6 +479,7 @@ def binding_calls():
         "fk_packed": (_core.fk_packed, dict(packed, q=q9)),
         "dls_packed": (_core.dls_packed, dict(packed, lower=P.lower, upper=P.upper, q0=q9, targets=T)),
         "self_collision_packed": (_core.self_collision_packed, dict(packed, q=q9, radii=P.radii)),
+        "pose_defects": (_core.pose_defects, dict(T=T, rot_tol=1e-6, bottom_tol=1e-9)),
         "solve_candidates": (_core.solve_candidates, dict(
             one, lower=c.lower, upper=c.upper, theta=np.stack([q, q, q], axis=1), targets=T, polish_steps=2,
             damping=0.05, pos_weight=1.0, rot_weight=1.0, pos_spec=1e-3, rot_spec=0.0175, early_stop=True,
@@ -502,7 +503,7 @@ def wrong_shapes(a, rows_free=False):
 SIZE_DEFINING = {(name, "w") for name in ("fk", "fk_jacobian", "link_points", "dls", "self_collision", "canonicalize",
                                           "reach", "fk_packed", "dls_packed", "self_collision_packed",
                                           "solve_candidates")} | {("dls", "q0"), ("solve_candidates", "theta")}
-ROWS_FREE = {("fk", "q"), ("fk_jacobian", "q"), ("link_points", "q"), ("self_collision", "q")}
+ROWS_FREE = {("fk", "q"), ("fk_jacobian", "q"), ("link_points", "q"), ("self_collision", "q"), ("pose_defects", "T")}
 
 
 def test_every_binding_is_covered_by_the_shape_tests():

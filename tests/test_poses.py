@@ -73,6 +73,37 @@ def test_rotation_block_must_be_a_rotation():
             as_poses(T)
 
 
+def test_compiled_check_flags_everything_the_numpy_check_rejects(monkeypatch):
+    """`_core.pose_defects` (the fast path) flags every pose the NumPy checks reject, with the same category,
+    on poses perturbed around both tolerances; valid ones pass both."""
+    from morphik import _core, poses
+
+    rng = np.random.default_rng(3)
+    T = np.repeat(rigid(1), 400, axis=0)
+    kind = rng.integers(0, 4, 400)
+    size = 10.0 ** rng.uniform(-11, -4, 400)
+    for i in range(400):
+        if kind[i] == 1:
+            T[i, rng.integers(0, 4), rng.integers(0, 4)] = [np.nan, np.inf, -np.inf][i % 3]
+        elif kind[i] == 2:
+            T[i, 3, rng.integers(0, 4)] += size[i] * rng.choice([-1, 1])
+        elif kind[i] == 3:
+            T[i, rng.integers(0, 3), rng.integers(0, 3)] += size[i] * rng.choice([-1, 1])
+    codes = _core.pose_defects(T, poses.ROTATION_TOLERANCE, poses.BOTTOM_ROW_TOLERANCE)
+    monkeypatch.setattr(poses, "_FAST_CHECK", False)
+    rejected = {1: "NaN or inf", 2: "bottom row", 3: "not a rotation"}
+    n_bad = 0
+    for i in range(400):
+        try:
+            as_poses(T[i])
+        except InvalidTarget as e:
+            n_bad += 1
+            assert rejected[int(codes[i])] in str(e), (i, codes[i], str(e))
+        else:
+            assert codes[i] == 0, (i, codes[i])
+    assert 100 < n_bad < 350  # both sides of the tolerances are exercised
+
+
 def test_messages_are_one_line_and_errors_are_value_errors():
     T = rigid(30)
     T[:, 3, 3] = 2

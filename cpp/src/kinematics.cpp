@@ -97,4 +97,18 @@ Vec6 pose_error(const Pose& current, const Pose& target) {
   return e;
 }
 
+PoseDefect pose_defect(const double* T, double rot_tol, double bottom_tol) {
+  for (int i = 0; i < 16; ++i)
+    if (!std::isfinite(T[i])) return kPoseNotFinite;
+  const double bottom[4] = {0.0, 0.0, 0.0, 1.0};
+  for (int i = 0; i < 4; ++i)
+    if (std::abs(T[12 + i] - bottom[i]) > bottom_tol) return kPoseBottomRow;
+  Mat3 R;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) R(r, c) = T[4 * r + c];
+  const double ortho = (R * R.transpose() - Mat3::Identity()).cwiseAbs().maxCoeff();
+  if (!(ortho <= rot_tol) || !(std::abs(R.determinant() - 1.0) <= rot_tol)) return kPoseNotRotation;
+  return kPoseOk;
+}
+
 }  // namespace morphik

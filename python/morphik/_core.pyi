@@ -40,6 +40,10 @@ def fk_jacobian(w: ArrayLike, p: ArrayLike, M: ArrayLike, q: ArrayLike) -> tuple
 def link_points(w: ArrayLike, p: ArrayLike, M: ArrayLike, q: ArrayLike) -> _F:
     """Moved axis points then the tool: (B, n + 1, 3)."""
 
+def pose_defects(T: ArrayLike, rot_tol: float, bottom_tol: float) -> NDArray[np.int8]:
+    """Per matrix of T (B, 4, 4): 0 a rigid transform, 1 NaN/inf entries, 2 a bottom row off [0, 0, 0, 1] by more
+    than bottom_tol, 3 a 3x3 block with |R R^T - I| or |det R - 1| above rot_tol."""
+
 def solve_candidates(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike, upper: ArrayLike, theta: ArrayLike,
                      targets: ArrayLike, *, polish_steps: int, damping: float, pos_weight: float, rot_weight: float,
                      pos_spec: float, rot_spec: float, early_stop: bool, refine_steps: int, refine_candidates: int,

@@ -94,11 +94,20 @@ class PinocchioMap:
         joints written in (cos/sin for continuous joints)."""
         q = _as_batch(q, self.n, "chain angles")
         out = np.repeat(self.q_ref[None, :], q.shape[0], axis=0)
-        rev, con = ~self.continuous, self.continuous
-        out[:, self.idx_q[rev]] = q[:, rev]
-        out[:, self.idx_q[con]] = np.cos(q[:, con])
-        out[:, self.idx_q[con] + 1] = np.sin(q[:, con])
+        rev, con, iq_rev, iq_con = self._split
+        out[:, iq_rev] = q[:, rev]
+        if con.size:
+            out[:, iq_con] = np.cos(q[:, con])
+            out[:, iq_con + 1] = np.sin(q[:, con])
         return out
+
+    @property
+    def _split(self) -> tuple:
+        """(revolute chain indices, continuous chain indices, their q indices), computed once (a hot path)."""
+        if getattr(self, "_split_cache", None) is None:
+            rev, con = np.flatnonzero(~self.continuous), np.flatnonzero(self.continuous)
+            self._split_cache = (rev, con, self.idx_q[rev], self.idx_q[con])
+        return self._split_cache
 
     def from_pinocchio_q(self, q: Any) -> np.ndarray:
         """Pinocchio configurations `(B,nq)` or `(nq,)` -> chain angles `(B,n)` [rad] (atan2 for continuous

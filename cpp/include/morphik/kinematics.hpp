@@ -30,4 +30,10 @@ Vec3 log3(const Mat3& R);
 // 6-D pose error [t* - t; R log3(R^T R*)] of `current` towards `target`, both in the base frame.
 Vec6 pose_error(const Pose& current, const Pose& target);
 
+// What is wrong with a row-major 4x4 matrix as a rigid transform: kPoseOk, kPoseNotFinite (NaN or inf),
+// kPoseBottomRow (bottom row off [0, 0, 0, 1] by more than bottom_tol), kPoseNotRotation (an entry of
+// |R R^T - I| or |det R - 1| above rot_tol), checked in that order.
+enum PoseDefect : signed char { kPoseOk = 0, kPoseNotFinite = 1, kPoseBottomRow = 2, kPoseNotRotation = 3 };
+PoseDefect pose_defect(const double* T, double rot_tol, double bottom_tol);
+
 }  // namespace morphik
