@@ -196,3 +196,22 @@ def test_robot_descriptions_offline_is_skipped_with_a_notice(monkeypatch, tmp_pa
     notices = [r for r in caplog.records if r.levelno >= logging.WARNING]
     assert len(notices) == 1 and "not cached" in notices[0].getMessage()
     assert "robot_descriptions.iiwa14_description" not in sys.modules
+
+
+def test_written_manifest_loads_as_the_checks_read_it(tmp_path):
+    """`write_manifest` (`morphik robots-manifest`): absolute URDF paths whose base -> tip chains have the stated
+    DoF, read the way the acceptance checks read a manifest (urdf joined to the manifest's folder)."""
+    import json
+
+    from morphik.cli import main as cli_main
+
+    out = tmp_path / "m" / "manifest.json"
+    assert cli_main(["robots-manifest", str(out), "--dofs", "6", "7"]) == 0
+    rows = json.loads(out.read_text())
+    distinct = robots.catalogue((6, 7), sources=("example-robot-data",), distinct=True)
+    assert [r["name"] for r in rows] == [e.name for e in distinct] and len(rows) >= 10
+    for r in rows[::4]:
+        urdf = os.path.join(str(out.parent), r["urdf"])
+        assert os.path.isabs(r["urdf"]) and os.path.isfile(urdf)
+        chain = chain_from_urdf(urdf, tip=r["tip"], base=r["base"])
+        assert chain.n == r["dof"]

@@ -3,7 +3,7 @@
     morphik demo [--robots panda,ur5,...] [--targets 64] [--out morphik-demo.png]
     morphik solve --urdf PATH --tip FRAME [--base FRAME] --xyz X Y Z --quat X Y Z W [--samples N]
     morphik view ROBOT [--tip FRAME] [--base FRAME] [--screenshot FILE.png [--target X Y Z QX QY QZ QW]]
-    morphik train|evaluate|compare|bench|bench-train|finetune|dataset-table|distill|sampler-table|real-vs-generated ...
+    morphik train|evaluate|compare|bench|bench-train|finetune|dataset-table|distill|sampler-table|real-vs-generated|robots-manifest ...
                                    (`morphik.commands.COMMANDS`; `python scripts/<name>.py` runs the same code)
 
 Bad arguments and errors morphik raises on purpose (`MorphikError`) print one line and exit with status 2.

@@ -32,7 +32,7 @@ import tempfile
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterable, Optional
+from typing import TYPE_CHECKING, Any, Iterable, Optional, Union
 
 import numpy as np
 
@@ -45,7 +45,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .chain import Chain
 
 __all__ = ["RobotEntry", "catalogue", "get", "names", "example_robot_data_dir", "manifest_path",
-           "RobotDataNotFound", "UnknownRobot", "WRIST2", "wrist2_urdf", "outward_last_axis"]
+           "RobotDataNotFound", "UnknownRobot", "WRIST2", "wrist2_urdf", "outward_last_axis", "write_manifest"]
 
 log = logging.getLogger(__name__)
 
@@ -483,3 +483,33 @@ def get(name: str) -> RobotEntry:
     close = difflib.get_close_matches(name, all_names, n=6, cutoff=0.4)
     raise UnknownRobot(f"no robot '{name}' in the catalogue; " +
                        (f"closest names: {', '.join(close)}" if close else f"names: {', '.join(all_names)}"))
+
+
+def write_manifest(path: Union[str, os.PathLike], dofs: Iterable[int] = (6, 7, 8, 9),
+                   sources: Iterable[str] = ("example-robot-data",), distinct: bool = True) -> list[RobotEntry]:
+    """Write the catalogue's entries as a robot manifest (name, urdf, base, tip, dof; absolute URDF paths), the
+    format the acceptance checks read (`check.py --manifest`), so every check also runs on arms that are not
+    in the dev set. Default: the distinct example-robot-data arms. Returns the entries written."""
+    entries = catalogue(dofs, sources=sources, distinct=distinct)
+    rows = [dict(name=e.name, urdf=os.path.abspath(e.urdf), base=e.base, tip=e.tip, dof=e.dof,
+                 robot=e.description, source=e.source) for e in entries]
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(Path(path), json.dumps(rows, indent=1) + "\n")
+    return entries
+
+
+def main(argv: Optional[list] = None) -> int:
+    """`morphik robots-manifest OUT`: the catalogue's arms as a manifest for the acceptance checks."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="morphik robots-manifest", description=write_manifest.__doc__)
+    ap.add_argument("out", help="manifest JSON to write")
+    ap.add_argument("--dofs", type=int, nargs="+", default=[6, 7, 8, 9])
+    ap.add_argument("--sources", nargs="+", default=["example-robot-data"],
+                    help="catalogue sources (example-robot-data, composite, manifest, robot_descriptions)")
+    ap.add_argument("--all-variants", action="store_true", help="keep entries that repeat another's geometry")
+    a = ap.parse_args(argv)
+    entries = write_manifest(a.out, a.dofs, a.sources, distinct=not a.all_variants)
+    by_dof = {d: sum(e.dof == d for e in entries) for d in sorted({e.dof for e in entries})}
+    print(f"{a.out}: {len(entries)} arms (" + ", ".join(f"{n} with {d} DoF" for d, n in by_dof.items()) + ")")
+    return 0
