@@ -25,6 +25,7 @@ pybind11_add_module(_core MODULE
   cpp/src/canonical.cpp
   cpp/src/dls.cpp
   cpp/src/pipeline.cpp
+  cpp/src/parallel.cpp
   cpp/src/capsules.cpp
   cpp/src/onestep.cpp)
 target_include_directories(_core PRIVATE cpp/include)

@@ -37,3 +37,42 @@ def test_threads_none_or_zero_leaves_settings_and_core_false_leaves_cpp():
     with threads(1, core=False):
         assert get_threads() == (1, 2)
     assert set_threads(1) == (2, 2) and get_threads() == (1, 1)
+
+
+def test_core_thread_pool_gives_the_serial_answer_under_concurrent_callers():
+    """The C++ pool (parallel_for) returns exactly the single-thread result for batch DLS with early stop
+    (uneven work per item), also when Python threads call it at once (a busy pool runs the call serially) and
+    after the thread count changes."""
+    import threading
+
+    import numpy as np
+
+    from morphik import _core, zoo
+
+    rng = np.random.default_rng(0)
+    c = zoo.generate(7, 1)[0]
+    q0 = c.random_q(3000, rng)
+    T = c.fk(c.random_q(3000, rng))
+    args = (c.w, c.p, c.M, c.lower, c.upper, q0, T, 12, 0.05, 1.0, 1.0, True)
+    kw = dict(pos_tol=1e-4, rot_tol=1e-3, return_steps=True)
+    old = _core.get_num_threads()
+    try:
+        _core.set_num_threads(1)
+        serial = _core.dls(*args, **kw)
+        assert len(set(serial[3].tolist())) > 3  # uneven work
+        for n in (2, 3, 2):
+            _core.set_num_threads(n)
+            out = {}
+
+            def call(k):
+                out[k] = _core.dls(*args, **kw)
+            threads = [threading.Thread(target=call, args=(k,)) for k in range(4)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            for k in range(4):
+                for a, b in zip(serial, out[k]):
+                    np.testing.assert_array_equal(a, b)
+    finally:
+        _core.set_num_threads(old)

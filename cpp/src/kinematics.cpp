@@ -6,11 +6,6 @@
 
 namespace morphik {
 
-namespace {
-int g_threads = std::max(1u, std::thread::hardware_concurrency());
-}
-int num_threads() { return g_threads; }
-void set_num_threads(int n) { g_threads = std::max(1, n); }
 
 Mat3 axis_rotation(const Vec3& w, double q) {
   const double s = std::sin(q), c = std::cos(q), v = 1.0 - c;

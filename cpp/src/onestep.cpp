@@ -11,9 +11,9 @@ namespace morphik {
 namespace {
 
 constexpr long kTargetsPerChunk = 16;   // encoder: targets per task
-constexpr long kRowsPerChunk = 256;     // head: samples per task (its scratch stays in L2)
+constexpr long kRowsPerChunk = 32;      // head: samples per task (its scratch stays in L2)
 constexpr long kMinTargetsPerThread = 64;
-constexpr long kMinRowsPerThread = 512;
+constexpr long kMinRowsPerThread = 32;
 
 void check_size(const std::vector<float>& a, long n, const char* name) {
   if ((long)a.size() != n)
@@ -135,9 +135,9 @@ void OneStepForward::modulation(const double* Tc, long B, float* ada) const {
 
 void OneStepForward::forward(const double* Tc, const float* z, long B, long S, float* out) const {
   if (B <= 0 || S <= 0) return;
+  const long rows = B * S;
   std::vector<float> ada((size_t)B * w_.size.n_mod());
   modulation(Tc, B, ada.data());
-  const long rows = B * S;
   const long chunks = (rows + kRowsPerChunk - 1) / kRowsPerChunk;
   parallel_for(chunks, [&](long c) {
     const long r0 = c * kRowsPerChunk, r1 = std::min(rows, r0 + kRowsPerChunk);
