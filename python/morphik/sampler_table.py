@@ -167,6 +167,34 @@ def noise_sweep(manifest: Optional[str], scales=(1.0, 1.25, 1.5), targets: int =
                             f"{np.mean(r['raw']):.2f}"] for sc, r in res.items()])
 
 
+def distinct_bound(manifest: Optional[str], n: int = 4096, steps: int = 60, targets: int = 4,
+                   dofs=(6, 7)) -> str:
+    """How many distinct solutions a pose has at all: `n` uniform seeds polished `steps` DLS steps (far past
+    what any sampler spends), counted with the acceptance rule (>= 0.25 rad apart in some joint, continuous
+    joints modulo 2 pi), beside one default `sample(T, n=128)` with model seeds (results/distinct_bound.md).
+    No sampler can find more distinct solutions per call than the pose has."""
+    from .solver import Solver
+
+    rows = []
+    for name, model, tip, base in _robots(manifest):
+        uni = Solver(model, tip=tip, base=base, seeds="uniform")
+        if uni.chain.n not in dofs:
+            continue
+        mod = Solver(model, tip=tip, base=base)
+        ch = uni.chain
+        T = ch.fk(ch.random_q(targets, np.random.default_rng(0)))
+        bound = [uni.sample(T[i], n=n, polish_steps=steps, seed=i) for i in range(targets)]
+        ours = [mod.sample(T[i], n=128, seed=i) for i in range(targets)]
+        rows.append([name, ch.n, f"{np.mean([b.converged.sum() for b in bound]):.0f} / {n}",
+                     f"{np.mean([len(b.distinct()) for b in bound]):.1f}",
+                     f"{max(len(b.distinct()) for b in bound)}",
+                     f"{np.mean([len(x.distinct()) for x in ours]):.1f}"])
+    from .evaluation.report import markdown_table
+
+    return markdown_table(["robot", "DoF", f"in spec (uniform, {steps} steps)", "distinct per pose (mean)",
+                           "distinct (max)", "model sample(128) distinct"], rows)
+
+
 def _mean(values: list) -> float:
     """The mean, NaN for no values (a manifest without 7-DoF arms)."""
     return float(np.mean(values)) if values else float("nan")
@@ -184,9 +212,10 @@ def main(argv: Optional[list] = None) -> None:
     ap.add_argument("--batch", type=int, default=512)
     ap.add_argument("--threads", type=int, default=1, help="torch and C++ threads")
     ap.add_argument("--out", default=None, help="also write the table to this markdown file")
-    ap.add_argument("--sweep", choices=("samplers", "polish", "noise"), default="samplers",
+    ap.add_argument("--sweep", choices=("samplers", "polish", "noise", "bound"), default="samplers",
                     help="samplers: the table above; polish: sample()'s polish budget for model and uniform seeds; "
-                         "noise: the one-step prior's noise scale")
+                         "noise: the one-step prior's noise scale; bound: how many distinct solutions the poses "
+                         "of 6/7-DoF arms have at all")
     a = ap.parse_args(argv)
     from ._threads import set_threads
     from .checkpoint import load_checkpoint
@@ -195,7 +224,8 @@ def main(argv: Optional[list] = None) -> None:
     from .evaluation.report import print_and_write
 
     if a.sweep != "samplers":
-        print_and_write(polish_sweep(a.manifest) if a.sweep == "polish" else noise_sweep(a.manifest), a.out)
+        sweep = {"polish": polish_sweep, "noise": noise_sweep, "bound": distinct_bound}[a.sweep]
+        print_and_write(sweep(a.manifest), a.out)
         return
     flow = load_checkpoint(a.flow)
     samplers: dict[str, Any] = {"uniform seeds": (flow, 1, "uniform")}
