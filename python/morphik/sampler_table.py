@@ -31,7 +31,9 @@ def _robots(manifest: Optional[str]):
         import pinocchio as pin
 
         root = os.path.dirname(os.path.abspath(manifest))
-        for e in json.load(open(manifest)):
+        with open(manifest) as f:
+            entries = json.load(f)
+        for e in entries:
             yield e["name"], pin.buildModelFromUrdf(os.path.join(root, e["urdf"])), e["tip"], e["base"]
     else:
         from . import robots
