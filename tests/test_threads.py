@@ -76,3 +76,42 @@ def test_core_thread_pool_gives_the_serial_answer_under_concurrent_callers():
                     np.testing.assert_array_equal(a, b)
     finally:
         _core.set_num_threads(old)
+
+
+def _dls_in_child(queue):
+    import numpy as np
+
+    from morphik import _core, zoo
+
+    c = zoo.generate(6, 1)[0]
+    rng = np.random.default_rng(1)
+    q0, T = c.random_q(2000, rng), c.fk(c.random_q(2000, rng))
+    _core.set_num_threads(2)
+    queue.put(_core.dls(c.w, c.p, c.M, c.lower, c.upper, q0, T, 6)[0].sum())
+
+
+def test_core_thread_pool_works_in_a_forked_child():
+    """A process forked after the pool started (multiprocessing's fork) builds its own pool instead of waiting
+    on workers that did not survive the fork."""
+    import multiprocessing as mp
+
+    import numpy as np
+
+    from morphik import _core, zoo
+
+    c = zoo.generate(6, 1)[0]
+    rng = np.random.default_rng(1)
+    q0, T = c.random_q(2000, rng), c.fk(c.random_q(2000, rng))
+    old = _core.get_num_threads()
+    _core.set_num_threads(2)
+    try:
+        here = _core.dls(c.w, c.p, c.M, c.lower, c.upper, q0, T, 6)[0].sum()  # the pool is running now
+        ctx = mp.get_context("fork")
+        queue = ctx.Queue()
+        p = ctx.Process(target=_dls_in_child, args=(queue,))
+        p.start()
+        got = queue.get(timeout=60)
+        p.join(timeout=60)
+        assert p.exitcode == 0 and got == here
+    finally:
+        _core.set_num_threads(old)
