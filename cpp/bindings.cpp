@@ -611,5 +611,36 @@ PYBIND11_MODULE(_core, m) {
         return out;
       }, py::arg("Tc"), py::arg("z"),
          "Normalised joint values (B, S, n_max) float32, unclamped, for canonical targets Tc (B, 4, 4) and noise\n"
-         "z (B, S, n_max); large batches are split over get_num_threads() threads.");
+         "z (B, S, n_max); large batches are split over get_num_threads() threads.")
+      .def("angles", [](const OneStepForward& f, const Arr& Tc, const Arr32& z, const Arr& lower, const Arr& upper) {
+        require_shape(Tc, {{kAny, "B"}, 4, 4}, "Tc");
+        const py::ssize_t B = Tc.shape(0), n_max = f.size().n_max;
+        require_shape(z, {{B, "B"}, {kAny, "S"}, {n_max, "n_max"}}, "z");
+        require(lower.ndim() == 1 && lower.shape(0) >= 1 && lower.shape(0) <= n_max,
+                "lower must have shape (n,) with 1 <= n <= n_max, got " + shape_text(lower));
+        const py::ssize_t n = lower.shape(0);
+        require_shape(upper, {{n, "n"}}, "upper");
+        require_finite(Tc, "Tc");
+        require_finite32(z, "z");
+        require_finite(lower, "lower");
+        require_finite(upper, "upper");
+        require_limits(lower, upper);
+        const py::ssize_t S = z.shape(1);
+        std::vector<float> x((size_t)(B * S * n_max));
+        py::array_t<double> out({B, S, n});
+        double* o = out.mutable_data();
+        const double *lo = lower.data(), *hi = upper.data();
+        {
+          py::gil_scoped_release release;
+          f.forward(Tc.data(), z.data(), B, S, x.data());
+          for (py::ssize_t r = 0; r < B * S; ++r)
+            for (py::ssize_t j = 0; j < n; ++j) {  // mid + half * x, clamped: the limits map [-1, 1]
+              const double v = 0.5 * (lo[j] + hi[j]) + 0.5 * (hi[j] - lo[j]) * (double)x[r * n_max + j];
+              o[r * n + j] = std::max(lo[j], std::min(hi[j], v));
+            }
+        }
+        return out;
+      }, py::arg("Tc"), py::arg("z"), py::arg("lower"), py::arg("upper"),
+         "forward mapped to joint angles (B, S, n) float64: the first n normalised values x as\n"
+         "(lower + upper) / 2 + (upper - lower) / 2 * x, clamped to [lower, upper] (the seeds of one solve).");
 }

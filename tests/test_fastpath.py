@@ -185,3 +185,24 @@ def test_model_seeds_use_the_cpp_backend(default_net):
     a = fast(Tc, 16, np.random.default_rng(9))
     b = slow(Tc, 16, np.random.default_rng(9))
     assert a.shape == (3, 16, 7) and np.abs(a - b).max() < 1e-3
+
+
+def test_compiled_angles_equal_forward_then_the_python_map(default_net):
+    """`_OneStepForward.angles` (forward and the map to clamped joint angles in one call, what ModelSeeds runs)
+    gives bit for bit what `forward` followed by ModelSeeds' NumPy map gives; bad limits raise ValueError."""
+    from morphik.seeds import ModelSeeds
+
+    chain = CHAINS[7]
+    Tc, z = inputs(chain, 4, 33, seed=8)
+    ms = ModelSeeds(default_net, chain)
+    z = z * 3.0  # some values beyond the limits: the clamp is exercised
+    a = ms._angles(Tc, z, ms.lower, ms.upper)
+    b = ms._to_theta(ms.fast.cpp.forward(Tc, z))
+    np.testing.assert_array_equal(a, b)
+    assert (a == chain.upper).any() or (a == chain.lower).any()
+    with pytest.raises(ValueError, match="lower must have shape"):
+        ms._angles(Tc, z, np.zeros(10), np.ones(10))
+    with pytest.raises(ValueError, match="upper must have shape"):
+        ms._angles(Tc, z, ms.lower, np.ones(3))
+    with pytest.raises(ValueError, match="lower must not exceed upper"):
+        ms._angles(Tc, z, ms.upper, ms.lower)

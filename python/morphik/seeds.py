@@ -87,7 +87,7 @@ class ModelSeeds:
         self.packed: PackedChains = pack([chain])
         self.tensors = chain_tensors(self.packed, device=self.device, dtype=self.dtype)
         self.one_step = isinstance(net, OneStepIK)
-        self.cache = self.fast = None
+        self.cache = self.fast = self._angles = None
         self.bf16 = bool(bf16)
         self.noise_scale = float(noise_scale)
         self.fast_path_samples = int(fast_path_samples)
@@ -101,6 +101,8 @@ class ModelSeeds:
             if self.device.type == "cpu":
                 self.fast = FastOneStep(net, chain)
                 self._forward = self.fast.cpp.forward if self.fast.cpp is not None else self.fast
+                # forward and the map to angles in one compiled call (the same arithmetic as `_to_theta`)
+                self._angles = getattr(self.fast.cpp, "angles", None)
                 if self.fast.backend == "cpp" and not self.bf16:
                     self.fast_path_samples = 1 << 62
         self.n_max = int(self.tensors.w.shape[1])
@@ -118,7 +120,10 @@ class ModelSeeds:
         return z
 
     def _fast(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
-        return self._to_theta(self._forward(Tc, self._noise((Tc.shape[0], samples, self.n_max), rng)))
+        z = self._noise((Tc.shape[0], samples, self.n_max), rng)
+        if self._angles is not None:
+            return self._angles(Tc, z, self.lower, self.upper)
+        return self._to_theta(self._forward(Tc, z))
 
     def _to_theta(self, x: np.ndarray) -> np.ndarray:
         """Normalised joints `(..., n_max)` -> canonical angles `(..., n)`, clamped to the limits (= clip(x, -1, 1))."""
