@@ -121,7 +121,8 @@ say "$info"
 args=(--runs "$(dirname "$OUT")" --name "$(basename "$OUT")" --export "$OUT/$NAME.pt" --curve "$OUT/curve.png"
       --device "${DEVICE:-auto}" --data "${DATA:-auto}" --targets-per-step "${TARGETS:-16384}" --draws "${DRAWS:-4}" --lr "${LR:-1e-3}"
       --warmup-steps "${WARMUP:-200}" --threads "${THREADS:-4}" --eval-every "${EVAL_EVERY:-500}"
-      --eval-robots "${EVAL_ROBOTS:-64}" --log-every "${LOG_EVERY:-10}" --no-progress)
+      --eval-robots "${EVAL_ROBOTS:-64}" --log-every "${LOG_EVERY:-10}" --no-progress
+      --teacher-polish "${TEACHER_POLISH:-0}")  # the teacher-endpoint polish is C++ on the CPU: off on a GPU
 if [ "${BF16:-1}" = 1 ]; then args+=(--bf16); else args+=(--no-bf16); fi
 if [ "${COMPILE:-0}" = 1 ]; then args+=(--compile); else args+=(--no-compile); fi
 if [ -n "${ZOO_PER_CLASS:-}" ]; then args+=(--zoo-per-class "$ZOO_PER_CLASS"); fi

@@ -104,6 +104,22 @@ def test_winner_takes_all_term_is_each_targets_best_draw(tmp_path):
     assert float(loss) < float(per_target.mean()) - 1e-3
 
 
+def test_polished_teacher_targets_are_closer_to_their_targets():
+    """`teacher_polish`: the teacher's endpoints after C++ DLS steps reach their targets better (position and
+    orientation, judged by torch FK), stay within the limits, and padded joint slots stay 0."""
+    from morphik.distill import DeviceData, _load_teacher, fk_losses, polish_targets, teacher_map
+
+    teacher, _ = _load_teacher(str(TEACHER))
+    ch, T, _ = DeviceData(_pool(2), "cpu").batch(48, torch.Generator().manual_seed(0))
+    z = torch.randn(48, 4, ch.w.shape[1], generator=torch.Generator().manual_seed(1)) * ch.mask[:, None, :].float()
+    x = teacher_map(teacher, ch, T, z, 4)
+    xp = polish_targets(ch, T, x, 5)
+    pos0, ori0 = fk_losses(ch, x, T, 0.1)
+    pos, ori = fk_losses(ch, xp, T, 0.1)
+    assert float(pos.mean()) < 0.9 * float(pos0.mean()) and float(ori.mean()) < 0.5 * float(ori0.mean())
+    assert xp.abs().max() <= 1.0 and torch.all(xp[~ch.mask[:, None, :].expand_as(xp)] == 0)
+
+
 @pytest.mark.parametrize("data", ["online", "device"])
 def test_resume_continues_exactly(tmp_path, pools, data):
     """8 steps at once equal 4 steps, a checkpoint and 4 resumed steps (both data sources, CPU)."""

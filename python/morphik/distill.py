@@ -67,6 +67,7 @@ class DistillConfig:
     lambda_d: float = 1.0
     lambda_fk: float = 2.0
     lambda_wta: float = 0.0        # FK loss on the best of each target's draws only (winner takes all)
+    teacher_polish: int = 0        # DLS steps (C++, on the CPU) on the teacher's endpoints before they become targets
     w_pos: float = 5.0
     w_ori: float = 1.0
     beta: float = 0.1              # smooth-L1 transition (reach units / quaternion units)
@@ -202,6 +203,25 @@ def teacher_map(teacher: MorphIK, chains: ChainTensors, targets: torch.Tensor, z
     return x.float().clamp(-1.0, 1.0)
 
 
+def polish_targets(chains: ChainTensors, targets: torch.Tensor, x: torch.Tensor, steps: int) -> torch.Tensor:
+    """The teacher's endpoints `x (B,S,9)` (normalised) after `steps` C++ DLS steps towards their targets: each
+    draw moves to the exact solution of its own branch, so a student regressing them learns accuracy without
+    the collapse onto one branch that an FK loss on every draw causes. Runs on the CPU (`_core.dls_packed`)."""
+    from . import _core
+    from .chain import DEFAULT_DAMPING
+
+    B, S, n = x.shape
+    dev = x.device
+    rows = torch.arange(B).repeat_interleave(S)
+    ch = chains.to(device="cpu", dtype=torch.float64).index(rows)
+    theta = ch.to_theta(x.detach().to("cpu", torch.float64).reshape(B * S, n))
+    T = targets.detach().to("cpu", torch.float64)[rows]
+    q = _core.dls_packed(ch.w.numpy(), ch.p.numpy(), ch.M.numpy(), ch.dof.numpy(), ch.lower.numpy(),
+                         ch.upper.numpy(), theta.numpy(), T.numpy(), int(steps), DEFAULT_DAMPING, 1.0, 1.0, True)[0]
+    out = ch.to_x(torch.from_numpy(q)).reshape(B, S, n)
+    return out.to(device=dev, dtype=x.dtype).clamp(-1.0, 1.0)
+
+
 def fk_losses(chains: ChainTensors, x: torch.Tensor, targets: torch.Tensor, beta: float
               ) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-sample smooth-L1 position and sign-invariant quaternion losses `(B*S,)` of normalised joints `x (B,S,9)`."""
@@ -223,6 +243,8 @@ def distillation_loss(student: torch.nn.Module, teacher: MorphIK, chains: ChainT
     n = chains.w.shape[1]
     z = torch.randn(B, cfg.draws, n, generator=generator, device=targets.device) * chains.mask[:, None, :].float()
     x_t = (teacher_fn or teacher_map)(teacher, chains, targets, z, cfg.teacher_steps, bf16=cfg.bf16)
+    if cfg.teacher_polish > 0:
+        x_t = polish_targets(chains, targets, x_t, cfg.teacher_polish)
     with torch.autocast(device_type=targets.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
         x_s = student(chains, targets, z)
     x_s = x_s.float()
@@ -585,9 +607,12 @@ def main(argv: Optional[list] = None) -> None:
     ap.add_argument("--lr", type=float, default=None)
     ap.add_argument("--warmup-steps", type=int, default=None)
     ap.add_argument("--lambda-fk", type=float, default=None)
+    ap.add_argument("--lambda-d", type=float, default=None, help="weight of the MSE to the teacher's map")
     ap.add_argument("--lambda-wta", type=float, default=None,
                     help="weight of the FK loss on each target's best draw (winner takes all)")
     ap.add_argument("--w-ori", type=float, default=None)
+    ap.add_argument("--teacher-polish", type=int, default=None,
+                    help="DLS steps on the teacher's endpoints before they become the student's targets (CPU)")
     ap.add_argument("--pool", type=int, default=None, help="training robots (0: the whole train split)")
     ap.add_argument("--zoo-per-class", type=int, default=None,
                     help="zoo robots per DoF class (0: the zoo's default; small values for smoke runs)")
@@ -634,8 +659,8 @@ def main(argv: Optional[list] = None) -> None:
         cfg.curve_path = None if a.curve == "none" else a.curve
     for flag, key in (("preset", "preset"), ("teacher", "teacher"), ("teacher_steps", "teacher_steps"),
                       ("targets_per_step", "targets_per_step"), ("draws", "draws"), ("lr", "lr"),
-                      ("warmup_steps", "warmup_steps"), ("lambda_fk", "lambda_fk"), ("w_ori", "w_ori"),
-                      ("lambda_wta", "lambda_wta"),
+                      ("warmup_steps", "warmup_steps"), ("lambda_fk", "lambda_fk"), ("w_ori", "w_ori"), ("lambda_d", "lambda_d"),
+                      ("lambda_wta", "lambda_wta"), ("teacher_polish", "teacher_polish"),
                       ("pool", "pool"), ("zoo_per_class", "zoo_per_class"), ("steps", "steps"),
                       ("threads", "threads"), ("device", "device"), ("data", "data"), ("compile", "compile"),
                       ("bf16", "bf16"), ("eval_every", "eval_every_steps"),
