@@ -214,6 +214,8 @@ def main(argv: Optional[list] = None) -> None:
     ap.add_argument("--batch", type=int, default=512)
     ap.add_argument("--threads", type=int, default=1, help="torch and C++ threads")
     ap.add_argument("--out", default=None, help="also write the table to this markdown file")
+    ap.add_argument("--noise-scales", type=float, nargs="+", default=[1.0, 1.25, 1.5],
+                    help="the noise scales of --sweep noise")
     ap.add_argument("--sweep", choices=("samplers", "polish", "noise", "bound"), default="samplers",
                     help="samplers: the table above; polish: sample()'s polish budget for model and uniform seeds; "
                          "noise: the one-step prior's noise scale; bound: how many distinct solutions the poses "
@@ -226,8 +228,10 @@ def main(argv: Optional[list] = None) -> None:
     from .evaluation.report import print_and_write
 
     if a.sweep != "samplers":
-        sweep = {"polish": polish_sweep, "noise": noise_sweep, "bound": distinct_bound}[a.sweep]
-        print_and_write(sweep(a.manifest), a.out)
+        if a.sweep == "noise":
+            print_and_write(noise_sweep(a.manifest, scales=tuple(a.noise_scales)), a.out)
+        else:
+            print_and_write({"polish": polish_sweep, "bound": distinct_bound}[a.sweep](a.manifest), a.out)
         return
     flow = load_checkpoint(a.flow)
     samplers: dict[str, Any] = {"uniform seeds": (flow, 1, "uniform")}
