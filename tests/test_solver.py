@@ -324,3 +324,24 @@ def test_vectorised_distinct_count_matches_sample_set_rule():
     ok = rng.random((20, 32)) < 0.7
     want = [len(distinct_solutions(A[p][ok[p]], 0.25)) for p in range(20)]
     np.testing.assert_array_equal(distinct_counts(A, ok, 0.25), want)
+
+
+def test_sample_explores_at_its_own_temperature(net):
+    """`sample()` draws model seeds at `sample_noise_scale` (solve keeps `noise_scale`): with the same seed, a
+    hotter setting spreads the raw samples wider in joint space; None gives solve's own temperature."""
+    e = robots.get("panda")
+    model = e.pinocchio_model()
+    T = pin_targets(e, model, 1, np.random.default_rng(8))[0]
+
+    def spread(scale):
+        s = Solver(model, tip=e.tip, base=e.base, checkpoint=net,
+                   options=SolverOptions(seed=0, sample_noise_scale=scale))
+        a = s.sample(T, n=256, polish_steps=0, seed=3).joint_angles
+        return float(np.mean(np.std(a, axis=0))), s
+
+    cold, s_cold = spread(None)
+    hot, s_hot = spread(3.0)
+    assert s_cold.sample_seed_source is s_cold.seed_source
+    assert s_hot.sample_seed_source.noise_scale == 3.0 and s_hot.seed_source.noise_scale == 1.25
+    if getattr(s_hot.seed_source, "one_step", False):  # a flow model's ODE always starts from N(0, I)
+        assert hot > 1.1 * cold

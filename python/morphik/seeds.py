@@ -107,6 +107,14 @@ class ModelSeeds:
                     self.fast_path_samples = 1 << 62
         self.n_max = int(self.tensors.w.shape[1])
 
+    def with_noise_scale(self, noise_scale: float) -> "ModelSeeds":
+        """The same prior at another temperature (shares the network and the compiled forward pass)."""
+        import copy
+
+        other = copy.copy(self)
+        other.noise_scale = float(noise_scale)
+        return other
+
     def __call__(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
         B = Tc.shape[0]
         if self.fast is not None and B * samples <= min(self.fast_path_samples, MODEL_CHUNK):

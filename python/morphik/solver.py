@@ -66,6 +66,9 @@ class SolverOptions:
         noise_scale: the one-step prior's temperature: its noise draws are `noise_scale * N(0, I)` (a flow
             model's ODE always starts from N(0, I)). Above 1 spreads the samples over more solution branches
             at fewer samples in spec; 1.25 measured best on the dev arms (results/noise_scale.md).
+        sample_noise_scale: the same temperature for `sample()`, which explores rather than solves: a hotter
+            prior spreads its samples over more solution branches (None: `noise_scale`; measured in
+            results/noise_scale.md).
         bf16: run the model in torch with bfloat16 (GPUs); on the CPU the compiled float32 forward pass is faster.
     """
 
@@ -85,6 +88,7 @@ class SolverOptions:
     seed: Optional[int] = None
     threads: Optional[int] = None
     noise_scale: float = 1.25
+    sample_noise_scale: Optional[float] = 2.5
     bf16: bool = False
 
 
@@ -226,6 +230,7 @@ class Solver:
         self._custom_seeds = None if isinstance(seeds, str) else seeds
         self._net = None
         self._model_seeds: Optional[ModelSeeds] = None
+        self._sample_seeds: Optional[ModelSeeds] = None
         if seeds == "model" or adapt:
             self._install(self._load_net(checkpoint))
         self.adapt_cache_hit: Optional[bool] = None  # set by adapt=True: whether cached weights were found
@@ -247,6 +252,14 @@ class Solver:
     def packed(self) -> PackedChains:
         """The canonical chain, packed as the network and the training code take it."""
         return self._packed
+
+    @property
+    def sample_seed_source(self) -> SeedSource:
+        """The seeds of `sample()`: the seed source, with model seeds at `SolverOptions.sample_noise_scale`."""
+        if self._seed_kind == "model":
+            _ = self.seed_source
+            return self._sample_seeds
+        return self.seed_source
 
     @property
     def seed_source(self) -> SeedSource:
@@ -271,6 +284,8 @@ class Solver:
         self._model_seeds = ModelSeeds(net, self.canonical.chain, flow_steps=self.options.flow_steps,
                                        threads=self.options.threads, bf16=self.options.bf16,
                                        noise_scale=self.options.noise_scale)
+        hot = self.options.sample_noise_scale
+        self._sample_seeds = self._model_seeds if hot is None else self._model_seeds.with_noise_scale(hot)
 
     # stages -----------------------------------------------------------------------------------------
     def rng(self, seed: Optional[int] = None) -> np.random.Generator:
@@ -452,7 +467,7 @@ class Solver:
         One target (a `pinocchio.SE3`, (4,4) or (1,4,4)) gives arrays `(n, ...)`; B > 1 targets give
         `(B, n, ...)`. Large
         `n` runs in chunks, so memory stays bounded. No refinement and no restarts: every sample is a seed of
-        the seed source, polished `polish_steps` DLS steps.
+        the seed source (model seeds at `SolverOptions.sample_noise_scale`), polished `polish_steps` DLS steps.
         """
         n, polish_steps = _count(n, "n"), _count(polish_steps, "polish_steps", 0)
         T, Tc = self.to_canonical(target)
@@ -464,7 +479,7 @@ class Solver:
         chunk = max(1, MODEL_CHUNK // B)
         for k in range(0, n, chunk):
             kk = min(n, k + chunk) - k
-            th = self.seed_source(Tc, kk, rng).reshape(B * kk, dof)
+            th = self.sample_seed_source(Tc, kk, rng).reshape(B * kk, dof)
             Tk = np.repeat(Tc, kk, axis=0)
             th, e_p, e_o = self.polisher(th, Tk, polish_steps)
             theta[:, k:k + kk], ep[:, k:k + kk], eo[:, k:k + kk] = th.reshape(B, kk, dof), e_p.reshape(B, kk), e_o.reshape(B, kk)
