@@ -150,7 +150,7 @@ def noise_sweep(manifest: Optional[str], scales=(1.0, 1.25, 1.5), targets: int =
     res: dict = {}
     for name, model, tip, base in _robots(manifest):
         for sc in scales:
-            s = Solver(model, tip=tip, base=base, options=SolverOptions(noise_scale=sc))
+            s = Solver(model, tip=tip, base=base, options=SolverOptions(noise_scale=sc, sample_noise_scale=sc))
             ch = s.chain
             T = ch.fk(ch.random_q(targets, np.random.default_rng(0)))
             xs = [s.sample(T[i], n=128, seed=i) for i in range(targets)]
