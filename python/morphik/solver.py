@@ -88,7 +88,7 @@ class SolverOptions:
     seed: Optional[int] = None
     threads: Optional[int] = None
     noise_scale: float = 1.25
-    sample_noise_scale: Optional[float] = 2.5
+    sample_noise_scale: Optional[float] = 3.0
     bf16: bool = False
 
 
