@@ -19,7 +19,7 @@ from .poses import as_poses
 from .seeds import ConfigurationSeeds, ModelSeeds, SeedSource, UniformSeeds
 from .solver import IKResult, SampleSet, Solver, SolverOptions
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 
 def __getattr__(name: str):
