@@ -422,9 +422,9 @@ PYBIND11_MODULE(_core, m) {
                                int restart_steps, int final_steps, bool select, double scale, std::uint64_t seed) {
     const ChainView c = chain_of(w, p, M);
     PipelineOptions opt;
-    opt.dls = dls_options(damping, pos_weight, rot_weight, true, early_stop && pos_weight > 0 ? pos_spec : INFINITY,
-                          early_stop && rot_weight > 0 ? rot_spec : INFINITY);
-    if (!early_stop) opt.dls.pos_tol = opt.dls.rot_tol = 0.0;
+    // early stop at the spec tolerances (a part of weight 0 counts as met); tolerances 0 turn it off
+    opt.dls = dls_options(damping, pos_weight, rot_weight, true, early_stop ? pos_spec : 0.0,
+                          early_stop ? rot_spec : 0.0);
     opt.pos_spec = pos_spec;
     opt.rot_spec = rot_spec;
     opt.polish_steps = polish_steps;

@@ -22,7 +22,6 @@ class Pool {
   explicit Pool(int workers) {
     for (int t = 0; t < workers; ++t) std::thread([this] { work(); }).detach();
   }
-  int workers() const { return nworkers_; }
 
   bool run(long chunks, int threads, const std::function<void(long)>& task) {
     std::unique_lock<std::mutex> busy(submit_, std::try_to_lock);
@@ -56,7 +55,6 @@ class Pool {
   }
 
   void work() {
-    nworkers_++;
     unsigned long seen = generation_.load();
     for (;;) {
       const auto until = std::chrono::steady_clock::now() + kSpin;
@@ -81,7 +79,7 @@ class Pool {
   std::condition_variable cv_;
   std::atomic<unsigned long> generation_{0};
   std::atomic<long> next_{0}, done_{0};
-  std::atomic<int> active_{0}, nworkers_{0};
+  std::atomic<int> active_{0};
   const std::function<void(long)>* task_ = nullptr;
   long chunks_ = 0;
   int helpers_ = 0;

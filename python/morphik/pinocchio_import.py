@@ -22,6 +22,7 @@ import difflib
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING, Any, Mapping, Optional, Sequence, Union
 
 import numpy as np
@@ -101,22 +102,21 @@ class PinocchioMap:
             out[:, iq_con + 1] = np.sin(q[:, con])
         return out
 
-    @property
+    @cached_property
     def _split(self) -> tuple:
         """(revolute chain indices, continuous chain indices, their q indices), computed once (a hot path)."""
-        if getattr(self, "_split_cache", None) is None:
-            rev, con = np.flatnonzero(~self.continuous), np.flatnonzero(self.continuous)
-            self._split_cache = (rev, con, self.idx_q[rev], self.idx_q[con])
-        return self._split_cache
+        rev, con = np.flatnonzero(~self.continuous), np.flatnonzero(self.continuous)
+        return rev, con, self.idx_q[rev], self.idx_q[con]
 
     def from_pinocchio_q(self, q: Any) -> np.ndarray:
         """Pinocchio configurations `(B,nq)` or `(nq,)` -> chain angles `(B,n)` [rad] (atan2 for continuous
         joints, so they come back in (-pi, pi])."""
         q = _as_batch(q, self.nq, "Pinocchio configurations")
         out = np.empty((q.shape[0], self.n))
-        rev, con = ~self.continuous, self.continuous
-        out[:, rev] = q[:, self.idx_q[rev]]
-        out[:, con] = np.arctan2(q[:, self.idx_q[con] + 1], q[:, self.idx_q[con]])
+        rev, con, iq_rev, iq_con = self._split
+        out[:, rev] = q[:, iq_rev]
+        if con.size:
+            out[:, con] = np.arctan2(q[:, iq_con + 1], q[:, iq_con])
         return out
 
 

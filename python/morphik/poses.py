@@ -70,7 +70,7 @@ def as_poses(targets: Any, name: str = "targets", *, allow_empty: bool = False) 
         raise InvalidTarget(f"{name} must be a pinocchio.SE3, a list of them, (4,4) or (B,4,4); got shape {T.shape}")
     if T.shape[0] == 0 and not allow_empty:
         raise InvalidTarget(f"{name} is an empty batch (shape {T.shape}); give at least one pose")
-    if _FAST_CHECK and T.dtype == np.float64 and T.flags.c_contiguous and \
+    if _FAST_CHECK and T.flags.c_contiguous and \
             not _core.pose_defects(T, ROTATION_TOLERANCE, BOTTOM_ROW_TOLERANCE).any():
         return T  # every pose passes the compiled check (the same tests as below, one call)
     finite = np.isfinite(T).all(axis=(1, 2))

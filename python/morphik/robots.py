@@ -45,7 +45,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from .chain import Chain
 
 __all__ = ["RobotEntry", "catalogue", "get", "names", "example_robot_data_dir", "manifest_path",
-           "RobotDataNotFound", "UnknownRobot", "WRIST2", "wrist2_urdf", "outward_last_axis", "write_manifest"]
+           "RobotDataNotFound", "UnknownRobot", "WRIST2", "wrist2_urdf", "outward_last_axis", "write_manifest",
+           "read_manifest"]
 
 log = logging.getLogger(__name__)
 
@@ -366,13 +367,23 @@ def manifest_path() -> Optional[Path]:
     return None
 
 
+def read_manifest(path: Union[str, os.PathLike]) -> list[dict]:
+    """The entries of a robot manifest (the acceptance checks' format: name, urdf, base, tip, dof, ...), each
+    `urdf` resolved against the manifest's folder (absolute paths stay as they are)."""
+    path = Path(path)
+    rows = json.loads(path.read_text())
+    for e in rows:
+        e["urdf"] = str(path.parent / e["urdf"])
+    return rows
+
+
 def _manifest_entries() -> list[RobotEntry]:
     path = manifest_path()
     if path is None:
         return []
     out = []
-    for e in json.loads(path.read_text()):
-        urdf = path.parent / e["urdf"]
+    for e in read_manifest(path):
+        urdf = Path(e["urdf"])
         if not urdf.is_file():
             log.info("morphik.robots: manifest entry %s: %s missing; skipped", e.get("name"), urdf)
             continue

@@ -15,8 +15,6 @@ Timings are only comparable within one run: pause any training run while this ru
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import time
 from typing import Any, Optional
 
@@ -30,11 +28,10 @@ def _robots(manifest: Optional[str]):
     if manifest:
         import pinocchio as pin
 
-        root = os.path.dirname(os.path.abspath(manifest))
-        with open(manifest) as f:
-            entries = json.load(f)
-        for e in entries:
-            yield e["name"], pin.buildModelFromUrdf(os.path.join(root, e["urdf"])), e["tip"], e["base"]
+        from .robots import read_manifest
+
+        for e in read_manifest(manifest):
+            yield e["name"], pin.buildModelFromUrdf(e["urdf"]), e["tip"], e["base"]
     else:
         from . import robots
 

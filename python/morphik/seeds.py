@@ -128,7 +128,10 @@ class ModelSeeds:
         return z
 
     def _fast(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
-        z = self._noise((Tc.shape[0], samples, self.n_max), rng)
+        return self._fast_theta(Tc, self._noise((Tc.shape[0], samples, self.n_max), rng))
+
+    def _fast_theta(self, Tc: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Canonical angles of the fast path for noise `z`: one compiled call when the core maps them itself."""
         if self._angles is not None:
             return self._angles(Tc, z, self.lower, self.upper)
         return self._to_theta(self._forward(Tc, z))
@@ -152,7 +155,7 @@ class ModelSeeds:
                     kk = min(samples, k + MODEL_CHUNK) - k
                     z = self._noise((b, kk, self.n_max), rng)
                     if self.fast is not None and b * kk <= self.fast_path_samples:
-                        out[s:s + per, k:k + kk] = self._to_theta(self._forward(Tc[s:s + per], z))
+                        out[s:s + per, k:k + kk] = self._fast_theta(Tc[s:s + per], z)
                     else:
                         T = torch.as_tensor(Tc[s:s + per], dtype=self.dtype, device=self.device)
                         out[s:s + per, k:k + kk] = self._draw(T, torch.from_numpy(z).to(self.device, self.dtype))

@@ -439,7 +439,7 @@ class Solver:
         return self._select(theta, ep, eo, ok, ref, Tc, polish_steps)
 
     def _select(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, ok: np.ndarray,
-                        ref: Optional[np.ndarray], Tc: np.ndarray, polish_steps: int) -> IKResult:
+                ref: Optional[np.ndarray], Tc: np.ndarray, polish_steps: int) -> IKResult:
         """The select stage in Python (nearest `ref`, or the most accurate without one), the final polish and
         the map back."""
         pol, B = self.polisher, theta.shape[0]

@@ -10,7 +10,6 @@ orientation.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 from typing import Any, Optional
 
@@ -61,11 +60,11 @@ def compare_groups(net: Any, real: list, generated: list, targets: int = 32, see
 
 def _real_chains(manifest: str) -> list:
     from ..chain import Chain
+    from ..robots import read_manifest
 
-    root = os.path.dirname(os.path.abspath(manifest))
     out = []
-    for e in json.load(open(manifest)):
-        c = Chain.from_urdf(os.path.join(root, e["urdf"]), tip=e["tip"], base=e["base"])
+    for e in read_manifest(manifest):
+        c = Chain.from_urdf(e["urdf"], tip=e["tip"], base=e["base"])
         out.append((c.canonical().chain, c.reach))
     return out
 
