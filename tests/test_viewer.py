@@ -179,7 +179,8 @@ def test_update_draws_best_and_distinct_ghosts_and_follows_with_closest(panda_so
         # near-limit colouring: a target reached with joint 6 (range -0.0175..3.75) near its lower limit
         q = c.mid.copy()
         q[5] = c.lower[5] + 0.02 * (c.upper[5] - c.lower[5])
-        app.closest.value = True
+        app.closest.value = True  # its GUI callback re-solves the current target: let that finish first
+        assert app.wait_idle()
         app.q_best = c.to_pinocchio_q(q)[0]
         app.set_target(c.fk(q[None])[0], wait=True)
         assert app.last["near"][5]

@@ -143,6 +143,8 @@ class ViewerApp:
         self.update_count = 0
         self._cv = threading.Condition()
         self._pending = False
+        self._requested = 0  # generation of the latest request; `_served`: of the latest finished solve
+        self._served = 0
         self._stop = False
 
         self.requested_port = int(port)
@@ -262,21 +264,30 @@ class ViewerApp:
         self.target = np.asarray(T_base, dtype=np.float64)
         Tw = self._world(self.target)
         self.gizmo.wxyz, self.gizmo.position = _wxyz(Tw[:3, :3]), Tw[:3, 3]
-        n = self.update_count
-        self.request()
+        generation = self.request()
         if wait:
-            self.wait_for_update(n + 1, timeout)
+            self._wait(lambda: self._served >= generation, timeout)
 
-    def request(self) -> None:
+    def request(self) -> int:
+        """Ask the worker for a solve of the current target; returns the request's generation."""
         with self._cv:
+            self._requested += 1
             self._pending = True
             self._cv.notify_all()
+            return self._requested
+
+    def wait_idle(self, timeout: float = 60.0) -> bool:
+        """Block until every request so far (GUI callbacks included) has been solved; False on timeout."""
+        return self._wait(lambda: self._served >= self._requested, timeout)
 
     def wait_for_update(self, count: int, timeout: float = 60.0) -> bool:
         """Block until `update_count >= count`; False on timeout."""
+        return self._wait(lambda: self.update_count >= count, timeout)
+
+    def _wait(self, done, timeout: float) -> bool:
         end = time.monotonic() + timeout
         with self._cv:
-            while self.update_count < count:
+            while not done():
                 left = end - time.monotonic()
                 if left <= 0:
                     return False
@@ -293,14 +304,17 @@ class ViewerApp:
                 if self._stop:
                     return
                 self._pending = False
+                generation, target = self._requested, self.target  # what this solve answers
             try:
                 with torch.inference_mode():
-                    self.update(self.target)
+                    self.update(target)
             except Exception as e:  # noqa: BLE001  (keep serving; show the error)
                 self.status.content = f"**error:** `{type(e).__name__}: {e}`"
                 with self._cv:
                     self.update_count += 1
-                    self._cv.notify_all()
+            with self._cv:
+                self._served = generation
+                self._cv.notify_all()
 
     def solve(self, T: np.ndarray) -> dict:
         """Solve one base-frame target: the best solution, the ghosts and what the panel shows."""
