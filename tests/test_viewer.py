@@ -174,7 +174,9 @@ def test_update_draws_best_and_distinct_ghosts_and_follows_with_closest(panda_so
         assert out["converged"] and out["position_error"] < 1e-3
         assert out["ghosts_drawn"] <= 5 and out["n_distinct"] >= 1
         ga = c.from_pinocchio_q(out["ghost_q"])
-        assert np.all(np.abs(ga - out["angles"]).max(axis=1) >= 0.25)
+        d = np.abs(ga - out["angles"])
+        d = np.minimum(np.mod(d, 2 * np.pi), 2 * np.pi - np.mod(d, 2 * np.pi))  # a turn away draws the same arm
+        assert np.all(d.max(axis=1) >= 0.25)
         assert np.allclose(panda_solver.forward(out["q"][None])[0], T, atol=2e-3)
         # near-limit colouring: a target reached with joint 6 (range -0.0175..3.75) near its lower limit
         q = c.mid.copy()

@@ -1,7 +1,8 @@
 """The live viewer: a viser server showing a `morphik.Solver`'s solutions for a target you drag.
 
 Scene: the robot's meshes (or capsules), the best solution solid, up to N distinct other solutions (from
-`Solver.sample` and the distinct rule) as translucent ghosts, the target as a transform gizmo. Each gizmo move
+`Solver.sample`, distinct modulo whole turns in every joint: a configuration a turn away draws the same arm)
+as translucent ghosts, the target as a transform gizmo. Each gizmo move
 queues a re-solve; a worker thread always solves the latest target (drags coalesce). Panel: errors, solve
 and sample time, distinct count, sliders for N and the sample count, a "closest to current" toggle
 (`solve(closest_to=...)`: the solution follows the previous one), and the joints within 5% of a limit,
@@ -22,6 +23,8 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from ..select import wrapped_distance
+from ..solver import distinct_solutions
 from .geometry import RobotGeometry
 
 SOLID = (128, 134, 148)
@@ -332,7 +335,12 @@ class ViewerApp:
         idx = np.asarray(ss.distinct(self.threshold), dtype=np.int64)
         ok = converged_mask(ss)
         angles = np.asarray(ss.joint_angles)
-        others = idx[np.abs(angles[idx] - a_best).max(axis=1) >= self.threshold] if len(idx) else idx
+        # ghosts differ modulo whole turns in every joint: a sample a turn away from another draws the same arm
+        turns = np.ones(chain.n, dtype=bool)
+        shown = np.flatnonzero(ok)
+        shown = shown[distinct_solutions(angles[shown], self.threshold, turns)]
+        far = wrapped_distance(angles[shown], a_best, turns).max(axis=1) >= self.threshold
+        others = shown[far] if len(shown) else shown
         err = np.asarray(ss.position_error) / 1e-3 + np.asarray(ss.orientation_error) / np.radians(1.0)
         others = others[np.argsort(err[others], kind="stable")]
         span = chain.upper - chain.lower
