@@ -347,46 +347,14 @@ def test_sample_explores_at_its_own_temperature(net):
         assert hot > 1.1 * cold
 
 
-def test_spread_turns_keeps_the_pose_and_the_limits_and_fills_every_turn():
-    """select.spread_turns on UR5 (every joint but the elbow spans +-2 pi): Pinocchio's FK of every moved
-    configuration equals the original's to 1e-10, every angle stays inside the limits, the elbow (a single
-    turn of range) and a skipped joint stay bit for bit, and each wide joint lands on both of its turns about
-    equally often."""
-    from morphik.select import spread_turns, turn_joints
-
-    e = robots.get("ur5")
-    model = e.pinocchio_model()
-    s = Solver(model, tip=e.tip, base=e.base, seeds="uniform")
-    c = s.chain
-    rng = np.random.default_rng(0)
-    a = 0.5 * c.random_q(400, rng)  # inside one turn of every joint
-    cols = turn_joints(c.lower, c.upper, skip=np.arange(c.n) == 0)
-    assert list(cols) == [1, 3, 4, 5]  # not the elbow (+-pi) nor the skipped joint 0
-    b = spread_turns(a.copy(), c.lower, c.upper, rng, cols)
-    assert np.all((b >= c.lower) & (b <= c.upper))
-    np.testing.assert_array_equal(b[:, [0, 2]], a[:, [0, 2]])
-    turns = np.round((b - a) / (2 * np.pi))
-    np.testing.assert_allclose(b - a, 2 * np.pi * turns, atol=1e-12)
-    moved = (turns[:, cols] != 0).mean(axis=0)
-    assert np.all((moved > 0.4) & (moved < 0.6)), moved  # two admissible turns each: half move
-    data = model.createData()
-    fid = model.getFrameId(e.tip)
-    qa, qb = c.to_pinocchio_q(a), c.to_pinocchio_q(b)
-    for i in range(0, 400, 40):
-        pin.framesForwardKinematics(model, data, qa[i])
-        Ta = data.oMf[fid].homogeneous.copy()
-        pin.framesForwardKinematics(model, data, qb[i])
-        np.testing.assert_allclose(data.oMf[fid].homogeneous, Ta, atol=1e-10)
-
-
 def test_sample_spreads_over_whole_turns_and_finds_more_distinct_solutions(solvers):
-    """On UR5, `sample()` with `sample_turns` (the default) returns the same share of converged samples as
+    """On UR5, `sample()` with `sample_symmetries` (the default) returns the same share of converged samples as
     without, all still converged by Pinocchio's FK, and more distinct solutions: the wraps a prior's draws in
     one turn miss."""
     e, solver = solvers["ur5"]
     model = solver.pin_model
     T = pin_targets(e, model, 4, np.random.default_rng(12))
-    flat = Solver(model, tip=e.tip, base=e.base, checkpoint=solver.net, options=SolverOptions(seed=0, sample_turns=False))
+    flat = Solver(model, tip=e.tip, base=e.base, checkpoint=solver.net, options=SolverOptions(seed=0, sample_symmetries=False))
     more = 0
     for X in T:
         a, b = flat.sample(X, n=64, seed=1), solver.sample(X, n=64, seed=1)

@@ -29,7 +29,8 @@ from .chain import DEFAULT_DAMPING, PackedChains, pack
 from .poses import as_poses
 from .polish import Polisher
 from .seeds import MODEL_CHUNK, ConfigurationSeeds, ModelSeeds, SeedSource, UniformSeeds
-from .select import most_accurate, nearest, spread_turns, turn_joints, wrapped_distance
+from .select import most_accurate, nearest, wrapped_distance
+from .symmetry import flip_triples, spread_flips, spread_turns, turn_joints
 
 __all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutions", "SAMPLE_POLISH_STEPS"]
 
@@ -69,9 +70,10 @@ class SolverOptions:
         sample_noise_scale: the same temperature for `sample()`, which explores rather than solves: a hotter
             prior spreads its samples over more solution branches (None: `noise_scale`; measured in
             results/noise_scale.md).
-        sample_turns: `sample()` moves each joint of each sample by a whole turn (2 pi k) drawn uniformly among
-            those within the limits (`select.spread_turns`): the same pose exactly, another configuration on
-            joints with more than a turn of range (a UR arm's +-2 pi), for either seed source.
+        sample_symmetries: `sample()` maps each sample through the chain's exact symmetries at random
+            (`morphik.symmetry`): whole turns (2 pi k, uniformly among those within the limits) and the flip of
+            each spherical wrist or shoulder (three axes through one point). The same pose exactly, another
+            configuration; for either seed source.
         bf16: run the model in torch with bfloat16 (GPUs); on the CPU the compiled float32 forward pass is faster.
     """
 
@@ -92,7 +94,7 @@ class SolverOptions:
     threads: Optional[int] = None
     noise_scale: float = 1.25
     sample_noise_scale: Optional[float] = 3.0
-    sample_turns: bool = True
+    sample_symmetries: bool = True
     bf16: bool = False
 
 
@@ -228,7 +230,9 @@ class Solver:
         self._pin_data = self.pin_model.createData()
         self._continuous = np.asarray(getattr(self.chain.pinocchio_map, "continuous", np.zeros(self.chain.n, bool)))
         self._lower, self._upper = self.chain.lower, self.chain.upper
-        self._turn_joints = turn_joints(self.canonical.chain.lower, self.canonical.chain.upper, self._continuous)
+        cc = self.canonical.chain
+        self._turn_joints = turn_joints(cc.lower, cc.upper, self._continuous)
+        self._flip_triples = flip_triples(cc.w, cc.p)  # the canonical chain has unit length
         self.checkpoint = checkpoint
         self._fresh = np.random.default_rng()
         self._seed_kind = seeds if isinstance(seeds, str) else "custom"
@@ -488,9 +492,14 @@ class Solver:
             Tk = np.repeat(Tc, kk, axis=0)
             th, e_p, e_o = self.polisher(th, Tk, polish_steps)
             theta[:, k:k + kk], ep[:, k:k + kk], eo[:, k:k + kk] = th.reshape(B, kk, dof), e_p.reshape(B, kk), e_o.reshape(B, kk)
-        if self.options.sample_turns:
+        if self.options.sample_symmetries:
             c = self.canonical.chain
+            if self._flip_triples:
+                spread_flips(theta, self._flip_triples, c.lower, c.upper, rng)
             spread_turns(theta, c.lower, c.upper, rng, self._turn_joints)
+            if self._flip_triples:  # exact in theory; the errors reported are those of the returned angles
+                e_p, e_o = self.polisher.errors(theta.reshape(B * n, dof), np.repeat(Tc, n, axis=0))
+                ep, eo = e_p.reshape(B, n), e_o.reshape(B, n)
         ok = self._converged(theta, ep, eo)
         if single:
             return SampleSet(theta[0], ep[0], eo[0], ok[0], self.to_user, self._continuous)

@@ -1,0 +1,85 @@
+"""Exact symmetries of revolute chains (`morphik.symmetry`), judged with Pinocchio's FK: whole turns and the
+flips of spherical wrists and shoulders keep the tip pose to 1e-10 and the joints within their limits."""
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from morphik import Solver, robots
+from morphik.symmetry import FlipTriple, flip_triples, spread_flips, spread_turns, turn_joints
+
+
+def _tip_poses(e, model, chain, angles):
+    data, fid = model.createData(), model.getFrameId(e.tip)
+    out = []
+    for q in chain.to_pinocchio_q(angles):
+        pin.framesForwardKinematics(model, data, q)
+        out.append(data.oMf[fid].homogeneous.copy())
+    return np.stack(out)
+
+
+def test_spread_turns_keeps_the_pose_and_the_limits_and_fills_every_turn():
+    """symmetry.spread_turns on UR5 (every joint but the elbow spans +-2 pi): Pinocchio's FK of every moved
+    configuration equals the original's to 1e-10, every angle stays inside the limits, the elbow (a single
+    turn of range) and a skipped joint stay bit for bit, and each wide joint lands on both of its turns about
+    equally often."""
+    e = robots.get("ur5")
+    model = e.pinocchio_model()
+    s = Solver(model, tip=e.tip, base=e.base, seeds="uniform")
+    c = s.chain
+    rng = np.random.default_rng(0)
+    a = 0.5 * c.random_q(400, rng)  # inside one turn of every joint
+    cols = turn_joints(c.lower, c.upper, skip=np.arange(c.n) == 0)
+    assert list(cols) == [1, 3, 4, 5]  # not the elbow (+-pi) nor the skipped joint 0
+    b = spread_turns(a.copy(), c.lower, c.upper, rng, cols)
+    assert np.all((b >= c.lower) & (b <= c.upper))
+    np.testing.assert_array_equal(b[:, [0, 2]], a[:, [0, 2]])
+    turns = np.round((b - a) / (2 * np.pi))
+    np.testing.assert_allclose(b - a, 2 * np.pi * turns, atol=1e-12)
+    moved = (turns[:, cols] != 0).mean(axis=0)
+    assert np.all((moved > 0.4) & (moved < 0.6)), moved  # two admissible turns each: half move
+    np.testing.assert_allclose(_tip_poses(e, model, c, b[::20]), _tip_poses(e, model, c, a[::20]), atol=1e-10)
+
+
+
+@pytest.mark.parametrize("name, want", [("panda", [FlipTriple(0, True)]),  # shoulder z-y-z
+                                        ("talos_left_arm", [FlipTriple(4, False)]),  # wrist, three perpendicular axes
+                                        ("ur5", [])])  # offset wrist: no triple meets in a point
+def test_flip_triples_are_found_and_keep_the_pose(name, want):
+    """flip_triples finds the spherical triples of real arms (and none on UR5's offset wrist); each flip gives
+    Pinocchio's tip pose to 1e-10 at 50 random configurations, and flipping twice gives the angles back modulo
+    whole turns."""
+    e = robots.get(name)
+    model = e.pinocchio_model()
+    s = Solver(model, tip=e.tip, base=e.base, seeds="uniform")
+    cc = s.canonical.chain
+    triples = flip_triples(cc.w, cc.p)
+    assert triples == want
+    # the canonical triples act on chain angles through the canonical map (sign flips and offsets)
+    rng = np.random.default_rng(1)
+    theta = cc.lower + rng.random((50, cc.n)) * (cc.upper - cc.lower)
+    for t in triples:
+        other = t.apply(theta)
+        assert np.abs(other - theta).max(axis=1).min() > 0.1  # a different configuration
+        a, b = s.canonical.to_original_q(theta), s.canonical.to_original_q(other)
+        np.testing.assert_allclose(_tip_poses(e, model, s.chain, b), _tip_poses(e, model, s.chain, a), atol=1e-10)
+        back = t.apply(other) - theta
+        np.testing.assert_allclose(np.mod(back + np.pi, 2 * np.pi) - np.pi, 0, atol=1e-12)
+
+
+def test_spread_flips_flips_about_half_inside_the_limits():
+    """spread_flips on panda's shoulder: every row stays inside the limits and keeps its pose; about half the
+    rows whose flip fits the limits are flipped, the rest are untouched."""
+    e = robots.get("panda")
+    model = e.pinocchio_model()
+    s = Solver(model, tip=e.tip, base=e.base, seeds="uniform")
+    cc = s.canonical.chain
+    triples = flip_triples(cc.w, cc.p)
+    rng = np.random.default_rng(2)
+    theta = cc.lower + rng.random((600, cc.n)) * (cc.upper - cc.lower)
+    out = spread_flips(theta.copy(), triples, cc.lower, cc.upper, rng)
+    assert np.all((out >= cc.lower) & (out <= cc.upper))
+    changed = np.abs(out - theta).max(axis=1) > 0
+    assert 0.2 < changed.mean() < 0.5  # half of the rows whose flip fits (a shoulder at +-166 deg)
+    np.testing.assert_array_equal(out[~changed], theta[~changed])
+    a, b = s.canonical.to_original_q(theta[changed][:30]), s.canonical.to_original_q(out[changed][:30])
+    np.testing.assert_allclose(_tip_poses(e, model, s.chain, b), _tip_poses(e, model, s.chain, a), atol=1e-10)
