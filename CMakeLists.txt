@@ -27,7 +27,8 @@ pybind11_add_module(_core MODULE
   cpp/src/pipeline.cpp
   cpp/src/parallel.cpp
   cpp/src/capsules.cpp
-  cpp/src/onestep.cpp)
+  cpp/src/onestep.cpp
+  cpp/src/symmetry.cpp)
 target_include_directories(_core PRIVATE cpp/include)
 target_link_libraries(_core PRIVATE Eigen3::Eigen Threads::Threads)
 target_compile_options(_core PRIVATE -O3 -Wall -Wextra)

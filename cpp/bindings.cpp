@@ -4,7 +4,9 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <memory>
 #include <string>
@@ -17,6 +19,7 @@
 #include "morphik/onestep.hpp"
 #include "morphik/parallel.hpp"
 #include "morphik/pipeline.hpp"
+#include "morphik/symmetry.hpp"
 
 namespace py = pybind11;
 using namespace morphik;
@@ -522,6 +525,32 @@ PYBIND11_MODULE(_core, m) {
   }, py::arg("T"), py::arg("rot_tol"), py::arg("bottom_tol"),
      "Per matrix of T (B,4,4): 0 a rigid transform, 1 NaN/inf entries, 2 a bottom row off [0,0,0,1] by more\n"
      "than bottom_tol, 3 a 3x3 block with |R R^T - I| or |det R - 1| above rot_tol (int8 (B,)).");
+
+  m.def("spread_symmetries", [](const Arr& theta, const Arr& lower, const Arr& upper, const IntArr& turn_cols,
+                                 const IntArr& flip_first, const BoolArr& flip_parallel, std::uint64_t seed) {
+    if (theta.ndim() < 1) throw std::invalid_argument("theta must be (..., n)");
+    const py::ssize_t n = theta.shape(theta.ndim() - 1);
+    require_shape(lower, {{n, "n"}}, "lower");
+    require_shape(upper, {{n, "n"}}, "upper");
+    require_shape(flip_parallel, {{flip_first.size(), "flips"}}, "flip_parallel");
+    std::vector<int> cols(turn_cols.data(), turn_cols.data() + turn_cols.size());
+    std::vector<Flip> flips;
+    for (py::ssize_t f = 0; f < flip_first.size(); ++f) flips.push_back({(int)flip_first.data()[f], flip_parallel.data()[f]});
+    for (int c : cols)
+      if (c < 0 || c >= n) throw std::invalid_argument("turn_cols: a joint index out of range");
+    for (const Flip& f : flips)
+      if (f.first < 0 || f.first + 2 >= n) throw std::invalid_argument("flip_first: a triple out of range");
+    py::array_t<double> out(std::vector<py::ssize_t>(theta.shape(), theta.shape() + theta.ndim()));
+    std::copy(theta.data(), theta.data() + theta.size(), out.mutable_data());
+    const long K = n > 0 ? (long)(theta.size() / n) : 0;
+    spread_symmetries(out.mutable_data(), K, (int)n, lower.data(), upper.data(), cols.data(), (int)cols.size(),
+                      flips.data(), (int)flips.size(), seed);
+    return out;
+  }, py::arg("theta"), py::arg("lower"), py::arg("upper"), py::arg("turn_cols"), py::arg("flip_first"),
+     py::arg("flip_parallel"), py::arg("seed"),
+     "theta (..., n) mapped at random through whole turns of `turn_cols` and the flips of the triples starting\n"
+     "at `flip_first` (`flip_parallel`: outer axes parallel), within [lower, upper]; a new array. Row k draws\n"
+     "from its own stream of `seed`.");
 
   m.def("reach", [](const Arr& w, const Arr& p, const Arr& M) { return reach(chain_of(w, p, M)); },
         py::arg("w"), py::arg("p"), py::arg("M"), "Canonical path length (axis points then tool).");

@@ -30,7 +30,7 @@ from .poses import as_poses
 from .polish import Polisher
 from .seeds import MODEL_CHUNK, ConfigurationSeeds, ModelSeeds, SeedSource, UniformSeeds
 from .select import most_accurate, nearest, wrapped_distance
-from .symmetry import flip_triples, spread_flips, spread_turns, turn_joints
+from .symmetry import ChainSymmetries
 
 __all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutions", "SAMPLE_POLISH_STEPS"]
 
@@ -231,8 +231,7 @@ class Solver:
         self._continuous = np.asarray(getattr(self.chain.pinocchio_map, "continuous", np.zeros(self.chain.n, bool)))
         self._lower, self._upper = self.chain.lower, self.chain.upper
         cc = self.canonical.chain
-        self._turn_joints = turn_joints(cc.lower, cc.upper, self._continuous)
-        self._flip_triples = flip_triples(cc.w, cc.p)  # the canonical chain has unit length
+        self.symmetries = ChainSymmetries(cc.w, cc.p, cc.lower, cc.upper, self._continuous)  # unit-length chain
         self.checkpoint = checkpoint
         self._fresh = np.random.default_rng()
         self._seed_kind = seeds if isinstance(seeds, str) else "custom"
@@ -493,13 +492,8 @@ class Solver:
             th, e_p, e_o = self.polisher(th, Tk, polish_steps)
             theta[:, k:k + kk], ep[:, k:k + kk], eo[:, k:k + kk] = th.reshape(B, kk, dof), e_p.reshape(B, kk), e_o.reshape(B, kk)
         if self.options.sample_symmetries:
-            c = self.canonical.chain
-            if self._flip_triples:
-                spread_flips(theta, self._flip_triples, c.lower, c.upper, rng)
-            spread_turns(theta, c.lower, c.upper, rng, self._turn_joints)
-            if self._flip_triples:  # exact in theory; the errors reported are those of the returned angles
-                e_p, e_o = self.polisher.errors(theta.reshape(B * n, dof), np.repeat(Tc, n, axis=0))
-                ep, eo = e_p.reshape(B, n), e_o.reshape(B, n)
+            if self.symmetries:  # the errors hold: exact maps (to 1e-9 of the reach)
+                theta = self.symmetries.spread(theta, rng)
         ok = self._converged(theta, ep, eo)
         if single:
             return SampleSet(theta[0], ep[0], eo[0], ok[0], self.to_user, self._continuous)

@@ -18,7 +18,10 @@ from typing import Optional
 
 import numpy as np
 
-__all__ = ["FlipTriple", "flip_triples", "spread_flips", "spread_turns", "turn_joints"]
+from . import _core
+
+__all__ = ["ChainSymmetries", "FlipTriple", "flip_triples", "spread_symmetries", "turn_joints"]
+
 
 def turn_joints(lower: np.ndarray, upper: np.ndarray, skip: Optional[np.ndarray] = None) -> np.ndarray:
     """Indices of the joints whose range spans more than one whole turn (2 pi, plus 1e-6 rad: a +-pi joint has
@@ -28,30 +31,6 @@ def turn_joints(lower: np.ndarray, upper: np.ndarray, skip: Optional[np.ndarray]
     if skip is not None:
         wide &= ~np.asarray(skip, dtype=bool)
     return np.flatnonzero(wide)
-
-
-def spread_turns(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray, rng: np.random.Generator,
-                 cols: Optional[np.ndarray] = None) -> np.ndarray:
-    """`theta (..., n)` with each joint moved by a whole turn, 2 pi k, drawn uniformly among the turns that keep it
-    within `[lower, upper]` (in place where `theta` is a float64 array; returned).
-
-    A revolute joint's forward kinematics has period 2 pi, so every such configuration reaches the same pose
-    exactly; on a joint whose range spans more than a turn (a UR arm's +-2 pi) they are distinct configurations
-    (another cable wrap, another start for a trajectory). A learned prior places its samples in one turn; this
-    spreads them over all of them, as seeds uniform within the limits are. `cols`: the joints to move (None:
-    `turn_joints(lower, upper)`; continuous joints belong in its `skip`, as they compare modulo 2 pi anyway)."""
-    theta = np.asarray(theta, dtype=np.float64)
-    cols = turn_joints(lower, upper) if cols is None else np.asarray(cols, dtype=np.int64)
-    if len(cols) == 0:
-        return theta
-    two_pi = 2 * np.pi
-    lo, hi = np.asarray(lower, dtype=np.float64)[cols], np.asarray(upper, dtype=np.float64)[cols]
-    t = theta[..., cols]
-    k_lo = np.ceil((lo - t) * (1 / two_pi) - 1e-12)
-    count = np.floor((hi - t) * (1 / two_pi) + 1e-12) - k_lo + 1  # >= 1 for t within the limits
-    shifted = t + two_pi * (k_lo + np.floor(rng.random(t.shape) * np.maximum(count, 1)))
-    theta[..., cols] = np.where((shifted >= lo) & (shifted <= hi), shifted, t)
-    return theta
 
 
 @dataclass(frozen=True)
@@ -72,6 +51,7 @@ class FlipTriple:
         """The three angles `abc (..., 3)` of the triple, flipped (a new array)."""
         a, b, c = abc[..., 0] + np.pi, (-abc[..., 1] if self.parallel else np.pi - abc[..., 1]), abc[..., 2] + np.pi
         return np.stack([a, b, c], axis=-1)
+
 
 def flip_triples(w: np.ndarray, p: np.ndarray, length: float = 1.0, tol: float = 1e-9) -> list[FlipTriple]:
     """The flip triples of a chain given by unit axes `w (n,3)` and a point on each `p (n,3)` at its zero
@@ -100,19 +80,37 @@ def _meet(w: np.ndarray, p: np.ndarray, tol: float) -> bool:
     return bool(np.all(np.linalg.norm(np.einsum("kij,kj->ki", P, x[None] - p), axis=1) < tol))
 
 
-def spread_flips(theta: np.ndarray, triples: list[FlipTriple], lower: np.ndarray, upper: np.ndarray,
-                 rng: np.random.Generator) -> np.ndarray:
-    """`theta (..., n)` with each triple flipped in about half the rows (in place where `theta` is a float64
-    array; returned). A flipped row whose angles leave `[lower, upper]` is brought back by whole turns where one
-    fits, and keeps its original angles otherwise."""
-    theta = np.asarray(theta, dtype=np.float64)
-    lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
-    two_pi = 2 * np.pi
-    for t in triples:
-        cols = slice(t.first, t.first + 3)
-        l, h = lo[cols], hi[cols]
-        flipped = t.flip(theta[..., cols])
-        flipped = np.where(np.isfinite(l), flipped - two_pi * np.floor((flipped - l) / two_pi), flipped)  # lowest turn >= lower
-        pick = np.all(flipped <= h, axis=-1) & (rng.random(flipped.shape[:-1]) < 0.5)
-        theta[..., cols] = np.where(pick[..., None], flipped, theta[..., cols])
-    return theta
+
+
+class ChainSymmetries:
+    """The symmetries of one chain (`turn_joints` and `flip_triples` of its zero configuration), applied by
+    `spread(theta, rng)`; false when the chain has none. Built once per `Solver`."""
+
+    def __init__(self, w: np.ndarray, p: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                 skip: Optional[np.ndarray] = None, length: float = 1.0):
+        self.lower = np.ascontiguousarray(lower, dtype=np.float64)
+        self.upper = np.ascontiguousarray(upper, dtype=np.float64)
+        self.turn_cols = turn_joints(self.lower, self.upper, skip)
+        self.triples = flip_triples(w, p, length)
+        self._first = np.array([t.first for t in self.triples], dtype=np.int64)
+        self._parallel = np.array([t.parallel for t in self.triples], dtype=bool)
+
+    def __bool__(self) -> bool:
+        return bool(len(self.turn_cols) or self.triples)
+
+    def spread(self, theta: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """`spread_symmetries` with this chain's turns and triples."""
+        return _core.spread_symmetries(theta, self.lower, self.upper, self.turn_cols, self._first, self._parallel,
+                                       int(rng.integers(1 << 63)))
+
+
+def spread_symmetries(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray, turn_cols: np.ndarray,
+                      triples: list[FlipTriple], rng: np.random.Generator) -> np.ndarray:
+    """`theta (..., n)` mapped at random through the chain's symmetries, within `[lower, upper]` (a new array).
+
+    Each triple is flipped with probability 1/2 where its flipped angles fit the limits after whole turns;
+    then each joint in `turn_cols` (`turn_joints`) moves to a turn drawn uniformly among those within its
+    limits. One C++ call; the draws come from `rng` (one integer per call)."""
+    return _core.spread_symmetries(theta, lower, upper, np.asarray(turn_cols, dtype=np.int64),
+                                   np.array([t.first for t in triples], dtype=np.int64),
+                                   np.array([t.parallel for t in triples], dtype=bool), int(rng.integers(1 << 63)))

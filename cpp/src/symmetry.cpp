@@ -1,0 +1,51 @@
+#include "morphik/symmetry.hpp"
+
+#include <cmath>
+
+namespace morphik {
+namespace {
+
+constexpr double kTwoPi = 6.283185307179586476925286766559;
+constexpr double kPi = 3.14159265358979323846264338327950;
+
+std::uint64_t splitmix(std::uint64_t& s) {
+  std::uint64_t z = (s += 0x9E3779B97F4A7C15ULL);
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+  return z ^ (z >> 31);
+}
+
+double uniform01(std::uint64_t& s) { return (double)(splitmix(s) >> 11) * 0x1.0p-53; }
+
+// The lowest of x + 2 pi k at or above lo (x itself where lo is not finite).
+double lowest_turn(double x, double lo) { return std::isfinite(lo) ? x - kTwoPi * std::floor((x - lo) / kTwoPi) : x; }
+
+}  // namespace
+
+void spread_symmetries(double* theta, long K, int n, const double* lower, const double* upper,
+                       const int* turn_cols, int n_turn, const Flip* flips, int n_flip, std::uint64_t seed) {
+  for (long k = 0; k < K; ++k) {
+    double* t = theta + k * n;
+    std::uint64_t s = seed ^ (0xD1B54A32D192ED03ULL * (std::uint64_t)(k + 1));
+    for (int f = 0; f < n_flip; ++f) {
+      const int i = flips[f].first;
+      const double a[3] = {lowest_turn(t[i] + kPi, lower[i]),
+                           lowest_turn(flips[f].parallel ? -t[i + 1] : kPi - t[i + 1], lower[i + 1]),
+                           lowest_turn(t[i + 2] + kPi, lower[i + 2])};
+      const bool fits = a[0] <= upper[i] && a[1] <= upper[i + 1] && a[2] <= upper[i + 2];
+      if (uniform01(s) < 0.5 && fits)
+        for (int j = 0; j < 3; ++j) t[i + j] = a[j];
+    }
+    for (int c = 0; c < n_turn; ++c) {
+      const int j = turn_cols[c];
+      const double lo = lower[j], hi = upper[j], x = t[j];
+      const double k_lo = std::ceil((lo - x) / kTwoPi - 1e-12);
+      const double count = std::floor((hi - x) / kTwoPi + 1e-12) - k_lo + 1;
+      if (!(count >= 1)) continue;
+      const double y = x + kTwoPi * (k_lo + std::floor(uniform01(s) * count));
+      if (y >= lo && y <= hi) t[j] = y;
+    }
+  }
+}
+
+}  // namespace morphik
