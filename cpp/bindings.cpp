@@ -528,27 +528,30 @@ PYBIND11_MODULE(_core, m) {
 
   m.def("spread_symmetries", [](const Arr& theta, const Arr& lower, const Arr& upper, const IntArr& turn_cols,
                                  const IntArr& flip_first, const BoolArr& flip_parallel, std::uint64_t seed) {
-    if (theta.ndim() < 1) throw std::invalid_argument("theta must be (..., n)");
-    const py::ssize_t n = theta.shape(theta.ndim() - 1);
-    require_shape(lower, {{n, "n"}}, "lower");
+    require_shape(lower, {{kAny, "n"}}, "lower");
+    const py::ssize_t n = lower.shape(0);
     require_shape(upper, {{n, "n"}}, "upper");
-    require_shape(flip_parallel, {{flip_first.size(), "flips"}}, "flip_parallel");
+    require_shape(theta, {{kAny, "K"}, {n, "n"}}, "theta");
+    require_limits(lower, upper);
+    require_shape(turn_cols, {{kAny, "turns"}}, "turn_cols");
+    require_shape(flip_first, {{kAny, "flips"}}, "flip_first");
+    require_shape(flip_parallel, {{flip_first.shape(0), "flips"}}, "flip_parallel");
     std::vector<int> cols(turn_cols.data(), turn_cols.data() + turn_cols.size());
+    for (int c : cols) require(c >= 0 && c < n, "turn_cols: a joint index out of range");
     std::vector<Flip> flips;
-    for (py::ssize_t f = 0; f < flip_first.size(); ++f) flips.push_back({(int)flip_first.data()[f], flip_parallel.data()[f]});
-    for (int c : cols)
-      if (c < 0 || c >= n) throw std::invalid_argument("turn_cols: a joint index out of range");
-    for (const Flip& f : flips)
-      if (f.first < 0 || f.first + 2 >= n) throw std::invalid_argument("flip_first: a triple out of range");
-    py::array_t<double> out(std::vector<py::ssize_t>(theta.shape(), theta.shape() + theta.ndim()));
+    for (py::ssize_t f = 0; f < flip_first.size(); ++f) {
+      const long long first = flip_first.data()[f];
+      require(first >= 0 && first + 2 < n, "flip_first: a triple out of range");
+      flips.push_back({(int)first, flip_parallel.data()[f]});
+    }
+    py::array_t<double> out({theta.shape(0), n});
     std::copy(theta.data(), theta.data() + theta.size(), out.mutable_data());
-    const long K = n > 0 ? (long)(theta.size() / n) : 0;
-    spread_symmetries(out.mutable_data(), K, (int)n, lower.data(), upper.data(), cols.data(), (int)cols.size(),
-                      flips.data(), (int)flips.size(), seed);
+    spread_symmetries(out.mutable_data(), (long)theta.shape(0), (int)n, lower.data(), upper.data(), cols.data(),
+                      (int)cols.size(), flips.data(), (int)flips.size(), seed);
     return out;
   }, py::arg("theta"), py::arg("lower"), py::arg("upper"), py::arg("turn_cols"), py::arg("flip_first"),
      py::arg("flip_parallel"), py::arg("seed"),
-     "theta (..., n) mapped at random through whole turns of `turn_cols` and the flips of the triples starting\n"
+     "theta (K, n) mapped at random through whole turns of `turn_cols` and the flips of the triples starting\n"
      "at `flip_first` (`flip_parallel`: outer axes parallel), within [lower, upper]; a new array. Row k draws\n"
      "from its own stream of `seed`.");
 

@@ -480,6 +480,9 @@ def binding_calls():
         "dls_packed": (_core.dls_packed, dict(packed, lower=P.lower, upper=P.upper, q0=q9, targets=T)),
         "self_collision_packed": (_core.self_collision_packed, dict(packed, q=q9, radii=P.radii)),
         "pose_defects": (_core.pose_defects, dict(T=T, rot_tol=1e-6, bottom_tol=1e-9)),
+        "spread_symmetries": (_core.spread_symmetries, dict(
+            theta=q, lower=c.lower, upper=c.upper, turn_cols=np.array([0, 2]), flip_first=np.array([1, 4]),
+            flip_parallel=np.array([True, False]), seed=3)),
         "solve_candidates": (_core.solve_candidates, dict(
             one, lower=c.lower, upper=c.upper, theta=np.stack([q, q, q], axis=1), targets=T, polish_steps=2,
             damping=0.05, pos_weight=1.0, rot_weight=1.0, pos_spec=1e-3, rot_spec=0.0175, early_stop=True,
@@ -502,8 +505,12 @@ def wrong_shapes(a, rows_free=False):
 # n (or B and N) come from w, and B of dls from q0: a wrong one is reported through the arrays that disagree
 SIZE_DEFINING = {(name, "w") for name in ("fk", "fk_jacobian", "link_points", "dls", "self_collision", "canonicalize",
                                           "reach", "fk_packed", "dls_packed", "self_collision_packed",
-                                          "solve_candidates")} | {("dls", "q0"), ("solve_candidates", "theta")}
-ROWS_FREE = {("fk", "q"), ("fk_jacobian", "q"), ("link_points", "q"), ("self_collision", "q"), ("pose_defects", "T")}
+                                          "solve_candidates")} | {("dls", "q0"), ("solve_candidates", "theta")} | \
+    {("spread_symmetries", "lower"), ("spread_symmetries", "flip_first")}
+ROWS_FREE = {("fk", "q"), ("fk_jacobian", "q"), ("link_points", "q"), ("self_collision", "q"), ("pose_defects", "T"),
+             ("spread_symmetries", "theta")}
+# 1-D arguments of any length: only their rank is checked (one entry short is valid)
+LENGTH_FREE = {("spread_symmetries", "turn_cols")}
 
 
 def test_every_binding_is_covered_by_the_shape_tests():
@@ -523,7 +530,10 @@ def test_every_binding_rejects_wrong_shapes(name):
         if np.ndim(value) == 0:  # scalar options
             continue
         pattern = r"must have shape \(|joints|joint slots" if (name, arg) in SIZE_DEFINING else rf"^{arg} must have shape \("
-        for bad in wrong_shapes(value, rows_free=(name, arg) in ROWS_FREE):
+        bads = wrong_shapes(value, rows_free=(name, arg) in ROWS_FREE)
+        if (name, arg) in LENGTH_FREE:
+            bads = bads[1:]
+        for bad in bads:
             with pytest.raises(ValueError, match=pattern):
                 fn(**dict(kwargs, **{arg: bad}))
 

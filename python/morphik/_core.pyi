@@ -44,6 +44,12 @@ def pose_defects(T: ArrayLike, rot_tol: float, bottom_tol: float) -> NDArray[np.
     """Per matrix of T (B, 4, 4): 0 a rigid transform, 1 NaN/inf entries, 2 a bottom row off [0, 0, 0, 1] by more
     than bottom_tol, 3 a 3x3 block with |R R^T - I| or |det R - 1| above rot_tol."""
 
+def spread_symmetries(theta: ArrayLike, lower: ArrayLike, upper: ArrayLike, turn_cols: ArrayLike, flip_first: ArrayLike,
+                      flip_parallel: ArrayLike, seed: int) -> NDArray[np.float64]:
+    """theta (K, n) mapped at random through whole turns of `turn_cols` and the flips of the triples starting at
+    `flip_first` (`flip_parallel`: outer axes parallel), within [lower, upper]; a new array. Row k draws from its
+    own stream of `seed`."""
+
 def solve_candidates(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike, upper: ArrayLike, theta: ArrayLike,
                      targets: ArrayLike, *, polish_steps: int, damping: float, pos_weight: float, rot_weight: float,
                      pos_spec: float, rot_spec: float, early_stop: bool, refine_steps: int, refine_candidates: int,

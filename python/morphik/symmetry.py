@@ -100,8 +100,10 @@ class ChainSymmetries:
 
     def spread(self, theta: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """`spread_symmetries` with this chain's turns and triples."""
-        return _core.spread_symmetries(theta, self.lower, self.upper, self.turn_cols, self._first, self._parallel,
-                                       int(rng.integers(1 << 63)))
+        theta = np.asarray(theta, dtype=np.float64)
+        flat = theta.reshape(-1, theta.shape[-1])
+        return _core.spread_symmetries(flat, self.lower, self.upper, self.turn_cols, self._first, self._parallel,
+                                       int(rng.integers(1 << 63))).reshape(theta.shape)
 
 
 def spread_symmetries(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray, turn_cols: np.ndarray,
@@ -111,6 +113,8 @@ def spread_symmetries(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray, t
     Each triple is flipped with probability 1/2 where its flipped angles fit the limits after whole turns;
     then each joint in `turn_cols` (`turn_joints`) moves to a turn drawn uniformly among those within its
     limits. One C++ call; the draws come from `rng` (one integer per call)."""
-    return _core.spread_symmetries(theta, lower, upper, np.asarray(turn_cols, dtype=np.int64),
-                                   np.array([t.first for t in triples], dtype=np.int64),
-                                   np.array([t.parallel for t in triples], dtype=bool), int(rng.integers(1 << 63)))
+    theta = np.asarray(theta, dtype=np.float64)
+    out = _core.spread_symmetries(theta.reshape(-1, theta.shape[-1]), lower, upper, np.asarray(turn_cols, dtype=np.int64),
+                                  np.array([t.first for t in triples], dtype=np.int64),
+                                  np.array([t.parallel for t in triples], dtype=bool), int(rng.integers(1 << 63)))
+    return out.reshape(theta.shape)
