@@ -21,3 +21,23 @@ def test_distinct_bound_covers_6_and_7_dof_arms_and_is_a_ceiling(tmp_path):
     assert dof == "6" and int(in_spec.split("/")[0]) > 100
     assert 2 <= float(mean_bound) <= 16 and float(model) <= float(mean_bound) and int(max_bound) >= float(mean_bound)
     assert np.isfinite(float(model))
+
+
+def test_symmetry_sweep_keeps_in_spec_and_spreads_panda(tmp_path):
+    """`--sweep symmetry` on panda (a spherical shoulder): with the same draws the symmetry maps leave the
+    in-spec count unchanged (exact maps) and do not lower the distinct count of model seeds."""
+    import json
+
+    from morphik.sampler_table import symmetry_sweep
+
+    path = tmp_path / "m.json"
+    robots.write_manifest(path, dofs=(7, 7), distinct=True)
+    rows = [r for r in json.loads(path.read_text()) if r["name"] == "panda"]
+    path.write_text(json.dumps(rows))
+    body = [[c.strip() for c in line.split("|")[1:-1]] for line in symmetry_sweep(str(path), targets=16).splitlines()[2:]]
+    got = {(r[0], r[1]): r for r in body}
+    assert set(got) == {("model", "False"), ("model", "True"), ("uniform", "False"), ("uniform", "True")}
+    for k in ("model", "uniform"):
+        assert got[(k, "False")][2] == got[(k, "True")][2]
+        assert got[(k, "False")][3] == "nan"
+    assert float(got[("model", "True")][4]) >= float(got[("model", "False")][4])

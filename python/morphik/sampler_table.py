@@ -166,6 +166,41 @@ def noise_sweep(manifest: Optional[str], scales=(1.0, 1.25, 1.5), targets: int =
                             f"{np.mean(r['raw']):.2f}"] for sc, r in res.items()])
 
 
+def symmetry_sweep(manifest: Optional[str], targets: int = 6, dofs=(6, 7)) -> str:
+    """`sample(T, n=128)` with and without `SolverOptions.sample_symmetries`, model and uniform seeds, the same
+    draws: in spec, distinct per DoF and ms per call (results/symmetry.md)."""
+    from .solver import Solver, SolverOptions
+
+    rows: dict = {}
+    for name, model, tip, base in _robots(manifest):
+        for sym in (False, True):
+            S = {k: Solver(model, tip=tip, base=base, seeds=k, options=SolverOptions(sample_symmetries=sym))
+                 for k in ("model", "uniform")}
+            ch = S["model"].chain
+            if ch.n not in dofs:
+                break
+            T = ch.fk(ch.random_q(targets, np.random.default_rng(0)))
+            for k, s in S.items():
+                s.sample(T[0], n=128)
+                ins, dis, ts = [], [], []
+                for i in range(targets):
+                    t0 = time.perf_counter()
+                    ss = s.sample(T[i], n=128, seed=i)
+                    ts.append(time.perf_counter() - t0)
+                    ins.append(int(ss.converged.sum()))
+                    dis.append(len(ss.distinct()))
+                r = rows.setdefault((k, sym), {"in": [], "ms": [], 6: [], 7: []})
+                r["in"].append(np.mean(ins))
+                r["ms"].append(np.median(ts) * 1e3)
+                r[ch.n].append(np.mean(dis))
+    from .evaluation.report import markdown_table
+
+    return markdown_table(["seeds", "sample_symmetries", "in spec / 128", "distinct 6-DoF", "distinct 7-DoF",
+                           "median ms per call"],
+                          [[k, sym, f"{np.mean(r['in']):.1f}", f"{_mean(r[6]):.1f}", f"{_mean(r[7]):.1f}",
+                            f"{np.mean(r['ms']):.2f}"] for (k, sym), r in sorted(rows.items())])
+
+
 def distinct_bound(manifest: Optional[str], n: int = 4096, steps: int = 60, targets: int = 4,
                    dofs=(6, 7)) -> str:
     """How many distinct solutions a pose has at all: `n` uniform seeds polished `steps` DLS steps (far past
@@ -213,10 +248,10 @@ def main(argv: Optional[list] = None) -> None:
     ap.add_argument("--out", default=None, help="also write the table to this markdown file")
     ap.add_argument("--noise-scales", type=float, nargs="+", default=[1.0, 1.25, 1.5],
                     help="the noise scales of --sweep noise")
-    ap.add_argument("--sweep", choices=("samplers", "polish", "noise", "bound"), default="samplers",
+    ap.add_argument("--sweep", choices=("samplers", "polish", "noise", "bound", "symmetry"), default="samplers",
                     help="samplers: the table above; polish: sample()'s polish budget for model and uniform seeds; "
                          "noise: the one-step prior's noise scale; bound: how many distinct solutions the poses "
-                         "of 6/7-DoF arms have at all")
+                         "of 6/7-DoF arms have at all; symmetry: sample() with and without its symmetry maps")
     a = ap.parse_args(argv)
     from ._threads import set_threads
     from .checkpoint import load_checkpoint
@@ -228,7 +263,8 @@ def main(argv: Optional[list] = None) -> None:
         if a.sweep == "noise":
             print_and_write(noise_sweep(a.manifest, scales=tuple(a.noise_scales)), a.out)
         else:
-            print_and_write({"polish": polish_sweep, "bound": distinct_bound}[a.sweep](a.manifest), a.out)
+            sweeps = {"polish": polish_sweep, "bound": distinct_bound, "symmetry": symmetry_sweep}
+            print_and_write(sweeps[a.sweep](a.manifest), a.out)
         return
     flow = load_checkpoint(a.flow)
     samplers: dict[str, Any] = {"uniform seeds": (flow, 1, "uniform")}
