@@ -1,4 +1,5 @@
 #include "morphik/pipeline.hpp"
+#include "morphik/random.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -8,16 +9,6 @@
 namespace morphik {
 
 namespace {
-
-// splitmix64: seeds and advances the per-target stream (deterministic, independent of thread count).
-std::uint64_t splitmix(std::uint64_t& s) {
-  std::uint64_t z = (s += 0x9E3779B97F4A7C15ULL);
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-  return z ^ (z >> 31);
-}
-
-double uniform01(std::uint64_t& s) { return (double)(splitmix(s) >> 11) * 0x1.0p-53; }
 
 struct Polish {
   const ChainView& c;

@@ -1,4 +1,5 @@
 #include "morphik/symmetry.hpp"
+#include "morphik/random.hpp"
 
 #include <cmath>
 
@@ -7,15 +8,6 @@ namespace {
 
 constexpr double kTwoPi = 6.283185307179586476925286766559;
 constexpr double kPi = 3.14159265358979323846264338327950;
-
-std::uint64_t splitmix(std::uint64_t& s) {
-  std::uint64_t z = (s += 0x9E3779B97F4A7C15ULL);
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-  return z ^ (z >> 31);
-}
-
-double uniform01(std::uint64_t& s) { return (double)(splitmix(s) >> 11) * 0x1.0p-53; }
 
 // The lowest of x + 2 pi k at or above lo (x itself where lo is not finite).
 double lowest_turn(double x, double lo) { return std::isfinite(lo) ? x - kTwoPi * std::floor((x - lo) / kTwoPi) : x; }
