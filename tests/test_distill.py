@@ -236,3 +236,18 @@ def test_train_gpu_script_rehearsal_on_cpu(tmp_path):
                            timeout=120)
     assert again.returncode == 0 and "resuming" in again.stdout, again.stdout
     assert load_state(out / "last.pt")["progress"]["step"] > step
+
+
+def test_learning_rate_warms_up_holds_then_decays_linearly():
+    """Warm-up from the run's first step, constant after it, and with a decay set, a straight line from the
+    decay's start to lr * lr_final, which then holds."""
+    from morphik.distill import DistillConfig, learning_rate
+
+    cfg = DistillConfig(lr=1e-3, warmup_steps=10)
+    assert learning_rate(cfg, 0) == pytest.approx(1e-4) and learning_rate(cfg, 9) == pytest.approx(1e-3)
+    assert learning_rate(cfg, 5000) == pytest.approx(1e-3)
+    assert learning_rate(cfg, 100, warmup_from=95) == pytest.approx(6e-4)
+    cfg = DistillConfig(lr=1e-3, warmup_steps=10, lr_decay_start=1000, lr_decay_steps=500, lr_final=0.2)
+    assert learning_rate(cfg, 999) == pytest.approx(1e-3)
+    assert learning_rate(cfg, 1250) == pytest.approx(0.6e-3)
+    assert learning_rate(cfg, 1500) == pytest.approx(0.2e-3) and learning_rate(cfg, 9000) == pytest.approx(0.2e-3)

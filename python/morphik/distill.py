@@ -61,6 +61,9 @@ class DistillConfig:
     draws: int = 4                 # noise draws per encoded target
     lr: float = 5e-4
     warmup_steps: int = 100
+    lr_decay_start: int = 0        # step where a linear decay of the LR begins (0: constant after warm-up)
+    lr_decay_steps: int = 0        # ... reaching lr * lr_final this many steps later, and staying there
+    lr_final: float = 0.1
     weight_decay: float = 0.01
     grad_clip: float = 1.0
     ema_decay: float = 0.999
@@ -359,6 +362,16 @@ def plot_curve(metrics_path: str, png_path: str, title: Optional[str] = None) ->
     atomic_write(png_path, lambda tmp: fig.savefig(tmp, dpi=90))
 
 
+def learning_rate(cfg: DistillConfig, step: int, warmup_from: int = 0) -> float:
+    """The LR at `step`: linear warm-up over `warmup_steps` from `warmup_from` (a run's first step), then
+    constant, or, from `lr_decay_start` on, falling linearly to `lr * lr_final` over `lr_decay_steps`."""
+    lr = cfg.lr * min(1.0, (step - warmup_from + 1) / cfg.warmup_steps)
+    if cfg.lr_decay_start > 0 and cfg.lr_decay_steps > 0 and step >= cfg.lr_decay_start:
+        frac = min(1.0, (step - cfg.lr_decay_start) / cfg.lr_decay_steps)
+        lr *= 1.0 - (1.0 - cfg.lr_final) * frac
+    return lr
+
+
 def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, train_pool=None, eval_pool=None,
             progress: bool = True, device: Optional[str] = None, stop_at: float = 0.0) -> dict:
     """Run (or resume) a distillation; returns {"progress", "metrics", "stop", "ema", "device", "data"}.
@@ -527,7 +540,7 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
     ema_params, model_params = list(ema.parameters()), list(model.parameters())
     while prog["step"] < cfg.steps:
         step = prog["step"]
-        lr = cfg.lr * min(1.0, (step - warmup_from + 1) / cfg.warmup_steps)
+        lr = learning_rate(cfg, step, warmup_from)
         for gp in opt.param_groups:
             gp["lr"] = lr
         ch, targets, _theta = data.batch(cfg.targets_per_step, gen)
@@ -606,6 +619,9 @@ def main(argv: Optional[list] = None) -> None:
     ap.add_argument("--draws", type=int, default=None)
     ap.add_argument("--lr", type=float, default=None)
     ap.add_argument("--warmup-steps", type=int, default=None)
+    ap.add_argument("--lr-decay-start", type=int, default=None, help="step where a linear LR decay begins")
+    ap.add_argument("--lr-decay-steps", type=int, default=None, help="steps of the decay to lr * --lr-final")
+    ap.add_argument("--lr-final", type=float, default=None)
     ap.add_argument("--lambda-fk", type=float, default=None)
     ap.add_argument("--lambda-d", type=float, default=None, help="weight of the MSE to the teacher's map")
     ap.add_argument("--lambda-wta", type=float, default=None,
@@ -659,7 +675,8 @@ def main(argv: Optional[list] = None) -> None:
         cfg.curve_path = None if a.curve == "none" else a.curve
     for flag, key in (("preset", "preset"), ("teacher", "teacher"), ("teacher_steps", "teacher_steps"),
                       ("targets_per_step", "targets_per_step"), ("draws", "draws"), ("lr", "lr"),
-                      ("warmup_steps", "warmup_steps"), ("lambda_fk", "lambda_fk"), ("w_ori", "w_ori"), ("lambda_d", "lambda_d"),
+                      ("warmup_steps", "warmup_steps"), ("lr_decay_start", "lr_decay_start"),
+                      ("lr_decay_steps", "lr_decay_steps"), ("lr_final", "lr_final"), ("lambda_fk", "lambda_fk"), ("w_ori", "w_ori"), ("lambda_d", "lambda_d"),
                       ("lambda_wta", "lambda_wta"), ("teacher_polish", "teacher_polish"),
                       ("pool", "pool"), ("zoo_per_class", "zoo_per_class"), ("steps", "steps"),
                       ("threads", "threads"), ("device", "device"), ("data", "data"), ("compile", "compile"),
