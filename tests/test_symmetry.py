@@ -5,7 +5,7 @@ import pinocchio as pin
 import pytest
 
 from morphik import Solver, robots
-from morphik.symmetry import FlipTriple, flip_triples, spread_symmetries, turn_joints
+from morphik.symmetry import ChainSymmetries, FlipTriple, flip_triples, turn_joints
 
 
 def _tip_poses(e, model, chain, angles):
@@ -18,7 +18,7 @@ def _tip_poses(e, model, chain, angles):
 
 
 def test_spread_turns_keeps_the_pose_and_the_limits_and_fills_every_turn():
-    """symmetry.spread_symmetries (turns only) on UR5 (every joint but the elbow spans +-2 pi): Pinocchio's FK of every moved
+    """ChainSymmetries.spread (turns only) on UR5 (every joint but the elbow spans +-2 pi): Pinocchio's FK of every moved
     configuration equals the original's to 1e-10, every angle stays inside the limits, the elbow (a single
     turn of range) and a skipped joint stay bit for bit, and each wide joint lands on both of its turns about
     equally often."""
@@ -30,7 +30,7 @@ def test_spread_turns_keeps_the_pose_and_the_limits_and_fills_every_turn():
     a = 0.5 * c.random_q(400, rng)  # inside one turn of every joint
     cols = turn_joints(c.lower, c.upper, skip=np.arange(c.n) == 0)
     assert list(cols) == [1, 3, 4, 5]  # not the elbow (+-pi) nor the skipped joint 0
-    b = spread_symmetries(a, c.lower, c.upper, cols, [], rng)
+    b = ChainSymmetries(c.lower, c.upper, cols, []).spread(a, rng)
     assert np.all((b >= c.lower) & (b <= c.upper))
     np.testing.assert_array_equal(b[:, [0, 2]], a[:, [0, 2]])
     turns = np.round((b - a) / (2 * np.pi))
@@ -67,7 +67,7 @@ def test_flip_triples_are_found_and_keep_the_pose(name, want):
 
 
 def test_spread_flips_flips_about_half_inside_the_limits():
-    """spread_symmetries (flips only) on panda's shoulder: every row stays inside the limits and keeps its pose; about half the
+    """ChainSymmetries.spread (flips only) on panda's shoulder: every row stays inside the limits and keeps its pose; about half the
     rows whose flip fits the limits are flipped, the rest are untouched."""
     e = robots.get("panda")
     model = e.pinocchio_model()
@@ -76,7 +76,7 @@ def test_spread_flips_flips_about_half_inside_the_limits():
     triples = flip_triples(cc.w, cc.p)
     rng = np.random.default_rng(2)
     theta = cc.lower + rng.random((600, cc.n)) * (cc.upper - cc.lower)
-    out = spread_symmetries(theta, cc.lower, cc.upper, [], triples, rng)
+    out = ChainSymmetries(cc.lower, cc.upper, [], triples).spread(theta, rng)
     assert np.all((out >= cc.lower) & (out <= cc.upper))
     changed = np.abs(out - theta).max(axis=1) > 0
     assert 0.2 < changed.mean() < 0.5  # half of the rows whose flip fits (a shoulder at +-166 deg)
@@ -93,8 +93,8 @@ def test_spread_symmetries_is_reproducible_and_checks_its_indices():
     lo, hi = -2 * np.pi * np.ones(6), 2 * np.pi * np.ones(6)
     theta = np.random.default_rng(0).uniform(-1, 1, (3, 50, 6))
     t = [FlipTriple(3, True)]
-    a = spread_symmetries(theta, lo, hi, np.arange(6), t, np.random.default_rng(7))
-    b = spread_symmetries(theta, lo, hi, np.arange(6), t, np.random.default_rng(7))
+    sym = ChainSymmetries(lo, hi, np.arange(6), t)
+    a, b = sym.spread(theta, np.random.default_rng(7)), sym.spread(theta, np.random.default_rng(7))
     np.testing.assert_array_equal(a, b)
     assert a.shape == theta.shape and not np.array_equal(a, theta)
     with pytest.raises(ValueError):

@@ -173,13 +173,13 @@ def symmetry_sweep(manifest: Optional[str], targets: int = 6, dofs=(6, 7)) -> st
 
     rows: dict = {}
     for name, model, tip, base in _robots(manifest):
+        ch = Solver(model, tip=tip, base=base, seeds="uniform").chain
+        if ch.n not in dofs:
+            continue
+        T = ch.fk(ch.random_q(targets, np.random.default_rng(0)))
         for sym in (False, True):
             S = {k: Solver(model, tip=tip, base=base, seeds=k, options=SolverOptions(sample_symmetries=sym))
                  for k in ("model", "uniform")}
-            ch = S["model"].chain
-            if ch.n not in dofs:
-                break
-            T = ch.fk(ch.random_q(targets, np.random.default_rng(0)))
             for k, s in S.items():
                 s.sample(T[0], n=128)
                 ins, dis, ts = [], [], []

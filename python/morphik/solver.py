@@ -71,7 +71,7 @@ class SolverOptions:
             prior spreads its samples over more solution branches (None: `noise_scale`; measured in
             results/noise_scale.md).
         sample_symmetries: `sample()` maps each sample through the chain's exact symmetries at random
-            (`morphik.symmetry`): whole turns (2 pi k, uniformly among those within the limits) and the flip of
+            (`symmetry.ChainSymmetries`): whole turns (2 pi k, uniformly among those within the limits) and the flip of
             each spherical wrist or shoulder (three axes through one point). The same pose exactly, another
             configuration; for either seed source.
         bf16: run the model in torch with bfloat16 (GPUs); on the CPU the compiled float32 forward pass is faster.
@@ -231,7 +231,7 @@ class Solver:
         self._continuous = np.asarray(getattr(self.chain.pinocchio_map, "continuous", np.zeros(self.chain.n, bool)))
         self._lower, self._upper = self.chain.lower, self.chain.upper
         cc = self.canonical.chain
-        self.symmetries = ChainSymmetries(cc.w, cc.p, cc.lower, cc.upper, self._continuous)  # unit-length chain
+        self.symmetries = ChainSymmetries.of_chain(cc.w, cc.p, cc.lower, cc.upper, self._continuous)
         self.checkpoint = checkpoint
         self._fresh = np.random.default_rng()
         self._seed_kind = seeds if isinstance(seeds, str) else "custom"
@@ -491,9 +491,8 @@ class Solver:
             Tk = np.repeat(Tc, kk, axis=0)
             th, e_p, e_o = self.polisher(th, Tk, polish_steps)
             theta[:, k:k + kk], ep[:, k:k + kk], eo[:, k:k + kk] = th.reshape(B, kk, dof), e_p.reshape(B, kk), e_o.reshape(B, kk)
-        if self.options.sample_symmetries:
-            if self.symmetries:  # the errors hold: exact maps (to 1e-9 of the reach)
-                theta = self.symmetries.spread(theta, rng)
+        if self.options.sample_symmetries and self.symmetries:  # the errors hold: exact maps (to 1e-9 of the reach)
+            theta = self.symmetries.spread(theta, rng)
         ok = self._converged(theta, ep, eo)
         if single:
             return SampleSet(theta[0], ep[0], eo[0], ok[0], self.to_user, self._continuous)

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import _core
 
-__all__ = ["ChainSymmetries", "FlipTriple", "flip_triples", "spread_symmetries", "turn_joints"]
+__all__ = ["ChainSymmetries", "FlipTriple", "flip_triples", "turn_joints"]
 
 
 def turn_joints(lower: np.ndarray, upper: np.ndarray, skip: Optional[np.ndarray] = None) -> np.ndarray:
@@ -80,41 +80,32 @@ def _meet(w: np.ndarray, p: np.ndarray, tol: float) -> bool:
     return bool(np.all(np.linalg.norm(np.einsum("kij,kj->ki", P, x[None] - p), axis=1) < tol))
 
 
-
-
 class ChainSymmetries:
-    """The symmetries of one chain (`turn_joints` and `flip_triples` of its zero configuration), applied by
-    `spread(theta, rng)`; false when the chain has none. Built once per `Solver`."""
+    """Whole turns of the joints `turn_cols` and the flips of `triples` within `[lower, upper]`, applied by
+    `spread(theta, rng)`; false when there are none. `of_chain` finds them on a chain (once per `Solver`)."""
 
-    def __init__(self, w: np.ndarray, p: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                 skip: Optional[np.ndarray] = None, length: float = 1.0):
+    def __init__(self, lower: np.ndarray, upper: np.ndarray, turn_cols: np.ndarray, triples: list[FlipTriple]):
         self.lower = np.ascontiguousarray(lower, dtype=np.float64)
         self.upper = np.ascontiguousarray(upper, dtype=np.float64)
-        self.turn_cols = turn_joints(self.lower, self.upper, skip)
-        self.triples = flip_triples(w, p, length)
+        self.turn_cols = np.asarray(turn_cols, dtype=np.int64)
+        self.triples = list(triples)
         self._first = np.array([t.first for t in self.triples], dtype=np.int64)
         self._parallel = np.array([t.parallel for t in self.triples], dtype=bool)
+
+    @classmethod
+    def of_chain(cls, w: np.ndarray, p: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                 skip: Optional[np.ndarray] = None) -> "ChainSymmetries":
+        """`turn_joints` (less `skip`) and `flip_triples` of a unit-length chain at its zero configuration."""
+        return cls(lower, upper, turn_joints(lower, upper, skip), flip_triples(w, p))
 
     def __bool__(self) -> bool:
         return bool(len(self.turn_cols) or self.triples)
 
     def spread(self, theta: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """`spread_symmetries` with this chain's turns and triples."""
+        """`theta (..., n)` mapped at random (a new array): each triple flipped with probability 1/2 where its
+        flipped angles fit the limits after whole turns, then each joint of `turn_cols` moved to a turn drawn
+        uniformly among those within its limits. One C++ call; one integer drawn from `rng`."""
         theta = np.asarray(theta, dtype=np.float64)
         flat = theta.reshape(-1, theta.shape[-1])
         return _core.spread_symmetries(flat, self.lower, self.upper, self.turn_cols, self._first, self._parallel,
                                        int(rng.integers(1 << 63))).reshape(theta.shape)
-
-
-def spread_symmetries(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray, turn_cols: np.ndarray,
-                      triples: list[FlipTriple], rng: np.random.Generator) -> np.ndarray:
-    """`theta (..., n)` mapped at random through the chain's symmetries, within `[lower, upper]` (a new array).
-
-    Each triple is flipped with probability 1/2 where its flipped angles fit the limits after whole turns;
-    then each joint in `turn_cols` (`turn_joints`) moves to a turn drawn uniformly among those within its
-    limits. One C++ call; the draws come from `rng` (one integer per call)."""
-    theta = np.asarray(theta, dtype=np.float64)
-    out = _core.spread_symmetries(theta.reshape(-1, theta.shape[-1]), lower, upper, np.asarray(turn_cols, dtype=np.int64),
-                                  np.array([t.first for t in triples], dtype=np.int64),
-                                  np.array([t.parallel for t in triples], dtype=bool), int(rng.integers(1 << 63)))
-    return out.reshape(theta.shape)

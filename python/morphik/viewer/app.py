@@ -340,7 +340,7 @@ class ViewerApp:
         shown = np.flatnonzero(ok)
         shown = shown[distinct_solutions(angles[shown], self.threshold, turns)]
         far = wrapped_distance(angles[shown], a_best, turns).max(axis=1) >= self.threshold
-        others = shown[far] if len(shown) else shown
+        others = shown[far]
         err = np.asarray(ss.position_error) / 1e-3 + np.asarray(ss.orientation_error) / np.radians(1.0)
         others = others[np.argsort(err[others], kind="stable")]
         span = chain.upper - chain.lower
