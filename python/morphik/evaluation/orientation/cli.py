@@ -66,6 +66,127 @@ def cmd_metric(a) -> dict:
     return {"rows": rows, "alpha_fit": fits, "dls": dls}
 
 
+def _load(path: Optional[str]):
+    from ...checkpoint import load_checkpoint
+
+    return load_checkpoint(path)
+
+
+def cmd_evaluate(a) -> dict:
+    from .common import robot_group
+    from .metric import prior_rows
+
+    groups = [robot_group(g, a.per_class) for g in a.groups]
+    out = {}
+    for ck in a.checkpoints or [None]:
+        net = _load(ck)
+        label = os.path.basename(ck) if ck else "shipped"
+        rows = []
+        for g in groups:
+            rows += prior_rows(net, g, a.heldout_targets if g.name.startswith("held-out") else a.targets, seed=a.seed)
+        out[label] = rows
+        print(f"### {label}: raw best-of-16 (means; medians in brackets)\n")
+        print(markdown_table(["group", "selected by", "pos % reach", "full angle deg", "half-angle deg"],
+                             [[r["group"], r["select"], f"{r['pos_mean']:.2f} [{r['pos_median']:.2f}]",
+                               f"{r['ori_full_mean']:.1f} [{r['ori_full_median']:.1f}]",
+                               f"{r['ori_half_mean']:.1f} [{r['ori_half_median']:.1f}]"] for r in rows]))
+    return out
+
+
+def cmd_wrist(a) -> dict:
+    from .common import robot_group
+    from .wrist import joint_errors, wrist_resolve
+
+    net = _load(a.checkpoint)
+    out = {"resolve": [], "joints": []}
+    for g in (robot_group(x, a.per_class) for x in a.groups):
+        per = a.heldout_targets if g.name.startswith("held-out") else a.targets
+        out["resolve"].append(wrist_resolve(net, g, per, seed=a.seed))
+        out["joints"].append(joint_errors(net, g, per, seed=a.seed))
+    print("### The last three joints re-solved for orientation alone (position weight 0), the arm joints kept\n")
+    body = []
+    for r in out["resolve"]:
+        for key, label in (("0", "prior's selected draw"), ("_local", "wrist re-solved from the prior's values"),
+                           ("_global", "wrist re-solved, best of 16 starts")):
+            o, p = r[f"ori{key}"], r[f"pos{key}"]
+            mv = r.get(f"move{key}", {"mean": 0.0, "median": 0.0})
+            body.append([r["group"], label, f"{o['full_mean']:.1f} [{o['full_median']:.1f}]", f"{o['half_mean']:.1f}",
+                         f"{o['under_5deg']:.0%}", f"{p['mean']:.2f} [{p['median']:.2f}]", f"{mv['mean']:.2f} [{mv['median']:.2f}]"])
+    print(markdown_table(["group", "configuration", "ori full deg, mean [median]", "half deg", "ori < 5 deg",
+                          "pos % reach", "tool moved % reach"], body))
+    print("### Joint by joint: the selected draw against the solution DLS converges to from it (mean |delta|)\n")
+    body = []
+    for r in out["joints"]:
+        k = max(i for i, c in enumerate(r["count"]) if c)
+        body.append([r["group"], "rad"] + [f"{v:.3f}" if v is not None else "" for v in r["from_tip_rad"][:k + 1]])
+        body.append([r["group"], "normalised"] + [f"{v:.3f}" if v is not None else "" for v in r["from_tip_x"][:k + 1]])
+    print(markdown_table(["group", "unit", "last joint", "2nd last", "3rd last", "4th", "5th", "6th", "7th", "8th", "9th"],
+                         [b + [""] * (11 - len(b)) for b in body]))
+    print("### Which joints' errors cause the orientation error (the solution with only those joints at the prior's values)\n")
+    print(markdown_table(["group", "joints at the prior's values", "pos % reach", "ori full deg, mean [median]", "targets"],
+                         [[r["group"], k, f"{v['pos_mean']:.2f}", f"{v['ori_full_mean']:.1f} [{v['ori_full_median']:.1f}]", v["n"]]
+                          for r in out["joints"] for k, v in r["parts"].items()]))
+    return out
+
+
+def cmd_ratio(a) -> dict:
+    from .common import robot_group
+    from .wrist import noise_ratio
+
+    rows = []
+    for g in (robot_group(x, a.per_class) for x in a.groups):
+        rows += noise_ratio(g, a.targets, seed=a.seed)
+    print("### Isotropic joint-space noise: what it costs in position and orientation (means)\n")
+    print(markdown_table(["group", "noise in", "sigma", "pos % reach", "ori full deg", "deg per % of reach"],
+                         [[r["group"], r["space"], r["sigma"], f"{r['pos_mean']:.2f}", f"{r['ori_full_mean']:.1f}",
+                           f"{r['deg_per_pct']:.2f}"] for r in rows]))
+    return {"rows": rows}
+
+
+def cmd_signal(a) -> dict:
+    from .common import robot_group
+    from .signal import draw_spread, gradient_split
+
+    out = {"grad": [], "spread": []}
+    paths = a.checkpoints or [os.path.join("models", "morphik-cpu-fast.pt")]
+    if a.batches > 0:
+        from ...zoo import load_zoo
+
+        pool = load_zoo(split="train")
+        for p in paths:
+            out["grad"].append(gradient_split(p, batches=a.batches, seed=a.seed, pool=pool))
+        print("### Gradient norms of the distillation loss's terms (w.r.t. the parameters; recipe weights; fp32; "
+              f"{a.batches} batches of 256 targets x 4 draws of the training distribution)\n")
+        print(markdown_table(
+            ["weights (student samples)", "MSE to teacher", "FK pos", "FK ori", "WTA pos", "WTA ori", "ori / pos (all)",
+             "cos(MSE, FK ori)", "cos(pos, ori)", "targets' ori deg: teacher / polished / student"],
+            [[f"{os.path.basename(r['checkpoint'])} ({r['samples'] / 1e6:.1f} M)"]
+             + [f"{r['grad_norm_weighted'][k]:.4f}" for k in ("mse", "fk_pos", "fk_ori", "wta_pos", "wta_ori")]
+             + [f"{(r['grad_norm_weighted']['fk_ori'] + r['grad_norm_weighted']['wta_ori']) / (r['grad_norm_weighted']['fk_pos'] + r['grad_norm_weighted']['wta_pos']):.2f}",
+                f"{r['cosine']['mse.fk_ori']:.2f}", f"{r['cosine']['pos_all.ori_all']:.2f}",
+                " / ".join(f"{r['target_ori_deg'][k]['mean']:.1f}" for k in ("teacher", "polished", "student"))]
+             for r in out["grad"]]))
+        print("Per unit weight (norm of the gradient of the bare term):\n")
+        print(markdown_table(["weights", "MSE", "FK pos", "FK ori", "WTA pos", "WTA ori"],
+                             [[os.path.basename(r["checkpoint"])] + [f"{r['grad_norm_unit'][k]:.4f}" for k in
+                              ("mse", "fk_pos", "fk_ori", "wta_pos", "wta_ori")] for r in out["grad"]]))
+    net = _load(a.checkpoint)
+    for g in (robot_group(x, a.per_class) for x in a.groups):
+        for src in (net, None):
+            out["spread"].append(draw_spread(src, g, a.heldout_targets if g.name.startswith("held-out") else a.targets,
+                                             seed=a.seed))
+    print("### The 16 draws of each target (the prior as solve() draws them, and uniform draws for reference; "
+          "orientation full angle, deg; means over targets)\n")
+    print(markdown_table(["group", "draws", "best", "4th best", "median", "worst", "std over draws", "variance between targets",
+                          "targets with every draw > 20 deg", "common-rotation ratio", "angle between two draws",
+                          "rank corr(pos, ori)"],
+                         [[r["group"], r["source"], f"{r['ori_min']:.1f}", f"{r['ori_q25']:.1f}", f"{r['ori_median']:.1f}",
+                           f"{r['ori_max']:.1f}", f"{r['ori_std_within']:.1f}", f"{r['between_share']:.0%}",
+                           f"{r['all_over_20']:.0%}", f"{r['common_ratio']:.2f}", f"{r['pairwise_deg']:.1f}",
+                           f"{r['rank_corr_pos_ori']:.2f}"] for r in out["spread"]]))
+    return out
+
+
 def main(argv: Optional[list] = None) -> None:
     """Parse the subcommand and run it (one thread for torch and the C++ core)."""
     ap = argparse.ArgumentParser(prog="orientation_diagnosis", description=__doc__)
@@ -77,11 +198,30 @@ def main(argv: Optional[list] = None) -> None:
     m.add_argument("--targets", type=int, default=64, help="targets per real robot")
     m.add_argument("--heldout-targets", type=int, default=16)
     m.add_argument("--per-class", type=int, default=50, help="held-out robots per DoF class")
+    e = sub.add_parser("evaluate", help="raw best-of-16 of priors under every selection rule, both angles")
+    e.add_argument("checkpoints", nargs="*", help="exports to evaluate (none: the shipped prior)")
+    e.add_argument("--groups", nargs="+", default=["erd", "dev", "heldout"])
+    e.add_argument("--targets", type=int, default=32, help="targets per real robot")
+    e.add_argument("--heldout-targets", type=int, default=8)
+    e.add_argument("--per-class", type=int, default=50)
+    for name, hlp in (("wrist", "where the error lives"), ("ratio", "orientation per position of joint-space noise")):
+        w = sub.add_parser(name, help=hlp)
+        w.add_argument("--groups", nargs="+", default=["erd", "dev", "heldout"])
+        w.add_argument("--targets", type=int, default=32, help="targets (configurations) per robot")
+        w.add_argument("--heldout-targets", type=int, default=8)
+        w.add_argument("--per-class", type=int, default=50)
+    sg = sub.add_parser("signal", help="gradient norms of the loss terms; the spread of the 16 draws")
+    sg.add_argument("checkpoints", nargs="*", help="student exports for the gradient split (default: the shipped one)")
+    sg.add_argument("--batches", type=int, default=8)
+    sg.add_argument("--groups", nargs="+", default=["erd", "dev", "heldout"])
+    sg.add_argument("--targets", type=int, default=32)
+    sg.add_argument("--heldout-targets", type=int, default=8)
+    sg.add_argument("--per-class", type=int, default=50)
     a = ap.parse_args(argv)
     from ..._threads import set_threads
 
     set_threads(1)
-    data = {"metric": cmd_metric}[a.cmd](a)
+    data = {"metric": cmd_metric, "evaluate": cmd_evaluate, "wrist": cmd_wrist, "ratio": cmd_ratio, "signal": cmd_signal}[a.cmd](a)
     _write(a.out, a.cmd, {"args": {k: v for k, v in vars(a).items()}, **data})
 
 

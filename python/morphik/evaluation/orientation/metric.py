@@ -88,3 +88,17 @@ def dls_rows(group: RobotGroup, per_robot: int, rule: str, seed: int = 0, kind: 
             "ori_half_mean": [float(half_angle_deg(eo[:, c]).mean()) for c in columns],
             "pos_median": [float(np.median(ep[:, c]) * 100) for c in columns],
             "ori_full_median": [float(np.median(np.degrees(eo[:, c]))) for c in columns]}
+
+
+def prior_rows(net, group: RobotGroup, per_robot: int, seed: int = 0, rules=("rule", "position", "pose")) -> list[dict]:
+    """The prior's raw best-of-16 (drawn as `Solver.solve` draws) on `group` under each selection rule, both
+    angles; plus "best orientation" (each target's lowest orientation error among its 16 draws) and "all draws"
+    (every draw, unselected)."""
+    from .common import prior_draws
+
+    d = prior_draws(net, group, per_robot, np.random.default_rng(seed))
+    out = [{"group": group.name, "select": r, **_row(d, select(d, r, group.reach_m))} for r in rules]
+    out.append({"group": group.name, "select": "best orientation", **_row(d, select(d, "orientation"))})
+    flat = Draws(np.repeat(d.idx, d.ep.shape[1]), None, None, None, d.ep.reshape(-1, 1), d.eo.reshape(-1, 1))
+    out.append({"group": group.name, "select": "all draws", **_row(flat, np.zeros(flat.ep.shape[0], dtype=np.int64))})
+    return out
