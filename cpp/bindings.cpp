@@ -201,7 +201,10 @@ py::tuple run_pipeline(const ChainView& c, const Arr& lower, const Arr& upper, c
   require_finite(upper, "upper");
   require_limits(lower, upper);
   require(opt.polish_steps >= 0 && opt.refine_steps >= 0 && opt.restarts >= 0 && opt.restart_rounds >= 0 &&
-          opt.restart_steps >= 0 && opt.final_steps >= 0 && opt.refine_candidates >= 0, "step counts must be >= 0");
+          opt.restart_steps >= 0 && opt.final_steps >= 0 && opt.refine_candidates >= 0 && opt.final_candidates >= 0 &&
+          opt.restart_targets >= 0, "step counts must be >= 0");
+  require(opt.restart_share >= 0 && opt.restart_share <= 1, "restart_share must be in [0, 1]");
+  require(opt.restart_yield >= 0 && opt.restart_yield <= 1, "restart_yield must be in [0, 1]");
   require_number(opt.dls.damping, true, "damping");
   require_number(opt.dls.pos_weight, true, "pos_weight");
   require_number(opt.dls.rot_weight, true, "rot_weight");
@@ -218,16 +221,17 @@ py::tuple run_pipeline(const ChainView& c, const Arr& lower, const Arr& upper, c
   const double *lo = lower.data(), *hi = upper.data(), *Td = targets.data();
   {
     py::gil_scoped_release release;
-    parallel_for(B, [&](long b) {
-      const Selected r = solve_candidates(c, lo, hi, thd + b * S * n, (int)S, pose_from(Td + 16 * b), opt,
-                                          seed ^ (0xD1B54A32D192ED03ULL * (std::uint64_t)(b + 1)), epd + b * S,
-                                          eod + b * S, okd + b * S, seld + b * n);
-      for (py::ssize_t s = 0; s < S; ++s) epd[b * S + s] /= scale;
-      pd[b] = r.pick;
-      sepd[b] = r.ep / scale;
-      seod[b] = r.eo;
-      sokd[b] = r.ok;
-    }, std::max<long>(1, 256 / S));
+    std::vector<Pose> poses(B);
+    for (py::ssize_t b = 0; b < B; ++b) poses[b] = pose_from(Td + 16 * b);
+    std::vector<Selected> picks(opt.select ? B : 0);
+    solve_batch(c, lo, hi, thd, B, (int)S, poses.data(), opt, seed, epd, eod, okd, picks.data(), seld);
+    for (py::ssize_t i = 0; i < B * S; ++i) epd[i] /= scale;
+    for (py::ssize_t b = 0; b < (py::ssize_t)picks.size(); ++b) {
+      pd[b] = picks[b].pick;
+      sepd[b] = picks[b].ep / scale;
+      seod[b] = picks[b].eo;
+      sokd[b] = picks[b].ok;
+    }
   }
   if (!opt.select) return py::make_tuple(th, ep, eo, ok);
   return py::make_tuple(th, ep, eo, ok, pick, sel, sep, seo, sok);
@@ -422,7 +426,9 @@ PYBIND11_MODULE(_core, m) {
                                const Arr& theta, const Arr& targets, int polish_steps, double damping,
                                double pos_weight, double rot_weight, double pos_spec, double rot_spec, bool early_stop,
                                int refine_steps, int refine_candidates, int restarts, int restart_rounds,
-                               int restart_steps, int final_steps, bool select, double scale, std::uint64_t seed) {
+                               int restart_steps, int final_steps, bool select, double scale, std::uint64_t seed,
+                               int final_candidates, int restart_targets, double restart_share,
+                               double restart_yield) {
     const ChainView c = chain_of(w, p, M);
     PipelineOptions opt;
     // early stop at the spec tolerances (a part of weight 0 counts as met); tolerances 0 turn it off
@@ -437,6 +443,10 @@ PYBIND11_MODULE(_core, m) {
     opt.restart_rounds = restart_rounds;
     opt.restart_steps = restart_steps;
     opt.final_steps = final_steps;
+    opt.final_candidates = final_candidates;
+    opt.restart_targets = restart_targets;
+    opt.restart_share = restart_share;
+    opt.restart_yield = restart_yield;
     opt.select = select;
     return run_pipeline(c, lower, upper, theta, targets, opt, scale, seed);
   }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("lower"), py::arg("upper"), py::arg("theta"),
@@ -444,11 +454,17 @@ PYBIND11_MODULE(_core, m) {
      py::arg("rot_weight"), py::arg("pos_spec"), py::arg("rot_spec"), py::arg("early_stop"), py::arg("refine_steps"),
      py::arg("refine_candidates"), py::arg("restarts"), py::arg("restart_rounds"), py::arg("restart_steps"),
      py::arg("final_steps"), py::arg("select") = true, py::arg("scale") = 1.0, py::arg("seed") = 0,
+     py::arg("final_candidates") = 4, py::arg("restart_targets") = 8, py::arg("restart_share") = 0.05,
+     py::arg("restart_yield") = 0.25,
      "The candidate stages of a solve per target (polish, refine, uniform restarts, select, final polish) on\n"
      "canonical candidates theta (B,S,n) towards targets (B,4,4); tolerances pos_spec (chain units), rot_spec [rad].\n"
      "Returns (theta (B,S,n), pos_err (B,S), rot_err (B,S), ok (B,S)) and, with select, (pick (B,), selected (B,n),\n"
      "pos_err (B,), rot_err (B,), ok (B,)); position errors divided by `scale` (the canonical chain's units -> the\n"
-     "robot's). Restart draws follow `seed` (per target, independent of the thread count).");
+     "robot's). Restart draws follow `seed` (per target, independent of the thread count). The final polish runs\n"
+     "up to final_steps steps towards machine precision on the best in-spec candidate, then on the next ones (up to\n"
+     "final_candidates) while it stops short; the targets no candidate reached get restarts in chunks of\n"
+     "max(restart_targets, ceil(restart_share * B)), nearest to spec first, the next chunk only while at least\n"
+     "restart_yield of the last one got solved.");
 
   m.def("dls", [](const Arr& w, const Arr& p, const Arr& M, const Arr& lower, const Arr& upper, const Arr& q0,
                   const Arr& targets, int steps, double damping, double pos_weight, double rot_weight, bool adaptive,

@@ -1,11 +1,22 @@
 """Test-wide settings: one torch thread (the suite's tensors are small, and torch's thread pool stalls badly
 when another process holds a core, as on shared CI machines), and the hypothesis profiles: `default` keeps the
 property tests fast; `ci`, selected by the environment variable CI=true (as `.ci/run` sets), runs at least
-10,000 examples of every property test that does not fix its own count. HYPOTHESIS_PROFILE overrides both."""
-import os
+10,000 examples of every property test that does not fix its own count. HYPOTHESIS_PROFILE overrides both.
 
-import torch
-from hypothesis import HealthCheck, settings
+The whole run writes its caches (morphik's robots and fine-tuned weights, matplotlib's font cache) under one
+temporary folder, removed at the end: the tests never touch the user's real `~/.cache`."""
+import atexit
+import os
+import shutil
+import tempfile
+
+_TMP = tempfile.mkdtemp(prefix="morphik-tests-")
+os.environ["MORPHIK_CACHE_DIR"] = os.path.join(_TMP, "cache")   # before any test imports morphik
+os.environ["MPLCONFIGDIR"] = os.path.join(_TMP, "matplotlib")
+atexit.register(shutil.rmtree, _TMP, ignore_errors=True)
+
+import torch  # noqa: E402
+from hypothesis import HealthCheck, settings  # noqa: E402
 
 torch.set_num_threads(1)
 

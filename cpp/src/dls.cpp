@@ -2,6 +2,7 @@
 
 #include <Eigen/Cholesky>
 #include <algorithm>
+#include <cmath>
 
 #include "morphik/kinematics.hpp"
 
@@ -34,15 +35,28 @@ int dls(const ChainView& c, const double* lower, const double* upper, double* q,
     J.bottomRows<3>() *= opt.rot_weight;
     e.head<3>() *= opt.pos_weight;
     e.tail<3>() *= opt.rot_weight;
-    Mat6 A = J * J.transpose();
-    const double scale = opt.adaptive ? std::min(1.0, e.norm() / kAdaptiveRef) : 1.0;
-    A.diagonal().array() += lam2 * scale + 1e-18;
-    const Vec6 y = A.llt().solve(e);
+    const double ratio = std::min(1.0, e.norm() / kAdaptiveRef);
+    const double scale = !opt.adaptive ? 1.0 : opt.adaptive_power == 1.0 ? ratio : std::pow(ratio, opt.adaptive_power);
+    double dq[kMaxJoints];
+    for (int pass = 0; pass <= (opt.active_set ? n : 0); ++pass) {
+      Mat6 A = J * J.transpose();
+      A.diagonal().array() += lam2 * scale + 1e-18;
+      const Vec6 y = A.llt().solve(e);
+      bool frozen = false;
+      for (int i = 0; i < n; ++i) {
+        dq[i] = 0.0;
+        for (int r = 0; r < 6; ++r) dq[i] += J(r, i) * y(r);
+        if (opt.active_set && ((q[i] <= lower[i] && dq[i] < 0.0) || (q[i] >= upper[i] && dq[i] > 0.0)) &&
+            J.col(i).squaredNorm() > 0.0) {
+          J.col(i).setZero();  // at its limit and pushed outwards: this step goes without it
+          frozen = true;
+        }
+      }
+      if (!frozen) break;
+    }
     for (int i = 0; i < n; ++i) {
-      double dq = 0.0;
-      for (int r = 0; r < 6; ++r) dq += J(r, i) * y(r);
       // Clamped into [lower, upper] exactly (bitwise: min/max return one of their arguments).
-      q[i] = std::min(upper[i], std::max(lower[i], q[i] + dq));
+      q[i] = std::min(upper[i], std::max(lower[i], q[i] + dq[i]));
     }
   }
 }

@@ -1,4 +1,5 @@
 #include "morphik/pipeline.hpp"
+#include "morphik/parallel.hpp"
 #include "morphik/random.hpp"
 
 #include <algorithm>
@@ -39,39 +40,63 @@ double spec_score(const PipelineOptions& opt, double ep, double eo) {
   return s;
 }
 
-Selected solve_candidates(const ChainView& c, const double* lower, const double* upper, double* theta, int S,
-                          const Pose& T, const PipelineOptions& opt, std::uint64_t stream, double* ep, double* eo,
-                          bool* ok, double* selected) {
-  const int n = c.n;
-  Polish polish{c, lower, upper, {}, {}};
-  std::vector<double> score(S);
-  auto any_ok = [&] {
+namespace {
+
+// One target's candidates through the stages; the scores are kept beside the errors.
+struct Target {
+  const ChainView& c;
+  const double *lower, *upper;
+  double* theta;
+  int S;
+  const Pose& T;
+  const PipelineOptions& opt;
+  double *ep, *eo;
+  bool* ok;
+  Polish polish;
+  std::vector<double> score;
+
+  Target(const ChainView& c_, const double* lo, const double* hi, double* th, int S_, const Pose& T_,
+         const PipelineOptions& o, double* ep_, double* eo_, bool* ok_)
+      : c(c_), lower(lo), upper(hi), theta(th), S(S_), T(T_), opt(o), ep(ep_), eo(eo_), ok(ok_),
+        polish{c_, lo, hi, {}, {}}, score(S_) {}
+
+  void update(int s) {
+    ok[s] = in_spec(opt, ep[s], eo[s]);
+    score[s] = spec_score(opt, ep[s], eo[s]);
+  }
+  void rescore() {
+    for (int s = 0; s < S; ++s) update(s);
+  }
+  bool any_ok() const {
     for (int s = 0; s < S; ++s)
       if (ok[s]) return true;
     return false;
-  };
-  auto update = [&](int s) {
-    ok[s] = in_spec(opt, ep[s], eo[s]);
-    score[s] = spec_score(opt, ep[s], eo[s]);
-  };
-  for (int s = 0; s < S; ++s) {
-    polish(theta + s * n, T, opt.dls, opt.polish_steps, ep[s], eo[s]);
-    update(s);
   }
-  std::vector<int> order(S);
-  std::vector<double> start(n);
-  if (opt.polish_steps > 0 && !any_ok()) {
-    if (opt.refine_steps > 0) {  // more steps on the best few
-      const int k = std::min(opt.refine_candidates, S);
-      std::iota(order.begin(), order.end(), 0);
-      std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return score[a] < score[b]; });
-      for (int j = 0; j < k; ++j) {
-        const int s = order[j];
-        polish(theta + s * n, T, opt.dls, opt.refine_steps, ep[s], eo[s]);
-        update(s);
-      }
+  double best_score() const { return *std::min_element(score.begin(), score.end()); }
+  bool needs_restarts() const { return opt.polish_steps > 0 && opt.restarts > 0 && !any_ok(); }
+
+  // `polish_steps` on every seed; `refine_steps` more on the best few where none reached the target.
+  void polish_and_refine() {
+    const int n = c.n;
+    for (int s = 0; s < S; ++s) {
+      polish(theta + s * n, T, opt.dls, opt.polish_steps, ep[s], eo[s]);
+      update(s);
     }
-    const int k = std::min(opt.restarts, S);
+    if (opt.polish_steps == 0 || opt.refine_steps == 0 || any_ok()) return;
+    std::vector<int> order(S);
+    std::iota(order.begin(), order.end(), 0);
+    std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return score[a] < score[b]; });
+    for (int j = 0; j < std::min(opt.refine_candidates, S); ++j) {
+      const int s = order[j];
+      polish(theta + s * n, T, opt.dls, opt.refine_steps, ep[s], eo[s]);
+      update(s);
+    }
+  }
+
+  // Up to `restart_rounds` rounds of uniform restarts, each start replacing a worse candidate.
+  void restart(std::uint64_t stream) {
+    const int n = c.n, k = std::min(opt.restarts, S);
+    std::vector<int> order(S);
     std::vector<double> start_ep(k), start_eo(k), starts(k * n);
     for (int round = 0; k > 0 && round < opt.restart_rounds && !any_ok(); ++round) {
       for (int j = 0; j < k; ++j) {  // fresh uniform seeds, polished
@@ -94,35 +119,133 @@ Selected solve_candidates(const ChainView& c, const double* lower, const double*
       }
     }
   }
-  Selected out;
-  if (!opt.select) return out;
-  double best = INFINITY;
-  for (int s = 0; s < S; ++s) {  // the most accurate in-spec candidate, else the most accurate one
-    const double v = ok[s] ? score[s] : score[s] + 1e12;
-    if (v < best) {
-      best = v;
-      out.pick = s;
-    }
+
+  bool exact(double e_p, double e_o) const {
+    return (opt.dls.pos_weight == 0.0 || e_p < kPrecision) && (opt.dls.rot_weight == 0.0 || e_o < kPrecision);
   }
-  out.ep = ep[out.pick];
-  out.eo = eo[out.pick];
-  out.ok = ok[out.pick];
-  std::copy(theta + out.pick * n, theta + (out.pick + 1) * n, selected);
-  if (opt.polish_steps > 0 && opt.final_steps > 0) {  // down to machine precision, kept where it is better
-    std::copy(selected, selected + n, start.begin());
+
+  // The most accurate in-spec candidate (else the most accurate one), polished to kPrecision; where it stops
+  // short (a slow basin, a limit in the way), the next in-spec candidates are polished in turn, and where all
+  // of them stop short (the only branch found has its exact solution beyond a limit), one round of uniform
+  // restarts looks for another branch (`stream`: the draws).
+  Selected select(double* selected, std::uint64_t stream) {
+    const int n = c.n;
+    std::vector<int> order(S);
+    std::iota(order.begin(), order.end(), 0);
+    auto key = [&](int s) { return ok[s] ? score[s] : score[s] + 1e12; };
+    std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return key(a) < key(b); });
+    Selected out;
+    out.pick = order[0];
+    out.ep = ep[out.pick];
+    out.eo = eo[out.pick];
+    out.ok = ok[out.pick];
+    std::copy(theta + out.pick * n, theta + (out.pick + 1) * n, selected);
+    if (opt.polish_steps == 0 || opt.final_steps == 0) return out;
     DLSOptions full = opt.dls;
-    full.pos_tol = full.rot_tol = 0.0;
-    double e_p, e_o;
-    polish(start.data(), T, full, opt.final_steps, e_p, e_o);
-    const bool spec = in_spec(opt, e_p, e_o);
-    if (spec_score(opt, e_p, e_o) < spec_score(opt, out.ep, out.eo) && (spec || !out.ok)) {
-      std::copy(start.begin(), start.end(), selected);
-      out.ep = e_p;
-      out.eo = e_o;
-      out.ok = spec;
+    full.pos_tol = full.rot_tol = kPrecision;
+    full.active_set = true;     // solutions with joints at their limits converge too
+    full.adaptive_power = 2.0;  // and near-singular ones in a few steps
+    std::vector<double> start(n);
+    const int tries = out.ok ? std::max(1, std::min(opt.final_candidates, S)) : 1;
+    for (int j = 0; j < tries && (j == 0 || ok[order[j]]) && !exact(out.ep, out.eo); ++j) {
+      const int s = order[j];
+      std::copy(theta + s * n, theta + (s + 1) * n, start.begin());
+      double e_p, e_o;
+      polish(start.data(), T, full, opt.final_steps, e_p, e_o);
+      const bool spec = in_spec(opt, e_p, e_o);
+      if (spec_score(opt, e_p, e_o) < spec_score(opt, out.ep, out.eo) && (spec || !out.ok)) {
+        std::copy(start.begin(), start.end(), selected);
+        out.pick = s;
+        out.ep = e_p;
+        out.eo = e_o;
+        out.ok = spec;
+      }
     }
+    const int k = std::min(opt.restarts, S);
+    if (!out.ok || exact(out.ep, out.eo) || k == 0) return out;
+    std::vector<double> starts(k * n), s_ep(k), s_eo(k);
+    std::vector<int> found;
+    for (int j = 0; j < k; ++j) {
+      double* q = starts.data() + j * n;
+      for (int i = 0; i < n; ++i) q[i] = lower[i] + (upper[i] - lower[i]) * uniform01(stream);
+      polish(q, T, opt.dls, opt.restart_steps, s_ep[j], s_eo[j]);
+      if (in_spec(opt, s_ep[j], s_eo[j])) found.push_back(j);
+    }
+    std::stable_sort(found.begin(), found.end(),
+                     [&](int a, int b) { return spec_score(opt, s_ep[a], s_eo[a]) < spec_score(opt, s_ep[b], s_eo[b]); });
+    for (int m = 0; m < (int)found.size() && m < std::max(1, opt.final_candidates) && !exact(out.ep, out.eo); ++m) {
+      double* q = starts.data() + found[m] * n;
+      double e_p, e_o;
+      polish(q, T, full, opt.final_steps, e_p, e_o);
+      if (in_spec(opt, e_p, e_o) && spec_score(opt, e_p, e_o) < spec_score(opt, out.ep, out.eo)) {
+        std::copy(q, q + n, selected);
+        out.pick = -1;  // a restart of the final stage, not one of the candidates
+        out.ep = e_p;
+        out.eo = e_o;
+      }
+    }
+    return out;
   }
-  return out;
+};
+
+std::uint64_t target_stream(std::uint64_t seed, long b) { return seed ^ (0xD1B54A32D192ED03ULL * (std::uint64_t)(b + 1)); }
+// The final stage's restart draws: a stream of their own, apart from the restarts'.
+std::uint64_t final_stream(std::uint64_t stream) { return stream ^ 0x9E3779B97F4A7C15ULL; }
+
+}  // namespace
+
+Selected solve_candidates(const ChainView& c, const double* lower, const double* upper, double* theta, int S,
+                          const Pose& T, const PipelineOptions& opt, std::uint64_t stream, double* ep, double* eo,
+                          bool* ok, double* selected) {
+  Target t(c, lower, upper, theta, S, T, opt, ep, eo, ok);
+  t.polish_and_refine();
+  if (t.needs_restarts()) t.restart(stream);
+  return opt.select ? t.select(selected, final_stream(stream)) : Selected{};
+}
+
+void solve_batch(const ChainView& c, const double* lower, const double* upper, double* theta, long B, int S,
+                 const Pose* targets, const PipelineOptions& opt, std::uint64_t seed, double* ep, double* eo, bool* ok,
+                 Selected* picks, double* selected) {
+  const int n = c.n;
+  auto target = [&](long b) {
+    return Target(c, lower, upper, theta + b * S * n, S, targets[b], opt, ep + b * S, eo + b * S, ok + b * S);
+  };
+  const long grain = std::max<long>(1, 256 / S);
+  std::vector<double> best(B);
+  std::vector<char> failing(B);
+  parallel_for(B, [&](long b) {
+    Target t = target(b);
+    t.polish_and_refine();
+    failing[b] = t.needs_restarts();
+    best[b] = t.best_score();
+  }, grain);
+  std::vector<long> fail;
+  for (long b = 0; b < B; ++b)
+    if (failing[b]) fail.push_back(b);
+  // the nearest to spec first (ties by index: reproducible), in chunks of `cap`; the next chunk only while
+  // restarts keep paying (a batch of unreachable targets stops after one chunk)
+  std::stable_sort(fail.begin(), fail.end(), [&](long a, long b) { return best[a] < best[b]; });
+  const long cap = std::max<long>(1, std::max<long>(opt.restart_targets, (long)std::ceil(opt.restart_share * (double)B)));
+  for (long lo = 0; lo < (long)fail.size();) {
+    const long hi = std::min<long>(fail.size(), lo + cap);
+    std::vector<char> solved(hi - lo, 0);
+    parallel_for(hi - lo, [&](long j) {
+      const long b = fail[lo + j];
+      Target t = target(b);
+      t.rescore();
+      t.restart(target_stream(seed, b));
+      solved[j] = t.any_ok();
+    }, 1);
+    const long got = std::count(solved.begin(), solved.end(), 1);
+    lo = hi;
+    if ((double)got < opt.restart_yield * (double)solved.size()) break;
+  }
+  if (!opt.select) return;
+  parallel_for(B, [&](long b) {
+    Target t = target(b);
+    t.rescore();
+    picks[b] = t.select(selected + b * n, final_stream(target_stream(seed, b)));
+  }, grain);
 }
 
 }  // namespace morphik

@@ -1,48 +1,69 @@
 """morphik: neural inverse kinematics for 6- to 9-DoF revolute arms the model has never seen.
 
-The public API is what this module exports (`__all__`); everything else is internal. The pipeline's stages
-are public too, so a caller can run or replace any of them:
+The public API is what this module exports (`__all__`): the solver and its results, the kinematic chain, the
+checkpoint loader, the viewer and the errors users catch most (every other error is in `morphik.errors`).
+The pipeline's stages and the networks live in their modules, for callers who run or replace one of them:
 
     Chain (import, canonical form, FK)  ->  seed source  ->  Polisher (C++ DLS)  ->  select  ->  Pinocchio q
+    morphik.chain      morphik.seeds (ModelSeeds, UniformSeeds, ConfigurationSeeds)  morphik.polish  morphik.select
 
-`Solver` wires them together for one robot.
+`Solver` wires them together for one robot. `import morphik` loads no torch: the network, and torch with it,
+loads with the first model-seeded `Solver` (or `load_checkpoint`).
 """
-from . import robots, zoo
-from .chain import CanonicalChain, Chain, DLSResult, DEFAULT_DAMPING
-from .checkpoint import load_checkpoint
-from .errors import (CheckpointError, InvalidChain, InvalidTarget, InvalidURDF, MorphikError, UnknownFrame,
-                     UnknownRobot, UnsupportedJoint, URDFNotFound)
-from .model import ModelConfig, MorphIK
-from .onestep import OneStepConfig, OneStepIK
-from .polish import Polisher
-from .poses import as_poses
-from .seeds import ConfigurationSeeds, ModelSeeds, SeedSource, UniformSeeds
+from __future__ import annotations
+
+from importlib import metadata as _metadata
+from typing import TYPE_CHECKING, Any, Optional
+
+from . import robots, zoo  # noqa: F401  (submodules: morphik.robots.get(...), morphik.zoo.generate(...))
+from .chain import Chain
+from .errors import InvalidChain, InvalidTarget, MorphikError, UnknownFrame, UnsupportedJoint, URDFNotFound
 from .solver import IKResult, SampleSet, Solver, SolverOptions
 
-__version__ = "0.3.0"
+if TYPE_CHECKING:
+    import torch
+
+try:
+    __version__ = _metadata.version("morphik")
+except _metadata.PackageNotFoundError:  # a source tree on sys.path, not installed
+    __version__ = "0+unknown"
 
 
-def __getattr__(name: str):
-    """`morphik.view(solver)`: the 3D viewer, imported on first use (its dependencies are the `viewer` extra)."""
-    if name == "view":
-        from .viewer import view
+def load_checkpoint(path: Optional[str] = None, device: Any = "cpu") -> "torch.nn.Module":
+    """The network of a checkpoint (default: the shipped prior), in eval mode on `device`
+    (`morphik.checkpoint.load_checkpoint`; imports torch)."""
+    from .checkpoint import load_checkpoint as _load
 
-        return view
+    return _load(path, device=device)
+
+
+def view(solver: Solver, *args: Any, **kwargs: Any) -> Any:
+    """The 3D viewer in the browser for `solver` (`morphik.viewer.view`; needs the `viewer` extra)."""
+    from .viewer import view as _view
+
+    return _view(solver, *args, **kwargs)
+
+
+_MOVED = {
+    "CanonicalChain": "chain", "DLSResult": "chain", "DEFAULT_DAMPING": "chain",
+    "ModelConfig": "model", "MorphIK": "model", "OneStepConfig": "onestep", "OneStepIK": "onestep",
+    "Polisher": "polish", "as_poses": "poses",
+    "SeedSource": "seeds", "ModelSeeds": "seeds", "UniformSeeds": "seeds", "ConfigurationSeeds": "seeds",
+    "UnknownRobot": "errors", "InvalidURDF": "errors", "CheckpointError": "errors",
+}
+"""Names exported before 0.4, still reachable as `morphik.<name>` (imported on first use) but not public here:
+import them from their modules."""
+
+
+def __getattr__(name: str) -> Any:
+    if name in _MOVED:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_MOVED[name]}", __name__), name)
     raise AttributeError(f"module 'morphik' has no attribute {name!r}")
 
+
 __all__ = [
-    # solving
-    "Solver", "SolverOptions", "IKResult", "SampleSet",
-    # the pipeline's stages
-    "SeedSource", "ModelSeeds", "UniformSeeds", "ConfigurationSeeds", "Polisher", "as_poses",
-    # kinematics
-    "Chain", "CanonicalChain", "DLSResult", "DEFAULT_DAMPING",
-    # networks
-    "load_checkpoint", "MorphIK", "ModelConfig", "OneStepIK", "OneStepConfig",
-    # errors
-    "MorphikError", "UnsupportedJoint", "UnknownFrame", "UnknownRobot", "InvalidChain", "InvalidTarget",
-    "InvalidURDF", "URDFNotFound", "CheckpointError",
-    # robots
-    "robots", "zoo",
-    "__version__",
+    "Solver", "SolverOptions", "IKResult", "SampleSet", "Chain", "load_checkpoint", "view",
+    "MorphikError", "UnsupportedJoint", "UnknownFrame", "InvalidChain", "InvalidTarget", "URDFNotFound",
 ]

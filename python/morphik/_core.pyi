@@ -54,12 +54,16 @@ def solve_candidates(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike,
                      targets: ArrayLike, *, polish_steps: int, damping: float, pos_weight: float, rot_weight: float,
                      pos_spec: float, rot_spec: float, early_stop: bool, refine_steps: int, refine_candidates: int,
                      restarts: int, restart_rounds: int, restart_steps: int, final_steps: int, select: bool = True,
-                     scale: float = 1.0, seed: int = 0) -> tuple:
+                     scale: float = 1.0, seed: int = 0, final_candidates: int = 4, restart_targets: int = 8,
+                     restart_share: float = 0.05, restart_yield: float = 0.25) -> tuple:
     """A solve's candidate stages per target on canonical candidates theta (B, S, n) towards targets (B, 4, 4):
     polish_steps DLS steps on each (early stop at pos_spec / rot_spec when early_stop), refine_steps more on
     the best refine_candidates of a target none reached, up to restart_rounds rounds of restarts uniform seeds
-    (restart_steps each, replacing the worst candidates where better; drawn from `seed`, per target), then
-    with select the most accurate in-spec candidate and final_steps full steps on it (kept where better).
+    (restart_steps each, replacing the worst candidates where better; drawn from `seed`, per target) for the
+    failing targets in chunks of max(restart_targets, ceil(restart_share * B)), nearest to spec first, the next
+    chunk only while at least restart_yield of the last got solved; then with select the most accurate in-spec
+    candidate and up to final_steps steps on it towards machine precision (active set, kept where better; the
+    next in-spec candidates up to final_candidates, then one round of restarts, where it stops short).
 
     Returns (theta (B, S, n), pos_err (B, S), rot_err (B, S), ok (B, S) bool) and, with select, (pick (B,) int64,
     selected (B, n), pos_err (B,), rot_err (B,), ok (B,)); position errors divided by scale."""
@@ -159,3 +163,6 @@ class _OneStepForward:
     def forward(self, Tc: ArrayLike, z: ArrayLike) -> _F32:
         """Normalised joint values (B, S, n_max) float32, unclamped, for canonical targets Tc (B, 4, 4) and noise
         z (B, S, n_max); large batches are split over get_num_threads() threads."""
+    def angles(self, Tc: ArrayLike, z: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> _F:
+        """forward mapped to joint angles (B, S, n) float64: the first n normalised values x as
+        (lower + upper) / 2 + (upper - lower) / 2 * x, clamped to [lower, upper] (the seeds of one solve)."""

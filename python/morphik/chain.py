@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any, Optional
 import numpy as np
 
 from . import _core
-from .errors import InvalidChain
+from .errors import InvalidArgument, InvalidChain
 from .poses import as_poses
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -38,9 +38,9 @@ def _as_batch(q: Any, n: int, name: str = "q") -> np.ndarray:
     if q.ndim == 1:
         q = q[None, :]
     if q.ndim != 2 or q.shape[1] != n:
-        raise ValueError(f"{name} must have shape (B, {n}) or ({n},), got {q.shape}")
+        raise InvalidArgument(f"{name} must have shape (B, {n}) or ({n},), got {q.shape}")
     if not np.all(np.isfinite(q)):
-        raise ValueError(f"{name} contains NaN or inf")
+        raise InvalidArgument(f"{name} contains NaN or inf")
     return np.ascontiguousarray(q)
 
 
@@ -172,9 +172,9 @@ class Chain:
         q0 = _as_batch(q0, self.n, "q0")
         T = as_poses(targets, allow_empty=True)
         if T.shape[0] != q0.shape[0]:
-            raise ValueError(f"q0 has {q0.shape[0]} rows but targets has {T.shape[0]}")
+            raise InvalidArgument(f"q0 has {q0.shape[0]} rows but targets has {T.shape[0]}")
         if steps < 0:
-            raise ValueError("steps must be >= 0")
+            raise InvalidArgument("steps must be >= 0")
         q, ep, eo, taken = _core.dls(self.w, self.p, self.M, self.lower, self.upper, q0, T, int(steps),
                                      float(damping), float(pos_weight), float(rot_weight), bool(adaptive),
                                      pos_tol=float(pos_tol), rot_tol=float(rot_tol), return_steps=True)

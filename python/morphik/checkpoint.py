@@ -89,8 +89,9 @@ def default_checkpoint_path() -> Path:
                           f"{here.parent.parent / 'models'}; pass a path")
 
 
-def load_checkpoint(path: Optional[Union[str, os.PathLike]] = None, device: Union[str, torch.device] = "cpu") -> MorphIK:
-    """A ready `MorphIK` in eval mode (float32) from an export or a full state; no path: the shipped default.
+def load_checkpoint(path: Optional[Union[str, os.PathLike]] = None, device: Union[str, torch.device] = "cpu") -> torch.nn.Module:
+    """A ready network (`OneStepIK` or `MorphIK`) in eval mode (float32) from an export or a full state; no path:
+    the shipped default.
 
     A full state (`last.pt`) loads its EMA weights.
     """

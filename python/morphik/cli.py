@@ -1,7 +1,7 @@
 """The `morphik` command.
 
     morphik demo [--robots panda,ur5,...] [--targets 64] [--out morphik-demo.png]
-    morphik solve --urdf PATH --tip FRAME [--base FRAME] --xyz X Y Z --quat X Y Z W [--samples N]
+    morphik solve ROBOT [--tip FRAME] [--base FRAME] --xyz X Y Z --quat X Y Z W [--samples N]
     morphik view ROBOT [--tip FRAME] [--base FRAME] [--screenshot FILE.png [--target X Y Z QX QY QZ QW]]
     morphik train|evaluate|compare|bench|bench-train|finetune|dataset-table|distill|sampler-table|real-vs-generated|robots-manifest ...
                                    (`morphik.commands.COMMANDS`; `python scripts/<name>.py` runs the same code)
@@ -22,6 +22,7 @@ import numpy as np
 from .commands import (COMMANDS, Parser, UsageError, nonnegative_int, positive_float, positive_int, report_error,
                        run_command)
 from .errors import InvalidTarget, MorphikError
+from .select import wrapped_distance
 
 DEMO_ROBOTS = ("panda", "ur5", "kinova_jaco2_j2s6s200", "talos_torso_left_arm")
 """Franka Panda (7), UR5 (6), Kinova Jaco2 with continuous joints (6), TALOS torso + left arm (9)."""
@@ -66,16 +67,23 @@ def cmd_solve(args) -> int:
     from ._threads import threads
     from .solver import SolverOptions
 
+    from .robots import resolve
+
+    robot = args.robot or args.urdf
+    if not robot:
+        raise UsageError("solve needs ROBOT: a URDF path or a catalogue name (e.g. panda)")
+    urdf, tip, base = resolve(robot, args.tip, args.base)
     net, label = _model(args.checkpoint)
     # the path itself: Solver reads it with its mimic-joint checks (a missing file is URDFNotFound)
-    solver = Solver(args.urdf, tip=args.tip, base=args.base, checkpoint=net, options=SolverOptions(seed=args.seed))
+    solver = Solver(urdf, tip=tip, base=base, checkpoint=net, options=SolverOptions(seed=args.seed))
     names = solver.chain.joint_names or [f"j{i}" for i in range(solver.chain.n)]
     with torch.inference_mode(), threads(1):
         t0 = time.perf_counter()
         best = solver.solve(T, samples=args.samples)
         t_best = time.perf_counter() - t0
         ss = solver.sample(T, n=max(args.samples, args.explore))
-    keep = ss.distinct(args.threshold)
+    shapes = ss.distinct(args.threshold)
+    keep = others_than(ss.joint_angles[shapes], best.joint_angles[0], args.threshold, shapes)
     keep = keep[np.argsort(ss.position_error[keep] + ss.orientation_error[keep])][: args.max_solutions]
     sols = [dict(joint_angles=best.joint_angles[0].tolist(), q=best.q[0].tolist(),
                  position_error_m=float(best.position_error[0]), orientation_error_rad=float(best.orientation_error[0]),
@@ -87,20 +95,27 @@ def cmd_solve(args) -> int:
     if args.json:
         print(json.dumps(dict(joints=names, model=label, solutions=sols), indent=1))
         return 0 if best.converged[0] else 1
-    print(f"{solver.chain.n}-DoF chain {args.base or 'root'} -> {args.tip}: {', '.join(names)}  (model: {label})")
+    print(f"{solver.chain.n}-DoF chain {base or solver.pin_model.frames[0].name} -> {tip}: {', '.join(names)}  (model: {label})")
     status = "converged" if best.converged[0] else "NOT converged (best effort)"
     print(f"best of {args.samples} ({t_best * 1e3:.1f} ms): {status}, position error "
           f"{best.position_error[0] * 1e3:.4f} mm, orientation error {np.degrees(best.orientation_error[0]):.4f} deg")
     fmt = lambda v: "[" + ", ".join(f"{x:+.5f}" for x in v) + "]"  # noqa: E731
     print(f"  joint angles [rad] {fmt(best.joint_angles[0])}")
     print(f"  pinocchio q        {fmt(best.q[0])}")
-    print(f"{len(ss.distinct(args.threshold))} distinct solutions (>= {args.threshold} rad apart in a joint) of "
+    print(f"{len(shapes)} distinct arm shapes (>= {args.threshold} rad apart in a joint, modulo whole turns) of "
           f"{int(ss.converged.sum())} in spec among {len(ss.converged)} samples" +
-          (f"; the {len(keep)} most accurate:" if len(keep) else ""))
+          (f"; the {len(keep)} most accurate other than the best:" if len(keep) else ""))
     for k, i in enumerate(keep):
         print(f"  {k + 1:3d}: {fmt(ss.joint_angles[i])}  {ss.position_error[i] * 1e3:.4f} mm "
               f"{np.degrees(ss.orientation_error[i]):.4f} deg")
     return 0 if best.converged[0] else 1
+
+
+def others_than(angles: np.ndarray, best: np.ndarray, threshold: float, idx: np.ndarray) -> np.ndarray:
+    """The entries of `idx` whose `angles (K,n)` differ from `best (n,)` by >= `threshold` rad in some joint,
+    every joint compared modulo 2 pi (the distinct rule): a list of alternatives holds no copy of the best."""
+    d = wrapped_distance(angles, best[None, :], np.ones(best.shape[0], dtype=bool))
+    return np.asarray(idx)[d.max(axis=1) >= threshold] if len(idx) else np.asarray(idx, dtype=np.int64)
 
 
 # demo ------------------------------------------------------------------------------------------
@@ -192,22 +207,27 @@ def cmd_demo(args) -> int:
     head = (f"{'robot':26s} {'DoF':>3s} {'solved':>7s} {'med pos':>9s} {'med ori':>9s} {'1 target':>9s} "
             f"{'batch':>9s} {'distinct':>8s} {'in spec':>8s}")
     print(head)
-    print(f"{'':26s} {'':>3s} {'1mm/1°':>7s} {'[mm]':>9s} {'[deg]':>9s} {'[ms]':>9s} {'[ms/tgt]':>9s} {'/128':>8s} {'/128':>8s}")
+    print(f"{'':26s} {'':>3s} {'1mm/1°':>7s} {'[mm]':>9s} {'[deg]':>9s} {'[ms]':>9s} {'[ms/tgt]':>9s} {'shapes':>8s} {'/128':>8s}")
     for r in rows:
         print(f"{r[0]:26s} {r[1]:3d} {r[2]:6.1f}% {r[3]:9.2e} {r[4]:9.2e} {r[5]:9.2f} {r[6]:9.3f} {r[7]:8.1f} {r[8]:8.1f}")
+    print(f"distinct: arm shapes >= 0.25 rad apart in some joint, whole turns compared modulo 2 pi, among the "
+          f"in-spec samples; in spec /128: samples of one sample(n=128) call within 1 mm and 1 deg (means over "
+          f"{args.distinct_targets} targets per robot)")
     if fig is not None:
         n, name, solver, ss, X = fig
-        drawn = _figure1(solver, ss, X, args.out, f"{name}: {n} distinct solutions for one pose (morphik)")
-        print(f"wrote {args.out}: {drawn} distinct solutions of one pose of {name}")
+        drawn = _figure1(solver, ss, X, args.out, f"{name}: {n} distinct arm shapes for one pose (morphik)",
+                         max_draw=max(64, n))
+        print(f"wrote {args.out}: {drawn} distinct arm shapes of one pose of {name}")
     return 0
 
 
 # view ------------------------------------------------------------------------------------------
 def cmd_view(args) -> int:
     from . import viewer  # numpy only; viser and playwright load when the viewer starts
+    from .robots import resolve
 
+    urdf, tip, base = resolve(args.robot, args.tip, args.base)  # an unknown robot is reported with or without viser
     viewer.require(screenshot=bool(args.screenshot))
-    urdf, tip, base = viewer.resolve_robot(args.robot, args.tip, args.base)
     target = pose_from_xyz_quat(args.target[:3], args.target[3:]) if args.target else None
     from .solver import Solver
 
@@ -239,9 +259,11 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--threads", type=nonnegative_int, default=1, help="torch and C++ threads (0: their defaults)")
     s = sub.add_parser("solve", help="solve one target pose for a URDF chain and print the solutions")
-    s.add_argument("--urdf", required=True)
-    s.add_argument("--tip", required=True, help="tool frame")
-    s.add_argument("--base", default=None, help="base frame (default: the model's root)")
+    s.add_argument("robot", metavar="ROBOT", nargs="?", default=None,
+                   help="a URDF path or a catalogue name (e.g. panda), as for `morphik view`")
+    s.add_argument("--urdf", default=None, help="the same as ROBOT (the name before 0.4)")
+    s.add_argument("--tip", default=None, help="tool frame (needed for a URDF; catalogue names have their own)")
+    s.add_argument("--base", default=None, help="base frame (default: the catalogue entry's, or the model's root)")
     s.add_argument("--xyz", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"), help="target position in the base frame")
     s.add_argument("--quat", type=float, nargs=4, required=True, metavar=("X", "Y", "Z", "W"), help="target orientation")
     s.add_argument("--samples", type=positive_int, default=16, help="model samples for the best solution")

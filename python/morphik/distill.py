@@ -43,6 +43,7 @@ from .training.loop import StopOnSignal
 from .training.loss import pose_losses
 from .training.monitor import sample_errors
 from .onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
+from .errors import InvalidArgument
 
 __all__ = ["DistillConfig", "DeviceData", "teacher_map", "distillation_loss", "distill", "evaluate_sampler",
            "plot_curve", "resolve_device"]
@@ -394,9 +395,9 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
         torch.distributed.init_process_group("nccl" if dev.type == "cuda" else "gloo")
     data_kind = cfg.data if cfg.data != "auto" else ("device" if dev.type == "cuda" else "online")
     if data_kind not in ("online", "device"):
-        raise ValueError(f"data must be 'auto', 'online' or 'device', got {cfg.data!r}")
+        raise InvalidArgument(f"data must be 'auto', 'online' or 'device', got {cfg.data!r}")
     if data_kind == "online" and dev.type != "cpu":
-        raise ValueError("data='online' draws on the CPU; on a GPU use data='device' (or 'auto')")
+        raise InvalidArgument("data='online' draws on the CPU; on a GPU use data='device' (or 'auto')")
     if cfg.threads > 0:
         set_threads(cfg.threads, core=False)
     zoo_kw = {"per_class": cfg.zoo_per_class} if cfg.zoo_per_class > 0 else {}
@@ -448,7 +449,7 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
         saved = state["rng"]["data"]
         try:
             if len(saved) != world or state["rng"].get("device", "cpu") != dev.type:
-                raise ValueError("saved for another world size or device")
+                raise InvalidArgument("saved for another world size or device")
             gen.set_state(saved[rank])
         except (ValueError, RuntimeError):
             gen.manual_seed(cfg.seed * 1000 + rank + 7919 * prog["step"])

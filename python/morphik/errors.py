@@ -7,8 +7,10 @@ is one line that names the culprit (a joint, a frame, a path, the offending targ
     ├── UnsupportedJoint   (ValueError)         a chain joint that is not revolute/continuous, or is a mimic joint
     ├── InvalidChain       (ValueError)         no joints, a DoF outside 6-9, base not above the tip, bad limits
     ├── InvalidTarget      (ValueError)         a target that is not a finite rigid transform
+    ├── InvalidArgument    (ValueError)         any other bad argument value: a count, a mode, a shape (names it)
     ├── UnknownFrame       (KeyError)           a tip or base frame the model lacks (lists close names)
     ├── UnknownRobot       (KeyError)           a name the real-robot catalogue lacks (lists close names)
+    ├── UnknownRobotOrFile (KeyError)           a ROBOT argument that is neither a URDF file nor a catalogue name
     ├── URDFNotFound       (FileNotFoundError)  a URDF path that does not exist
     ├── InvalidURDF        (ValueError)         a URDF file that Pinocchio cannot read
     ├── RobotDataNotFound  (FileNotFoundError)  example-robot-data's robot folder is missing
@@ -17,13 +19,17 @@ is one line that names the culprit (a joint, a frame, a path, the offending targ
 `morphik`'s command line prints a `MorphikError` as one line and exits with status 2.
 """
 
+from __future__ import annotations
+
 __all__ = [
     "MorphikError",
     "UnsupportedJoint",
     "InvalidChain",
     "InvalidTarget",
+    "InvalidArgument",
     "UnknownFrame",
     "UnknownRobot",
+    "UnknownRobotOrFile",
     "URDFNotFound",
     "InvalidURDF",
     "RobotDataNotFound",
@@ -57,12 +63,25 @@ class InvalidTarget(MorphikError, ValueError):
     empty batch of them."""
 
 
+class InvalidArgument(MorphikError, ValueError):
+    """A bad argument value that no more specific error covers: a count below its minimum, an unknown mode, an
+    array of the wrong shape or with NaN. `argument` names the parameter when the raiser knows it."""
+
+    def __init__(self, message: str, argument: str | None = None):
+        super().__init__(message)
+        self.argument = argument
+
+
 class UnknownFrame(_KeyErrorMessage, MorphikError, KeyError):
     """A tip or base frame name that the model does not have."""
 
 
 class UnknownRobot(_KeyErrorMessage, MorphikError, KeyError):
     """A robot name that the real-robot catalogue (`morphik.robots`) does not have."""
+
+
+class UnknownRobotOrFile(UnknownRobot):
+    """A command-line ROBOT that is neither an existing URDF file nor a catalogue name (lists the catalogue)."""
 
 
 class URDFNotFound(MorphikError, FileNotFoundError):

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from .chain import Chain, pack
+from .errors import InvalidArgument
 
 __all__ = ["FastOneStep", "BACKENDS"]
 
@@ -65,7 +66,7 @@ class FastOneStep:
         from .model import chain_tensors
 
         if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+            raise InvalidArgument(f"backend must be one of {BACKENDS}, got {backend!r}")
 
         c = net.config
         self.n_heads, self.d, self.W = c.n_heads, c.d_model, c.head_width

@@ -22,6 +22,7 @@ from torch import nn
 
 from .flow import euler
 from .kinematics import rotation_6d
+from .errors import InvalidArgument
 
 __all__ = ["ModelConfig", "MODEL_PRESETS", "MorphIK", "ChainTensors", "Conditioning", "chain_tensors"]
 
@@ -172,7 +173,7 @@ class MorphIK(nn.Module):
         elif c.time_mode == "add":
             self.time_out = nn.Linear(c.time_dim, W, bias=False)
         else:
-            raise ValueError(f"time_mode must be 'adaln' or 'add', got {c.time_mode!r}")
+            raise InvalidArgument(f"time_mode must be 'adaln' or 'add', got {c.time_mode!r}")
         self.x_in = nn.Linear(c.n_max, W)
         self.blocks = nn.ModuleList(HeadBlock(W, c.head_mlp_mult) for _ in range(c.head_blocks))
         self.final_norm = nn.LayerNorm(W, elementwise_affine=False, eps=1e-6)
@@ -248,7 +249,7 @@ class MorphIK(nn.Module):
         if targets.dim() == 2:
             targets = targets[None]
         if targets.shape[0] != chains.dof.shape[0]:
-            raise ValueError(f"got {targets.shape[0]} targets for {chains.dof.shape[0]} chains")
+            raise InvalidArgument(f"got {targets.shape[0]} targets for {chains.dof.shape[0]} chains")
         cond = self.encode(chains, targets)
         B = targets.shape[0]
         x = torch.randn(B, n_samples, self.config.n_max, generator=generator, device=p0.device, dtype=p0.dtype)

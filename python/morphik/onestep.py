@@ -28,6 +28,7 @@ from torch import nn
 
 from .kinematics import rotation_6d
 from .model import ChainTensors, HeadBlock, chain_tensors, modulate
+from .errors import InvalidArgument
 
 __all__ = ["OneStepConfig", "ONESTEP_PRESETS", "OneStepIK", "RobotCache"]
 
@@ -250,7 +251,7 @@ class OneStepIK(nn.Module):
 
         `steps` is accepted for interface parity and must be 1: this network is a one-step sampler."""
         if steps != 1:
-            raise ValueError(f"a one-step model takes steps=1, got {steps}")
+            raise InvalidArgument(f"a one-step model takes steps=1, got {steps}")
         p0 = next(self.parameters())
         if not isinstance(chains, ChainTensors):
             chains = chain_tensors(chains, device=p0.device, dtype=p0.dtype)
@@ -258,7 +259,7 @@ class OneStepIK(nn.Module):
         if targets.dim() == 2:
             targets = targets[None]
         if targets.shape[0] != chains.dof.shape[0]:
-            raise ValueError(f"got {targets.shape[0]} targets for {chains.dof.shape[0]} chains")
+            raise InvalidArgument(f"got {targets.shape[0]} targets for {chains.dof.shape[0]} chains")
         ada, mask = self.encode(chains, targets)
         z = torch.randn(targets.shape[0], n_samples, self.config.n_max, generator=generator, device=p0.device,
                         dtype=p0.dtype)

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any, Mapping, Optional, Sequence, Union
 import numpy as np
 
 from .chain import _as_batch
-from .errors import InvalidChain, InvalidURDF, UnknownFrame, UnsupportedJoint, URDFNotFound
+from .errors import InvalidArgument, InvalidChain, InvalidURDF, URDFNotFound, UnknownFrame, UnsupportedJoint
 
 if TYPE_CHECKING:  # pragma: no cover
     import pinocchio
@@ -145,14 +145,35 @@ def _path(model, tip_id: int, base_id: int, tip: str, base: Optional[str]) -> li
     ids = []
     while j != jb:
         if j == 0:
+            if _is_below(model, jb, int(model.frames[tip_id].parentJoint)):
+                raise InvalidChain(f"base frame '{base}' is below tip frame '{tip}' in model '{model.name}' (it moves "
+                                   f"with joint '{model.names[jb]}', further from the root): swap tip and base?")
             # which joint does the base hang on, to say why
             raise InvalidChain(
                 f"base frame '{base}' is not an ancestor of tip frame '{tip}' in model '{model.name}' "
                 f"(base moves with joint '{model.names[jb]}', which is not on the path from the root to the tip); "
-                f"valid bases are frames on that path: {', '.join(_ancestor_bodies(model, tip_id))}")
+                + (f"valid bases are frames on that path: {', '.join(bodies)}"
+                   if (bodies := _ancestor_bodies(model, tip_id)) else "no frame above the tip can be a base"))
         ids.append(j)
         j = int(model.parents[j])
     return ids[::-1]
+
+
+def _is_below(model, j: int, ancestor: int) -> bool:
+    """Whether joint `j` lies below joint `ancestor` (on the path from `j` up to the root)."""
+    while j != 0:
+        j = int(model.parents[j])
+        if j == ancestor:
+            return True
+    return False
+
+
+def _further_up(model, tip_id: int) -> str:
+    """The hint of a chain without joints: frames further up, or that there are none."""
+    bodies = _ancestor_bodies(model, tip_id)
+    if bodies:
+        return f"choose a base further up, e.g. one of: {', '.join(bodies)}"
+    return "no frame above the tip is separated from it by a joint: the tip hangs on the root"
 
 
 def _ancestor_bodies(model, tip_id: int, limit: int = 12) -> list[str]:
@@ -282,11 +303,14 @@ def chain_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str]
     tip_id = frame_id(model, tip, "tip")
     base_id = 0 if base is None else frame_id(model, base, "base")
     base_name = model.frames[base_id].name
+    if tip_id == base_id:
+        raise InvalidChain(f"tip and base are the same frame '{tip}' in model '{model.name}': the base is the frame "
+                           f"the chain starts from, the tip the tool frame it ends at")
     ids = _path(model, tip_id, base_id, tip, base_name)
     if not ids:
         raise InvalidChain(f"no joint between base frame '{base_name}' and tip frame '{tip}' in model '{model.name}' "
                            f"(both move with joint '{model.names[int(model.frames[tip_id].parentJoint)]}'); "
-                           f"choose a base further up, e.g. one of: {', '.join(_ancestor_bodies(model, tip_id))}")
+                           + _further_up(model, tip_id))
     mimic = {**model_mimic_joints(model), **_as_mimic_map(mimic_joints)}
     _check_mimic(model, ids, mimic, base_name, tip)
     for j in ids:
@@ -302,9 +326,9 @@ def chain_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str]
         q_ref = pin.neutral(model)
     q_ref = np.array(q_ref, dtype=np.float64).reshape(-1)
     if q_ref.shape[0] != model.nq:
-        raise ValueError(f"q_ref must have shape ({model.nq},) for model '{model.name}', got {q_ref.shape}")
+        raise InvalidArgument(f"q_ref must have shape ({model.nq},) for model '{model.name}', got {q_ref.shape}")
     if not np.all(np.isfinite(q_ref)):
-        raise ValueError("q_ref contains NaN or inf")
+        raise InvalidArgument("q_ref contains NaN or inf")
 
     n = len(ids)
     idx_q = np.array([model.joints[j].idx_q for j in ids], dtype=np.int64)

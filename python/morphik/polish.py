@@ -14,6 +14,7 @@ import numpy as np
 
 from . import _core
 from .chain import DEFAULT_DAMPING, CanonicalChain
+from .errors import InvalidArgument
 
 __all__ = ["Polisher"]
 
@@ -30,7 +31,7 @@ class Polisher:
                  orientation_tolerance: float = float(np.radians(1.0)), position_weight: float = 1.0,
                  orientation_weight: float = 1.0, early_stop: bool = True):
         if position_weight < 0 or orientation_weight < 0 or position_weight + orientation_weight <= 0:
-            raise ValueError("weights must be >= 0 and not both 0")
+            raise InvalidArgument("weights must be >= 0 and not both 0")
         self.canonical = canonical
         c = canonical.chain
         self._w, self._p, self._M, self._lo, self._hi = c.w, c.p, c.M, c.lower, c.upper
@@ -62,13 +63,16 @@ class Polisher:
 
     def candidates(self, theta: np.ndarray, Tc: np.ndarray, steps: int, *, refine_steps: int, refine_candidates: int,
                    restarts: int, restart_rounds: int, restart_steps: int, final_steps: int, select: bool = True,
-                   seed: int = 0) -> tuple:
+                   seed: int = 0, final_candidates: int = 4, restart_targets: int = 8,
+                   restart_share: float = 0.05, restart_yield: float = 0.25) -> tuple:
         """A solve's candidate stages in one C++ call, per target of `Tc (B,4,4)` on its candidates
         `theta (B,S,n)`: `steps` DLS steps on each, `refine_steps` more on the best `refine_candidates` of a
         target none reached, up to `restart_rounds` rounds of `restarts` uniform restarts (`restart_steps`
         each, replacing the worst candidates where better), then (with `select`) the most accurate in-spec
-        candidate and `final_steps` full steps on it, kept where they improve it. The same stages as
-        `Solver.refine` and `most_accurate`; restart draws follow `seed`.
+        candidate and up to `final_steps` steps on it towards machine precision, kept where they improve it (the
+        next in-spec candidates, up to `final_candidates`, where it stops short). The failing targets get
+        restarts in chunks of `max(restart_targets, ceil(restart_share * B))`, nearest to spec first, the next
+        chunk only while at least `restart_yield` of the last one got solved. Restart draws follow `seed`.
 
         Returns (theta, pos_err [m], ori_err [rad], ok) per candidate and, with `select`, (pick (B,),
         selected theta (B,n), its pos_err, ori_err and ok)."""
@@ -79,7 +83,9 @@ class Polisher:
             pos_spec=self.position_tolerance * self.scale, rot_spec=self.orientation_tolerance,
             early_stop=self.early_stop, refine_steps=int(refine_steps), refine_candidates=int(refine_candidates),
             restarts=int(restarts), restart_rounds=int(restart_rounds), restart_steps=int(restart_steps),
-            final_steps=int(final_steps), select=bool(select), scale=self.scale, seed=int(seed))
+            final_steps=int(final_steps), select=bool(select), scale=self.scale, seed=int(seed),
+            final_candidates=int(final_candidates), restart_targets=int(restart_targets),
+            restart_share=float(restart_share), restart_yield=float(restart_yield))
 
     def errors(self, theta: np.ndarray, Tc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position [m] and orientation [rad] errors without moving (a zero-step polish)."""

@@ -90,8 +90,15 @@ def as_poses(targets: Any, name: str = "targets", *, allow_empty: bool = False) 
     bad = np.flatnonzero((ortho > ROTATION_TOLERANCE) | (np.abs(det - 1.0) > ROTATION_TOLERANCE))
     if bad.size:
         raise InvalidTarget(f"{name} {_listed(bad)} have a 3x3 block that is not a rotation "
-                            f"(R R^T != I or det R != 1; first: det {det[bad[0]]:.6g})")
+                            f"(first: {_rotation_fault(ortho[bad[0]], det[bad[0]])})")
     return np.ascontiguousarray(T)
+
+
+def _rotation_fault(ortho: float, det: float) -> str:
+    """What is wrong with one rotation block: its orthogonality error |R R^T - I|, or its determinant."""
+    if ortho > ROTATION_TOLERANCE:
+        return f"|R R^T - I| = {ortho:.3g}, not orthonormal (det {det:.6g})"
+    return f"det R = {det:.6g}, not +1 (a reflection or a scaled rotation)"
 
 
 def quaternion_matrix(q: Any, scalar_first: bool = True) -> np.ndarray:

@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Optional, Union
 import numpy as np
 
 from ._files import CACHE_ENV, atomic_write_text, cache_dir  # noqa: F401  (CACHE_ENV: re-exported)
-from .errors import InvalidChain, MorphikError, RobotDataNotFound, UnknownRobot
+from .errors import InvalidChain, MorphikError, RobotDataNotFound, UnknownRobot, UnknownRobotOrFile, URDFNotFound
 
 if TYPE_CHECKING:  # pragma: no cover
     import pinocchio
@@ -46,7 +46,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["RobotEntry", "catalogue", "get", "names", "example_robot_data_dir", "manifest_path",
            "RobotDataNotFound", "UnknownRobot", "WRIST2", "wrist2_urdf", "outward_last_axis", "write_manifest",
-           "read_manifest"]
+           "read_manifest", "resolve"]
 
 log = logging.getLogger(__name__)
 
@@ -494,6 +494,25 @@ def get(name: str) -> RobotEntry:
     close = difflib.get_close_matches(name, all_names, n=6, cutoff=0.4)
     raise UnknownRobot(f"no robot '{name}' in the catalogue; " +
                        (f"closest names: {', '.join(close)}" if close else f"names: {', '.join(all_names)}"))
+
+
+def resolve(robot: str, tip: Optional[str] = None, base: Optional[str] = None) -> tuple[str, str, Optional[str]]:
+    """(urdf path, tip, base) for a command line's ROBOT: a URDF path, or a catalogue name whose tip and base are
+    the defaults. An unknown name lists the catalogue (`UnknownRobotOrFile`); a URDF without `tip` is an error."""
+    if os.path.isfile(robot) or robot.endswith((".urdf", ".xml")) or os.sep in robot:
+        if not os.path.isfile(robot):
+            raise URDFNotFound(f"no URDF file at '{robot}'")
+        if not tip:
+            raise MorphikError(f"--tip is needed for the URDF '{robot}' (the tool frame)")
+        return robot, tip, base
+    known = names()
+    if robot not in known:
+        close = difflib.get_close_matches(robot, known, n=3, cutoff=0.5)
+        hint = f" (closest: {', '.join(close)})" if close else ""
+        raise UnknownRobotOrFile(f"'{robot}' is neither a URDF file nor a robot of the catalogue{hint}; "
+                                 f"catalogue: {', '.join(known)}")
+    e = get(robot)
+    return e.urdf, tip or e.tip, base if base is not None else e.base
 
 
 def write_manifest(path: Union[str, os.PathLike], dofs: Iterable[int] = (6, 7, 8, 9),

@@ -12,13 +12,14 @@ All randomness comes from `rng`, so a fixed seed reproduces a solve exactly.
 """
 from __future__ import annotations
 
-from typing import Any, Optional, Protocol
+from typing import TYPE_CHECKING, Any, Optional, Protocol
 
 import numpy as np
-import torch
 
 from .chain import Chain, PackedChains, pack
-from .flow import euler
+
+if TYPE_CHECKING:  # torch loads with the first network, not with `import morphik`
+    import torch
 
 __all__ = ["SeedSource", "ModelSeeds", "UniformSeeds", "ConfigurationSeeds", "MODEL_CHUNK"]
 
@@ -74,6 +75,8 @@ class ModelSeeds:
 
     def __init__(self, net: torch.nn.Module, chain: Chain, flow_steps: int = 10, threads: Optional[int] = None,
                  bf16: bool = False, fast_path_samples: int = FAST_PATH_SAMPLES, noise_scale: float = 1.0):
+        import torch
+
         from .model import chain_tensors
         from .onestep import OneStepIK
 
@@ -143,6 +146,8 @@ class ModelSeeds:
         return np.maximum(theta, self.lower, out=theta)
 
     def _chunked(self, Tc: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
+        import torch
+
         from ._threads import threads
 
         B = Tc.shape[0]
@@ -163,6 +168,10 @@ class ModelSeeds:
 
     def _draw(self, T: torch.Tensor, z: torch.Tensor) -> np.ndarray:
         """Canonical angles `(b, k, n)` for targets `T (b,4,4)` and noise `z (b, k, n_max)`."""
+        import torch
+
+        from .flow import euler
+
         b = T.shape[0]
         ch = self.tensors.index(torch.zeros(b, dtype=torch.long, device=self.device))
         z = z * ch.mask[:, None, :].to(z.dtype)

@@ -20,10 +20,9 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Any, Callable, Optional, Union
+from typing import TYPE_CHECKING, Any, Callable, Optional, Union
 
 import numpy as np
-import torch
 
 from .chain import DEFAULT_DAMPING, PackedChains, pack
 from .poses import as_poses
@@ -31,6 +30,10 @@ from .polish import Polisher
 from .seeds import MODEL_CHUNK, ConfigurationSeeds, ModelSeeds, SeedSource, UniformSeeds
 from .select import most_accurate, nearest, wrapped_distance
 from .symmetry import ChainSymmetries
+from .errors import InvalidArgument
+
+if TYPE_CHECKING:  # torch loads with the first network (model seeds), not with `import morphik`
+    import torch
 
 __all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutions", "SAMPLE_POLISH_STEPS"]
 
@@ -60,7 +63,17 @@ class SolverOptions:
             `restart_rounds` rounds, each on the targets the previous ones left unsolved (0.3-0.4% of the dev
             arms' targets after one round, with either seed source).
         final_steps: DLS steps on each selected solution (B of them, cheap), taking converged solutions from
-            the tolerance down to near machine precision (adaptive damping converges quadratically there).
+            the tolerance down to machine precision (adaptive damping converges quadratically there; a solution
+            stops stepping once its errors are below 1e-11 of the reach and 1e-11 rad).
+        final_candidates: where the selected solution stops short of machine precision (a slow basin, a joint
+            limit in the way), the next in-spec candidates, best first, get the same final polish, up to this
+            many in all; the most accurate result is returned.
+        restart_targets, restart_share, restart_yield: the restarts' bound per `solve` call. The targets that no
+            seed reached get restarts in chunks of `max(restart_targets, ceil(restart_share * B))`, those nearest
+            to spec first; the next chunk starts only while at least `restart_yield` of the last one got solved.
+            A batch of unreachable targets then costs a bounded multiple of a reachable batch (one chunk), a
+            batch the seeds serve badly still gets every restart, and the bound is a count, not a time: a given
+            seed reproduces the same result.
         early_stop: each sample stops iterating once it is within the tolerances.
         seed: default seed of a call's random draws (None: a fresh draw every call); `seed=` of a call wins.
         threads: torch threads for the model (None: leave torch's setting alone; switching per call costs).
@@ -71,9 +84,9 @@ class SolverOptions:
             prior spreads its samples over more solution branches (None: `noise_scale`; measured in
             results/noise_scale.md).
         sample_symmetries: `sample()` maps each sample through the chain's exact symmetries at random
-            (`symmetry.ChainSymmetries`): whole turns (2 pi k, uniformly among those within the limits) and the flip of
-            each spherical wrist or shoulder (three axes through one point). The same pose exactly, another
-            configuration; for either seed source.
+            (`symmetry.ChainSymmetries`): the flip of each spherical wrist or shoulder (three axes through one
+            point) and, with `sample(turns=True)`, whole turns (2 pi k, uniformly among those within the limits).
+            The same pose exactly, another configuration; for either seed source.
         bf16: run the model in torch with bfloat16 (GPUs); on the CPU the compiled float32 forward pass is faster.
     """
 
@@ -88,7 +101,11 @@ class SolverOptions:
     restarts: int = 16
     restart_steps: int = 60
     restart_rounds: int = 3
-    final_steps: int = 5
+    final_steps: int = 20
+    final_candidates: int = 4
+    restart_targets: int = 8
+    restart_share: float = 0.05
+    restart_yield: float = 0.25
     early_stop: bool = True
     seed: Optional[int] = None
     threads: Optional[int] = None
@@ -140,16 +157,22 @@ class SampleSet:
     def __len__(self) -> int:
         return int(self.converged.shape[-1])
 
-    def distinct(self, threshold: float = 0.25) -> Union[np.ndarray, list]:
+    def distinct(self, threshold: float = 0.25, turns: bool = False) -> Union[np.ndarray, list]:
         """Indices of converged samples that differ from every other kept one by >= `threshold` rad in some
-        joint (continuous joints compared modulo 2 pi); a list of index arrays for B targets."""
-        if self.converged.ndim == 2:
-            return [self._distinct(a, c, threshold) for a, c in zip(self.joint_angles, self.converged)]
-        return self._distinct(self.joint_angles, self.converged, threshold)
+        joint; a list of index arrays for B targets.
 
-    def _distinct(self, angles: np.ndarray, ok: np.ndarray, threshold: float) -> np.ndarray:
+        By default the count is of distinct **arm shapes**: every joint is compared modulo 2 pi, since a
+        configuration a whole turn away draws the same arm. `turns=True` counts in joint space, as the paper
+        does: only continuous joints are compared modulo 2 pi, so a +-2 pi joint's whole turns count apart
+        (what cable routing or a motion planner may care about)."""
+        if self.converged.ndim == 2:
+            return [self._distinct(a, c, threshold, turns) for a, c in zip(self.joint_angles, self.converged)]
+        return self._distinct(self.joint_angles, self.converged, threshold, turns)
+
+    def _distinct(self, angles: np.ndarray, ok: np.ndarray, threshold: float, turns: bool) -> np.ndarray:
         idx = np.flatnonzero(ok)
-        return idx[distinct_solutions(angles[idx], threshold, self.continuous)]
+        periodic = self.continuous if turns else np.ones(angles.shape[-1], dtype=bool)
+        return idx[distinct_solutions(angles[idx], threshold, periodic)]
 
 
 @dataclass
@@ -177,7 +200,7 @@ class IKResult:
 
 def distinct_solutions(q: np.ndarray, threshold: float = 0.25, continuous: Optional[np.ndarray] = None) -> np.ndarray:
     """Greedy selection of rows of `q (S,n)` that differ from all selected ones by >= threshold in one joint
-    (columns flagged in `continuous` compared modulo 2 pi)."""
+    (columns flagged in `continuous` compared modulo 2 pi; all of them for arm shapes)."""
     kept: list[int] = []
     for i in range(q.shape[0]):
         if not kept or np.all(wrapped_distance(q[kept], q[i], continuous).max(axis=1) >= threshold):
@@ -211,12 +234,12 @@ class Solver:
         from .pinocchio_import import import_chain
 
         if isinstance(seeds, str) and seeds not in ("model", "uniform"):
-            raise ValueError(f"seeds must be 'model', 'uniform' or a seed source, got {seeds!r}")
+            raise InvalidArgument(f"seeds must be 'model', 'uniform' or a seed source, got {seeds!r}")
         self.urdf_path = os.fspath(model) if isinstance(model, (str, os.PathLike)) else None
         self.pin_model, self.chain = import_chain(model, tip, base=base, q_ref=q_ref)
         self.tip, self.base = tip, base
         self.options = options or SolverOptions()
-        self.device = torch.device(device)
+        self.device = device  # a torch device or its name; used when the network loads
         self.canonical = self.chain.canonical()
         self._base_inv = np.linalg.inv(self.canonical.base)
         self._packed = pack([self.canonical.chain])
@@ -232,6 +255,7 @@ class Solver:
         self._lower, self._upper = self.chain.lower, self.chain.upper
         cc = self.canonical.chain
         self.symmetries = ChainSymmetries.of_chain(cc.w, cc.p, cc.lower, cc.upper, self._continuous)
+        self._flips = ChainSymmetries(cc.lower, cc.upper, np.zeros(0, np.int64), self.symmetries.triples)
         self.checkpoint = checkpoint
         self._fresh = np.random.default_rng()
         self._seed_kind = seeds if isinstance(seeds, str) else "custom"
@@ -281,6 +305,8 @@ class Solver:
         return self._model_seeds
 
     def _load_net(self, checkpoint: Any) -> torch.nn.Module:
+        import torch
+
         from .checkpoint import load_checkpoint
 
         if isinstance(checkpoint, torch.nn.Module):
@@ -322,7 +348,7 @@ class Solver:
         """Pinocchio configurations `(nq,)` or `(B,nq)` -> canonical angles `(batch, n)`."""
         angles = self.chain.from_pinocchio_q(np.asarray(q, dtype=np.float64))
         if angles.shape[0] not in (1, batch):
-            raise ValueError(f"{angles.shape[0]} configurations for {batch} targets")
+            raise InvalidArgument(f"{angles.shape[0]} configurations for {batch} targets")
         return np.array(np.broadcast_to(self.canonical.to_canonical_q(angles), (batch, self.chain.n)))
 
     def refine(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, rng: np.random.Generator) -> None:
@@ -337,6 +363,20 @@ class Solver:
             th, e_p, e_o = pol(theta[rows, cols], Tc[rows], opt.refine_steps)
             theta[rows, cols], ep[rows, cols], eo[rows, cols] = th, e_p, e_o
             failing = np.flatnonzero(~pol.in_spec(ep, eo).any(axis=1))
+        if failing.size and opt.restarts > 0:  # in chunks, nearest to spec first (as the fused C++ stages)
+            best = pol.score(ep[failing], eo[failing]).min(axis=1)
+            order = failing[np.argsort(best, kind="stable")]
+            cap = max(1, opt.restart_targets, int(np.ceil(opt.restart_share * theta.shape[0])))
+            for lo in range(0, order.size, cap):
+                chunk = np.sort(order[lo:lo + cap])
+                self._restart(theta, ep, eo, Tc, rng, chunk)
+                if pol.in_spec(ep[chunk], eo[chunk]).any(axis=1).sum() < opt.restart_yield * chunk.size:
+                    break
+
+    def _restart(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, rng: np.random.Generator,
+                 failing: np.ndarray) -> None:
+        """Up to `restart_rounds` rounds of uniform restarts on the targets `failing` (in place)."""
+        opt, pol = self.options, self.polisher
         for _ in range(opt.restart_rounds if opt.restarts > 0 else 0):
             if not failing.size:
                 break
@@ -426,7 +466,9 @@ class Solver:
             out = pol.candidates(theta, Tc, polish_steps, refine_steps=o.refine_steps,
                                  refine_candidates=o.refine_candidates,
                                  restarts=o.restarts, restart_rounds=o.restart_rounds, restart_steps=o.restart_steps,
-                                 final_steps=o.final_steps, select=ref is None, seed=int(rng.integers(1 << 62)))
+                                 final_steps=o.final_steps, select=ref is None, seed=int(rng.integers(1 << 62)),
+                                 final_candidates=o.final_candidates, restart_targets=o.restart_targets,
+                                 restart_share=o.restart_share, restart_yield=o.restart_yield)
             if ref is None:
                 theta, ep, eo, ok, _, th_sel, ep_sel, eo_sel, ok_sel = out
                 angles, q = self.to_user(th_sel)
@@ -469,13 +511,16 @@ class Solver:
                         samples=SampleSet(theta, ep, eo, ok, self.to_user, self._continuous))
 
     def sample(self, target: Any, n: int = 128, polish_steps: int = SAMPLE_POLISH_STEPS,
-               seed: Optional[int] = None) -> SampleSet:
+               seed: Optional[int] = None, turns: bool = False) -> SampleSet:
         """Null-space exploration: `n` polished samples per target, with errors and a `converged` mask.
 
         One target (a `pinocchio.SE3`, (4,4) or (1,4,4)) gives arrays `(n, ...)`; B > 1 targets give
         `(B, n, ...)`. Large
         `n` runs in chunks, so memory stays bounded. No refinement and no restarts: every sample is a seed of
         the seed source (model seeds at `SolverOptions.sample_noise_scale`), polished `polish_steps` DLS steps.
+        With `SolverOptions.sample_symmetries`, each sample then takes the flips of the chain's spherical wrists
+        and shoulders at random; `turns=True` also spreads the joints with more than a turn of range over their
+        whole turns (the same arm shape, another configuration: for cable routing or planning).
         """
         n, polish_steps = _count(n, "n"), _count(polish_steps, "polish_steps", 0)
         T, Tc = self.to_canonical(target)
@@ -491,8 +536,9 @@ class Solver:
             Tk = np.repeat(Tc, kk, axis=0)
             th, e_p, e_o = self.polisher(th, Tk, polish_steps)
             theta[:, k:k + kk], ep[:, k:k + kk], eo[:, k:k + kk] = th.reshape(B, kk, dof), e_p.reshape(B, kk), e_o.reshape(B, kk)
-        if self.options.sample_symmetries and self.symmetries:  # the errors hold: exact maps (to 1e-9 of the reach)
-            theta = self.symmetries.spread(theta, rng)
+        maps = self.symmetries if turns else self._flips
+        if self.options.sample_symmetries and maps:  # the errors hold: exact maps (to 1e-9 of the reach)
+            theta = maps.spread(theta, rng)
         ok = self._converged(theta, ep, eo)
         if single:
             return SampleSet(theta[0], ep[0], eo[0], ok[0], self.to_user, self._continuous)
@@ -535,5 +581,5 @@ class Solver:
 
 def _count(x: Any, name: str, minimum: int = 1) -> int:
     if isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {x!r}")
+        raise InvalidArgument(f"{name} must be an integer >= {minimum}, got {x!r}")
     return int(x)

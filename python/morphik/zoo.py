@@ -41,6 +41,7 @@ import numpy as np
 from . import _core
 from ._files import atomic_write, cache_dir
 from .chain import MAX_DOF, MIN_DOF, N_MAX, Chain, PackedChains
+from .errors import InvalidArgument
 
 __all__ = [
     "GENERATOR_VERSION", "DEFAULT_PER_CLASS", "HELDOUT_PER_CLASS", "DOFS",
@@ -124,10 +125,10 @@ def sample_raw(dof: int, indices: Iterable[int], seed: int = 0) -> dict:
     (PARALLEL / ORTHOGONAL / UNIFORM for joints 1.., -1 for joint 0), `wrist (R,) bool`.
     """
     if not MIN_DOF <= dof <= MAX_DOF:
-        raise ValueError(f"dof must be in [{MIN_DOF}, {MAX_DOF}], got {dof}")
+        raise InvalidArgument(f"dof must be in [{MIN_DOF}, {MAX_DOF}], got {dof}")
     idx = np.asarray(list(indices) if not isinstance(indices, np.ndarray) else indices, dtype=np.int64).reshape(-1)
     if np.any(idx < 0):
-        raise ValueError("robot indices must be non-negative")
+        raise InvalidArgument("robot indices must be non-negative")
     n, R = dof, len(idx)
     U, G = _random_blocks(dof, idx, seed)
     rows = np.arange(R)
@@ -214,7 +215,7 @@ def sample_raw(dof: int, indices: Iterable[int], seed: int = 0) -> dict:
 def generate_packed(dof: int, count: int, seed: int = 0, start: int = 0) -> PackedChains:
     """Robots `start .. start+count-1` of class `dof`, canonical (reach 1), packed to N_MAX slots."""
     if count < 0 or start < 0:
-        raise ValueError("count and start must be non-negative")
+        raise InvalidArgument("count and start must be non-negative")
     raw = sample_raw(dof, np.arange(start, start + count), seed)
     R, n = count, dof
     out = PackedChains(np.zeros((R, N_MAX, 3)), np.zeros((R, N_MAX, 3)), np.zeros((R, N_MAX)), np.zeros((R, N_MAX)),
@@ -296,13 +297,13 @@ def split_ids(split: str = "train", dofs: Sequence[int] = DOFS, per_class: int =
     """
     dofs = tuple(int(d) for d in dofs)
     if per_class <= HELDOUT_PER_CLASS:
-        raise ValueError(f"per_class must exceed the {HELDOUT_PER_CLASS} held-out robots per class, got {per_class}")
+        raise InvalidArgument(f"per_class must exceed the {HELDOUT_PER_CLASS} held-out robots per class, got {per_class}")
     if split == "heldout":
         return np.repeat(dofs, HELDOUT_PER_CLASS).astype(np.int64), np.tile(np.arange(HELDOUT_PER_CLASS), len(dofs))
     if split == "train":
         idx = np.arange(HELDOUT_PER_CLASS, per_class)
         return np.tile(dofs, len(idx)).astype(np.int64), np.repeat(idx, len(dofs))
-    raise ValueError(f"split must be 'train' or 'heldout', got {split!r}")
+    raise InvalidArgument(f"split must be 'train' or 'heldout', got {split!r}")
 
 
 def load_zoo(split: str = "train", dofs: Sequence[int] = DOFS, per_class: int = DEFAULT_PER_CLASS, seed: int = 0,

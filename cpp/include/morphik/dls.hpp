@@ -15,12 +15,20 @@ struct DLSOptions {
   // vanishes (Levenberg-Marquardt style): the first steps behave like plain DLS, the last ones converge
   // quadratically like Gauss-Newton.
   bool adaptive = true;
+  // The adaptive scale's power: lambda^2 * min(1, |W e| / kAdaptiveRef)^adaptive_power. 2 fades the damping
+  // faster near the solution (the final polish: near-singular solutions converge in a few steps, not dozens).
+  double adaptive_power = 1.0;
   // Early stop: the sample stops stepping as soon as its position error is below pos_tol and its orientation
   // error below rot_tol (strictly; a part with weight 0 counts as met, a tolerance <= 0 is never met). With both
   // tolerances 0 (the default) every sample takes all `steps` steps. A start outside the limits is never
   // accepted as it is: it takes at least the one step that clamps it.
   double pos_tol = 0.0;
   double rot_tol = 0.0;
+  // Active set: a joint at a limit whose step points out of the range is frozen for that step (its Jacobian
+  // column dropped, the step solved again on the others), instead of being clamped after a step that counted
+  // on it. Converges quadratically where the solution has joints at their limits (the final polish); off, the
+  // step is the plain clamped DLS step.
+  bool active_set = false;
 };
 
 constexpr double kAdaptiveRef = 0.1;

@@ -20,9 +20,21 @@ struct PipelineOptions {
   int restarts = 16;       // uniform seeds within the limits replacing the worst candidates, per round
   int restart_rounds = 3;
   int restart_steps = 60;
-  int final_steps = 5;     // steps (no early stop) on the selected candidate
+  int final_steps = 20;    // steps on the selected candidate, until kPrecision (machine precision, near enough)
+  int final_candidates = 4;  // in-spec candidates tried in turn, best first, until one polishes to kPrecision
+  // Restarts per batch: the targets that no candidate reached get restarts in chunks of `max(restart_targets,
+  // ceil(restart_share * B))`, nearest to spec first; the next chunk starts only while at least `restart_yield`
+  // of the last one got solved. A batch of unreachable targets then costs a bounded multiple of a reachable
+  // one, while a batch the seeds serve badly still gets all its restarts; the bound is a count, not a time, so
+  // a given seed reproduces the same result.
+  int restart_targets = 8;
+  double restart_share = 0.05;
+  double restart_yield = 0.25;
   bool select = true;      // false: candidates only (the caller selects, e.g. nearest a reference)
 };
+
+// The final polish's goal: position (chain units) and orientation [rad] errors below it count as exact.
+constexpr double kPrecision = 1e-11;
 
 // Whether errors (ep, eo) are within the spec tolerances (components of weight 0 ignored).
 bool in_spec(const PipelineOptions& opt, double ep, double eo);
@@ -30,7 +42,7 @@ bool in_spec(const PipelineOptions& opt, double ep, double eo);
 double spec_score(const PipelineOptions& opt, double ep, double eo);
 
 struct Selected {
-  int pick = 0;            // the selected candidate's index
+  int pick = 0;            // the selected candidate's index (-1: a restart of the final stage)
   double ep = 0.0, eo = 0.0;
   bool ok = false;
 };
@@ -41,5 +53,13 @@ struct Selected {
 Selected solve_candidates(const ChainView& c, const double* lower, const double* upper, double* theta, int S,
                           const Pose& target, const PipelineOptions& opt, std::uint64_t stream, double* ep,
                           double* eo, bool* ok, double* selected);
+
+// The same stages on B targets `targets (B)` with candidates `theta (B*S*n)`, in parallel, restarts bounded
+// per batch (`PipelineOptions::restart_targets`, `restart_share`, `restart_yield`); target b's restarts follow the stream
+// `seed ^ (0xD1B54A32D192ED03 * (b + 1))`, so a result does not depend on the thread count. Writes ep, eo, ok
+// (B*S), and with `opt.select` picks (B) and selected (B*n).
+void solve_batch(const ChainView& c, const double* lower, const double* upper, double* theta, long B, int S,
+                 const Pose* targets, const PipelineOptions& opt, std::uint64_t seed, double* ep, double* eo, bool* ok,
+                 Selected* picks, double* selected);
 
 }  // namespace morphik

@@ -13,6 +13,7 @@ import torch
 
 from .. import _core
 from ..chain import DEFAULT_DAMPING, N_MAX, PackedChains, pose_error
+from ..errors import InvalidArgument
 
 __all__ = ["random_targets", "model_seeds", "uniform_seeds", "packed_errors", "raw_score", "best_of", "dls_curve"]
 
@@ -69,7 +70,7 @@ def raw_score(ep: np.ndarray, eo: np.ndarray, select: str = "pose") -> np.ndarra
     if select == "position":
         return ep
     if select != "pose":
-        raise ValueError(f"select must be 'pose' or 'position', got {select!r}")
+        raise InvalidArgument(f"select must be 'pose' or 'position', got {select!r}")
     return ep + eo
 
 

@@ -8,6 +8,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from ..chain import PackedChains, pack
+from ..errors import InvalidArgument
 
 __all__ = ["DOFS", "RobotSet", "heldout_set", "real_set"]
 
@@ -49,7 +50,7 @@ def heldout_set(per_class: int = 200, dofs: Sequence[int] = DOFS, seed: int = 0)
     from .. import zoo
 
     if per_class > zoo.HELDOUT_PER_CLASS:
-        raise ValueError(f"at most {zoo.HELDOUT_PER_CLASS} held-out robots per class, got {per_class}")
+        raise InvalidArgument(f"at most {zoo.HELDOUT_PER_CLASS} held-out robots per class, got {per_class}")
     parts, names = [], []
     for d in dofs:
         parts.append(zoo.generate_packed(int(d), per_class, seed=seed, start=0))

@@ -5,6 +5,8 @@ from typing import Callable
 
 import torch
 
+from ..errors import InvalidArgument
+
 __all__ = ["euler"]
 
 Velocity = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
@@ -18,7 +20,7 @@ def euler(velocity: Velocity, x_0: torch.Tensor, steps: int) -> torch.Tensor:
     dtype as `x_0`). `steps = 0` returns `x_0`.
     """
     if steps < 0:
-        raise ValueError(f"steps must be >= 0, got {steps}")
+        raise InvalidArgument(f"steps must be >= 0, got {steps}")
     x = x_0
     for k in range(steps):
         t = torch.full(x.shape[:-1], k / steps, device=x.device, dtype=x.dtype)

@@ -5,6 +5,8 @@ from dataclasses import dataclass
 
 import torch
 
+from ..errors import InvalidArgument
+
 __all__ = ["PathSample", "sample_path"]
 
 
@@ -27,7 +29,7 @@ class PathSample:
 def sample_path(x_0: torch.Tensor, x_1: torch.Tensor, t: torch.Tensor) -> PathSample:
     """The linear path at times `t (B, S)` between `x_0` and `x_1`, both `(B, S, n)`."""
     if not (x_0.shape == x_1.shape and t.shape == x_0.shape[:-1]):
-        raise ValueError(f"x_0 {tuple(x_0.shape)} and x_1 {tuple(x_1.shape)} must match, and t {tuple(t.shape)} "
+        raise InvalidArgument(f"x_0 {tuple(x_0.shape)} and x_1 {tuple(x_1.shape)} must match, and t {tuple(t.shape)} "
                          f"must be their shape without the last axis")
     tt = t[..., None]
     return PathSample(x_0=x_0, x_1=x_1, t=t, x_t=(1 - tt) * x_0 + tt * x_1, dx_t=x_1 - x_0)

@@ -20,7 +20,7 @@ from typing import Optional
 
 import numpy as np
 
-from ..errors import MorphikError
+from ..errors import MorphikError, UnknownRobotOrFile  # noqa: F401  (re-exported)
 
 __all__ = ["view", "screenshot", "resolve_robot", "require", "ViewerNotInstalled", "UnknownRobotOrFile"]
 
@@ -29,10 +29,6 @@ INSTALL_HINT = 'pip install "morphik[viewer]"  (or, in a checkout: pip install "
 
 class ViewerNotInstalled(MorphikError):
     """The `viewer` extra (viser) is missing."""
-
-
-class UnknownRobotOrFile(MorphikError):
-    """ROBOT is neither a URDF file nor a catalogue name."""
 
 
 def _require_viser() -> None:
@@ -53,26 +49,10 @@ def require(screenshot: bool = False) -> None:
 
 
 def resolve_robot(robot: str, tip: Optional[str] = None, base: Optional[str] = None) -> tuple[str, str, Optional[str]]:
-    """(urdf path, tip, base) for ROBOT, a URDF path or a `morphik.robots` catalogue name (whose tip and base
-    are the defaults). An unknown name lists the catalogue."""
-    if os.path.isfile(robot) or robot.endswith((".urdf", ".xml")):
-        if not os.path.isfile(robot):
-            raise UnknownRobotOrFile(f"no URDF file at '{robot}'")
-        if not tip:
-            raise MorphikError(f"--tip is needed for the URDF '{robot}' (the tool frame)")
-        return robot, tip, base
-    from .. import robots
+    """`morphik.robots.resolve`, kept here for callers of the viewer (no viewer dependency involved)."""
+    from ..robots import resolve
 
-    names = robots.names()
-    if robot not in names:
-        import difflib
-
-        close = difflib.get_close_matches(robot, names, n=3, cutoff=0.5)
-        hint = f" (closest: {', '.join(close)})" if close else ""
-        raise UnknownRobotOrFile(f"'{robot}' is neither a URDF file nor a robot of the catalogue{hint}; "
-                                 f"catalogue: {', '.join(names)}")
-    e = robots.get(robot)
-    return e.urdf, tip or e.tip, base if base is not None else e.base
+    return resolve(robot, tip, base)
 
 
 def _app(solver, target=None, **kw):

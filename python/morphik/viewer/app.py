@@ -38,9 +38,11 @@ LIMIT_MARGIN = 0.05
 
 
 def free_port(host: str, port: int, tries: int = 100) -> int:
-    """`port` if it is free on `host`, else the next free one above it."""
+    """`port` if it is free on `host`, else the next free one above it. Probed with SO_REUSEADDR, as servers
+    bind: a port that only holds closed connections in TIME-WAIT (for a minute after a screenshot) is free."""
     for p in range(port, port + tries):
         with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             try:
                 s.bind((host, p))
                 return p

@@ -1,0 +1,123 @@
+"""How exact are the returned solutions? The error distribution of `Solver.solve` on reachable targets, and the
+cost of batches of unreachable targets beside reachable ones.
+
+For each arm: 1000 FK targets of uniform in-limit configurations, one `solve` call, every error recomputed by
+Pinocchio's FK of the returned q; the share within 1e-9 m and 1e-9 rad, the share converged, the largest error
+of a converged solution. Then 512 reachable targets against 512 beyond reach and 512 within reach at an
+orientation the arm cannot take there (a reachable position, the tool turned by a random rotation), timed:
+
+    morphik precision                       # the dev set (../shared/robots) and example-robot-data arms
+    morphik precision --robots panda,ur5 --targets 200
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from typing import TYPE_CHECKING, Optional, Sequence
+
+import numpy as np
+
+from . import Parser, main_of, positive_int
+
+if TYPE_CHECKING:
+    import morphik
+
+ERD_ARMS = ("panda", "ur5", "kuka_kr6r900sixx", "kinova_jaco2_j2s6s200", "tiago_arm", "baxter_left_arm", "xarm7",
+            "talos_torso_left_arm", "unitree_z1", "pr2_left_arm")
+
+
+def pinocchio_errors(solver: "morphik.Solver", q: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position [m] and orientation [rad] errors of Pinocchio configurations `q (B,nq)`, by Pinocchio alone."""
+    import pinocchio as pin
+
+    m = solver.pin_model
+    d = m.createData()
+    tip = m.getFrameId(solver.tip)
+    base = m.getFrameId(solver.base) if solver.base else 0
+    ep, eo = np.empty(len(q)), np.empty(len(q))
+    for k, qk in enumerate(q):
+        pin.framesForwardKinematics(m, d, qk)
+        X = d.oMf[base].actInv(d.oMf[tip])
+        ep[k] = np.linalg.norm(X.translation - T[k][:3, 3])
+        eo[k] = np.linalg.norm(pin.log3(X.rotation.T @ T[k][:3, :3]))
+    return ep, eo
+
+
+def unreachable(solver: "morphik.Solver", T: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Targets beyond reach (positions pushed to 1.5-3x the reach) and targets at a reachable position with the tool
+    turned by a random rotation (most of which the arm cannot take there)."""
+    import pinocchio as pin
+
+    far = T.copy()
+    d = rng.normal(size=(len(T), 3))
+    far[:, :3, 3] = d / np.linalg.norm(d, axis=1, keepdims=True) * solver.chain.reach * rng.uniform(1.5, 3, (len(T), 1))
+    turned = T.copy()
+    for k in range(len(T)):
+        turned[k, :3, :3] = pin.exp3(rng.normal(size=3) * 2.0) @ T[k, :3, :3]
+    return far, turned
+
+
+def timed(solver: "morphik.Solver", T: np.ndarray) -> tuple[float, "morphik.IKResult"]:
+    """Seconds of one `solve` of `T` after a warm-up, and its result."""
+    solver.solve(T[:8], seed=0)  # warm-up
+    t0 = time.perf_counter()
+    r = solver.solve(T, seed=1)
+    return time.perf_counter() - t0, r
+
+
+def build_parser(prog: str = "morphik precision") -> Parser:
+    ap = Parser(prog=prog, description=__doc__)
+    ap.add_argument("--robots", default=None, help="catalogue names (default: the dev set and ten example-robot-data arms)")
+    ap.add_argument("--manifest", default=os.path.join("..", "shared", "robots", "manifest.json"))
+    ap.add_argument("--targets", type=positive_int, default=1000, help="reachable targets per arm")
+    ap.add_argument("--batch", type=positive_int, default=512, help="targets per timed batch")
+    ap.add_argument("--seeds", default="model", choices=("model", "uniform"))
+    return ap
+
+
+def run(a) -> int:
+    import morphik
+    from morphik import robots
+
+    arms = []
+    if a.robots:
+        arms = [(n, robots.get(n).urdf, robots.get(n).tip, robots.get(n).base) for n in a.robots.split(",")]
+    else:
+        if os.path.isfile(a.manifest):
+            root = os.path.dirname(a.manifest)
+            arms += [(e["name"], os.path.join(root, e["urdf"]), e["tip"], e["base"]) for e in json.load(open(a.manifest))]
+        arms += [(n, robots.get(n).urdf, robots.get(n).tip, robots.get(n).base) for n in ERD_ARMS]
+    print(f"{'robot':24s} {'DoF':>3s} {'exact':>7s} {'conv':>7s} {'max conv ep':>11s} {'max conv eo':>11s} "
+          f"{'reach ms':>8s} {'far ms':>8s} {'turn ms':>8s} {'far/r':>6s} {'turn/r':>6s}")
+    rows = []
+    for name, urdf, tip, base in arms:
+        solver = morphik.Solver(urdf, tip=tip, base=base, seeds=a.seeds)
+        rng = np.random.default_rng(0)
+        T = solver.chain.fk(solver.chain.random_q(a.targets, rng))
+        r = solver.solve(T, seed=0)
+        ep, eo = pinocchio_errors(solver, r.q, T)
+        exact = np.mean((ep < 1e-9) & (eo < 1e-9))
+        c = r.converged
+        far, turned = unreachable(solver, T[:a.batch], rng)
+        t_r, _ = timed(solver, T[:a.batch])
+        t_f, _ = timed(solver, far)
+        t_t, _ = timed(solver, turned)
+        rows.append(dict(robot=name, dof=solver.chain.n, exact=exact, converged=float(c.mean()),
+                         max_ep=float(ep[c].max()) if c.any() else float("nan"),
+                         max_eo=float(eo[c].max()) if c.any() else float("nan"), reach_ms=1e3 * t_r,
+                         far_ms=1e3 * t_f, turn_ms=1e3 * t_t))
+        x = rows[-1]
+        print(f"{name:24s} {x['dof']:3d} {100 * exact:6.2f}% {100 * x['converged']:6.2f}% {x['max_ep']:11.2e} "
+              f"{x['max_eo']:11.2e} {x['reach_ms']:8.1f} {x['far_ms']:8.1f} {x['turn_ms']:8.1f} "
+              f"{t_f / t_r:6.2f} {t_t / t_r:6.2f}", flush=True)
+    ex = np.mean([x["exact"] for x in rows])
+    print(f"all: {100 * ex:.2f}% of targets within 1e-9 m and 1e-9 rad (by Pinocchio); worst arm "
+          f"{100 * min(x['exact'] for x in rows):.2f}%; unreachable/reachable time, worst: "
+          f"{max(x['far_ms'] / x['reach_ms'] for x in rows):.2f} (beyond reach), "
+          f"{max(x['turn_ms'] / x['reach_ms'] for x in rows):.2f} (turned)")
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None, prog: str = "morphik precision") -> int:
+    return main_of(build_parser, run, argv, prog)
