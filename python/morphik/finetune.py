@@ -15,6 +15,7 @@ import copy
 import hashlib
 import logging
 import os
+import signal
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Optional, Union
@@ -110,6 +111,29 @@ def one_step_objective(net: torch.nn.Module, draws: int):
     return objective
 
 
+class _DeferredInterrupt:
+    """While installed, SIGINT sets `flag` (and puts the previous handler back, so a second one acts at once);
+    outside the main thread, where no handler can be installed, nothing is deferred."""
+
+    def __init__(self):
+        self.flag, self._installed, self._old = False, False, None
+        try:
+            self._old = signal.signal(signal.SIGINT, self._handle)
+            self._installed = True
+        except ValueError:  # not the main thread
+            pass
+
+    def _handle(self, signum, frame) -> None:
+        self.flag = True
+        self.restore()
+
+    def restore(self) -> None:
+        """Put the previous SIGINT handler back (once; one not set from Python becomes the default)."""
+        if self._installed:
+            self._installed = False
+            signal.signal(signal.SIGINT, signal.SIG_DFL if self._old is None else self._old)
+
+
 class FineTuner:
     """Fine-tuning state for one robot: a trainable copy of `net`, its EMA, AdamW and the data stream.
 
@@ -150,13 +174,17 @@ class FineTuner:
         return self.step.ema
 
     def run(self, steps: int, progress: bool = True) -> None:
-        """`steps` more optimiser steps; Ctrl-C stops early and keeps the EMA of the last finished step."""
+        """`steps` more optimiser steps; Ctrl-C stops early and keeps the EMA of the last finished step.
+
+        In the main thread Ctrl-C (SIGINT) is deferred to the end of the step in flight, so it never lands
+        inside the EMA update (a half-updated EMA is no step's weights); a second Ctrl-C interrupts at once."""
         bar = None
         if progress:
             from tqdm.auto import tqdm
 
             bar = tqdm(total=steps, desc=f"fine-tune {self.name}", unit="step", leave=False)
         t0 = time.perf_counter()
+        interrupted = _DeferredInterrupt()
         try:
             for _ in range(steps):
                 k = self.steps_done
@@ -166,9 +194,12 @@ class FineTuner:
                     bar.update(1)
                     if k % 20 == 0:
                         bar.set_postfix(loss=f"{self.last_loss:.4f}")
+                if interrupted.flag:
+                    raise KeyboardInterrupt
         except KeyboardInterrupt:
             log.warning("fine-tuning interrupted after %d steps; keeping the EMA of the last one", self.steps_done)
         finally:
+            interrupted.restore()
             self.seconds += time.perf_counter() - t0
             if bar is not None:
                 bar.close()

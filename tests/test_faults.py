@@ -1,0 +1,355 @@
+"""Faults on purpose during training and fine-tuning: SIGKILL at random moments, a kill inside the checkpoint
+write itself, and Ctrl-C (SIGINT) during fine-tuning.
+
+- A short training run and a short distillation run, each checkpointing every second, are killed (SIGKILL) at
+  a random moment after their first checkpoint. What is on disk must be exactly a state the run meant to write
+  (its weights' digest, logged by the child just before each write) and the newest or the one before it (at
+  most one interval lost); the run resumes from it.
+- A writer killed inside `torch.save` leaves the previous checkpoint whole (the atomic write), and a writer
+  killed at random moments of back-to-back writes never leaves a torn file.
+- Ctrl-C during fine-tuning keeps the weights of the last finished step, bit for bit, even when it lands inside
+  the EMA update; `Solver.finetune` in a subprocess interrupted by SIGINT saves exactly those weights.
+"""
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from morphik.checkpoint import load_checkpoint, load_state
+
+ROOT = Path(__file__).resolve().parents[1]
+TEACHER = ROOT / "models" / "morphik-cpu-xs.pt"
+INTERVAL_S = 0.5  # checkpoint interval of the killed runs
+
+CHILD = textwrap.dedent('''
+    """A short run that logs the digest of every state just before it writes it (fault tests' child)."""
+    import hashlib, json, sys
+    import torch
+    torch.set_num_threads(1)
+    import morphik.checkpoint as ck
+    from morphik.training import TrainConfig, toy_chains, train
+
+    kind, run, log = sys.argv[1], sys.argv[2], sys.argv[3]
+
+    def digest(state):
+        h = hashlib.sha1(str(state["progress"]["step"]).encode())
+        for part in ("model", "ema", "optimizer"):
+            if part == "optimizer":
+                tensors = [t for s in state["optimizer"]["state"].values() for t in s.values()
+                           if torch.is_tensor(t)]
+                items = [(str(i), t) for i, t in enumerate(tensors)]
+            else:
+                items = sorted(state[part].items())
+            for k, v in items:
+                h.update(k.encode())
+                h.update(v.detach().cpu().contiguous().numpy().tobytes())
+        return h.hexdigest()
+
+    real = ck.save_state
+
+    def logged(state, path):
+        with open(log, "a") as f:
+            f.write(json.dumps({"step": state["progress"]["step"], "digest": digest(state)}) + "\\n")
+        real(state, path)
+
+    ck.save_state = logged
+    pool = lambda: toy_chains(6, seed=7)
+    every = float(sys.argv[4]) / 60
+    if kind == "train":
+        cfg = TrainConfig(preset="tiny", run_dir=run, export_path=None, steps=10**6, targets_per_step=16, draws=2,
+                          warmup_steps=0, lr_constant_frac=1.0, curriculum=[[3, 6], [0, 0]], curriculum_unit="steps",
+                          eval_every_steps=0, eval_every_minutes=1e9, eval_robots=4, eval_targets=2, log_every=1,
+                          ckpt_every_minutes=every, export_every_minutes=1e9, progress=False, bf16=False, threads=1)
+        train(cfg, train_pool=pool, eval_pool=pool)
+    else:
+        from morphik.distill import DistillConfig, distill
+        cfg = DistillConfig(preset="tiny", teacher=sys.argv[5], teacher_steps=2, run_dir=run, export_path=None,
+                            steps=10**6, targets_per_step=8, draws=2, warmup_steps=1, bf16=False,
+                            eval_every_steps=10**9, eval_robots=2, eval_targets=2, log_every=1,
+                            ckpt_every_minutes=every, export_every_minutes=1e9, threads=1, device="cpu")
+        distill(cfg, train_pool=pool, eval_pool=pool, progress=False)
+''')
+
+
+def digest(state):
+    """The child's digest of a state (step, model, EMA, optimiser tensors)."""
+    h = hashlib.sha1(str(state["progress"]["step"]).encode())
+    for part in ("model", "ema", "optimizer"):
+        if part == "optimizer":
+            tensors = [t for s in state["optimizer"]["state"].values() for t in s.values() if torch.is_tensor(t)]
+            items = [(str(i), t) for i, t in enumerate(tensors)]
+        else:
+            items = sorted(state[part].items())
+        for k, v in items:
+            h.update(k.encode())
+            h.update(v.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def _env():
+    return {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+
+
+STALLER = textwrap.dedent('''
+    """Writes state 0 through save_state, then stalls inside torch.save of state 1 with half of its bytes
+    written, says so in a marker file and waits to be killed (fault tests' child)."""
+    import io, sys, time
+    from pathlib import Path
+    import torch
+    import morphik.checkpoint as ck
+
+    path, marker = sys.argv[1], Path(sys.argv[2])
+    real_save = torch.save
+
+    def stalling_save(obj, f, *a, **kw):
+        buf = io.BytesIO()
+        real_save(obj, buf, *a, **kw)
+        data = buf.getvalue()
+        with open(f, "wb") as fh:
+            fh.write(data[: len(data) // 2])
+            fh.flush()
+            marker.write_text("mid-write")
+            time.sleep(600)
+
+    for k in range(2):
+        torch.save = stalling_save if k == 1 else real_save
+        ck.save_state({"format_version": ck.FORMAT_VERSION, "k": k, "payload": torch.full((100_000,), float(k))},
+                      path)
+''')
+
+
+@pytest.fixture(scope="module")
+def killed(tmp_path_factory):
+    """The three killed children, run at once (their start-ups overlap): a training run and a distillation run
+    SIGKILLed at a random moment 0 to 2.5 intervals after their first checkpoint is on disk, and a checkpoint
+    writer SIGKILLed inside torch.save. Returns {kind: (folder, logged checkpoints [(step, digest)], last step
+    the run logged)} ("stall": (folder, None, None))."""
+    base = tmp_path_factory.mktemp("killed")
+    (base / "child.py").write_text(CHILD)
+    (base / "staller.py").write_text(STALLER)
+    rng = np.random.default_rng(int(time.time()))
+    cmds = {"train": [str(base / "child.py"), "train", str(base / "train"), str(base / "train.jsonl"), str(INTERVAL_S)],
+            "stall": [str(base / "staller.py"), str(base / "stall" / "last.pt"), str(base / "stall" / "marker")]}
+    if TEACHER.exists():
+        cmds["distill"] = [str(base / "child.py"), "distill", str(base / "distill"), str(base / "distill.jsonl"),
+                           str(INTERVAL_S), str(TEACHER)]
+    (base / "stall").mkdir()
+    procs = {k: subprocess.Popen([sys.executable, *c], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                 env=_env()) for k, c in cmds.items()}
+    ready = {"train": lambda: (base / "train" / "last.pt").exists() and (base / "train.jsonl").exists(),
+             "distill": lambda: (base / "distill" / "last.pt").exists() and (base / "distill.jsonl").exists(),
+             "stall": lambda: (base / "stall" / "marker").exists()}
+    kill_at: dict = {}
+    t0 = time.time()
+    try:
+        while len(kill_at) < len(procs) or any(p.poll() is None for p in procs.values()):
+            now = time.time()
+            for k, p in procs.items():
+                if p.poll() is not None and k not in kill_at:
+                    raise AssertionError(f"the {k} child exited ({p.returncode}) early:\n{p.stderr.read()}")
+                if k not in kill_at and ready[k]():
+                    kill_at[k] = now + (0.0 if k == "stall" else rng.uniform(0, 2.5 * INTERVAL_S))
+                if k in kill_at and now >= kill_at[k] and p.poll() is None:
+                    p.kill()
+            assert now - t0 < 180, f"no checkpoint within 180 s (ready: {sorted(kill_at)})"
+            time.sleep(0.01)
+    finally:
+        for p in procs.values():
+            p.kill()
+            p.communicate()
+    out = {}
+    for k, p in procs.items():
+        assert p.returncode == -signal.SIGKILL, (k, p.returncode)
+        if k == "stall":
+            out[k] = (base / "stall", None, None)
+            continue
+        logged = [json.loads(line) for line in (base / f"{k}.jsonl").read_text().splitlines()]
+        steps = [json.loads(line)["step"] for line in (base / k / "metrics.jsonl").read_text().splitlines()
+                 if json.loads(line).get("kind") == "train"]
+        out[k] = (base / k, [(r["step"], r["digest"]) for r in logged], max(steps))
+    return out
+
+
+def check_on_disk(run, logged, last_step):
+    """The state on disk is one the run wrote whole: the newest logged or (killed inside a write) the one
+    before; at most one interval of steps lost. Returns the state."""
+    st = load_state(run / "last.pt")
+    step = st["progress"]["step"]
+    assert (step, digest(st)) in logged[-2:], f"step {step} on disk is not one of the last two written states"
+    gaps = np.diff([0] + [s for s, _ in logged])
+    assert last_step - step <= gaps.max() + 1, (last_step, step, gaps)
+    return st
+
+
+def test_training_killed_at_a_random_moment_resumes_from_a_whole_checkpoint(killed):
+    """SIGKILL a tiny training run at a random moment after its first checkpoint (one every half second):
+    last.pt is whole and at most one interval old, and the run resumes from it and finishes."""
+    from morphik.training import TrainConfig, toy_chains, train
+
+    st = check_on_disk(*killed["train"])
+    pool = lambda: toy_chains(6, seed=7)  # noqa: E731
+    cfg = TrainConfig.from_dict({**st["train_config"], "steps": st["progress"]["step"] + 3, "ckpt_every_minutes": 1e9})
+    out = train(cfg, resume=True, train_pool=pool, eval_pool=pool)
+    assert out["stop"] == "steps" and out["progress"]["step"] == st["progress"]["step"] + 3
+
+
+@pytest.mark.skipif(not TEACHER.exists(), reason="needs the shipped teacher models/morphik-cpu-xs.pt")
+def test_distillation_killed_at_a_random_moment_resumes_from_a_whole_checkpoint(killed):
+    """The same for a tiny distillation run: last.pt is a whole state at most one interval old, and resumes."""
+    from morphik.distill import DistillConfig, distill
+    from morphik.training import toy_chains
+
+    st = check_on_disk(*killed["distill"])
+    pool = lambda: toy_chains(6, seed=7)  # noqa: E731
+    cfg = DistillConfig.from_dict({**st["train_config"], "steps": st["progress"]["step"] + 3,
+                                   "ckpt_every_minutes": 1e9})
+    out = distill(cfg, resume=True, train_pool=pool, eval_pool=pool, progress=False)
+    assert out["stop"] == "steps" and out["progress"]["step"] == st["progress"]["step"] + 3
+
+
+def test_a_kill_inside_the_checkpoint_write_leaves_the_previous_checkpoint(killed):
+    """A writer SIGKILLed inside torch.save of state 1 (half of its bytes written) leaves state 0 whole at the
+    checkpoint's path; the torn temporary file beside it is the only trace."""
+    folder = killed["stall"][0]
+    st = load_state(folder / "last.pt")
+    assert st["k"] == 0 and torch.equal(st["payload"], torch.zeros(100_000))
+    assert list(folder.glob(".last.*.tmp.pt")), "the kill should have landed inside the write"
+
+
+WRITER = textwrap.dedent('''
+    """Writes 4 MB blobs k = 0, 1, ... to one path through morphik's atomic write, loaded from its file so the
+    child starts in milliseconds (fault tests' child)."""
+    import importlib.util, sys
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location("files", sys.argv[1])
+    files = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(files)
+    path = sys.argv[2]
+    for k in range(10**6):
+        files.atomic_write(path, lambda tmp: Path(tmp).write_bytes(bytes([k % 256]) * 4_000_000))
+        print("wrote", k, flush=True)
+''')
+
+
+def test_a_writer_killed_at_random_moments_never_leaves_a_torn_file(tmp_path):
+    """morphik's atomic write (every checkpoint goes through it) SIGKILLed at 8 random moments of back-to-back
+    4 MB writes: the path always holds one whole blob, the last one finished or the one after it."""
+    from morphik import _files
+
+    script, path = tmp_path / "writer.py", tmp_path / "blob.bin"
+    script.write_text(WRITER)
+    rng = np.random.default_rng(int(time.time()))
+    torn = 0
+    for _ in range(8):
+        with subprocess.Popen([sys.executable, str(script), _files.__file__, str(path)], stdout=subprocess.PIPE,
+                              text=True, env=_env()) as proc:
+            try:
+                assert proc.stdout.readline().split() == ["wrote", "0"]
+                time.sleep(rng.uniform(0.0, 0.2))
+            finally:
+                proc.kill()
+                out, _ = proc.communicate()
+        done = [int(line.split()[1]) for line in ["wrote 0"] + out.splitlines() if line.startswith("wrote")]
+        data = path.read_bytes()
+        assert len(data) == 4_000_000 and data.count(data[:1]) == len(data), "a torn file"
+        assert data[0] in (done[-1] % 256, (done[-1] + 1) % 256), (data[0], done[-1])
+        torn = len(list(tmp_path.glob(".blob.*.tmp.bin")))
+    assert torn > 0, "no kill landed inside a write"
+
+
+def _tiny_flow():
+    from morphik.model import ModelConfig, MorphIK
+
+    torch.manual_seed(0)
+    return MorphIK(ModelConfig.tiny())
+
+
+def _params(net):
+    return torch.cat([p.detach().reshape(-1) for p in net.parameters()])
+
+
+@pytest.fixture(scope="module")
+def ur5_packed():
+    from morphik import robots
+    from morphik.chain import pack
+
+    return pack([robots.get("ur5").chain().canonical().chain])
+
+
+def test_ctrl_c_inside_the_ema_update_keeps_the_last_finished_step(ur5_packed, monkeypatch):
+    """SIGINT arriving halfway through the EMA update of step 3: fine-tuning stops after that step, and its
+    weights equal an uninterrupted run's after 3 steps bit for bit (not a mix of steps 2 and 3); the previous
+    SIGINT handler is back afterwards."""
+    from morphik import finetune
+    from morphik.training import step as step_mod
+
+    real, calls = step_mod.update_ema, []
+
+    def interrupted_midway(ema, model, decay):
+        calls.append(1)
+        if len(calls) != 3:
+            return real(ema, model, decay)
+        pairs = list(zip(ema.parameters(), model.parameters()))
+        with torch.no_grad():
+            for i, (pe, pm) in enumerate(pairs):
+                if i == len(pairs) // 2:
+                    os.kill(os.getpid(), signal.SIGINT)
+                pe.mul_(decay).add_(pm.detach(), alpha=1 - decay)
+
+    before = signal.getsignal(signal.SIGINT)
+    monkeypatch.setattr(step_mod, "update_ema", interrupted_midway)
+    tuner = finetune.FineTuner(_tiny_flow(), ur5_packed, batch_size=16)
+    tuner.run(10, progress=False)
+    monkeypatch.setattr(step_mod, "update_ema", real)
+    assert tuner.steps_done == 3 and signal.getsignal(signal.SIGINT) is before
+    ref = finetune.FineTuner(_tiny_flow(), ur5_packed, batch_size=16)
+    ref.run(3, progress=False)
+    assert torch.equal(_params(tuner.ema), _params(ref.ema))
+
+
+def test_sigint_at_a_random_moment_of_solver_finetune_keeps_the_last_finished_steps_weights(ur5_packed, tmp_path):
+    """A real SIGINT to this process at a random moment of Solver.finetune (sent from a timer thread started by
+    the loop's first data draw): it returns, saves, and the saved weights equal an uninterrupted fine-tuning of
+    as many steps, bit for bit; the solver runs on them."""
+    import threading
+
+    from morphik import Solver, finetune, robots
+
+    e = robots.get("ur5")
+    s = Solver(e.pinocchio_model(), tip=e.tip, base=e.base, checkpoint=_tiny_flow())
+    real_run, delay = finetune.FineTuner.run, np.random.default_rng(int(time.time())).uniform(0.05, 0.6)
+
+    def armed(self, steps, progress=True):  # the timer starts inside the loop, where Ctrl-C is handled
+        draw = self.data.batch
+
+        def first(*a, **kw):
+            self.data.batch = draw
+            threading.Timer(delay, os.kill, (os.getpid(), signal.SIGINT)).start()
+            return draw(*a, **kw)
+
+        self.data.batch = first
+        return real_run(self, steps, progress)
+
+    path = tmp_path / "ft.pt"
+    finetune.FineTuner.run = armed
+    try:
+        info = s.finetune(steps=10**6, batch_size=16, progress=False, save=path)
+    finally:
+        finetune.FineTuner.run = real_run
+    steps = info["finetune_steps"]
+    assert 0 < steps < 10**6
+    ref = finetune.FineTuner(_tiny_flow(), ur5_packed, batch_size=16)
+    ref.run(steps, progress=False)
+    assert torch.equal(_params(load_checkpoint(path)), _params(ref.ema))
+    assert torch.equal(_params(s.net), _params(ref.ema))
+    T = s.forward(s.chain.to_pinocchio_q(s.chain.mid))
+    assert np.isfinite(s.solve(T, samples=4).q).all()
