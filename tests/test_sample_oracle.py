@@ -6,7 +6,8 @@ values land on a limit after whole turns. Targets are Pinocchio's FK of the seed
 exact solution that the maps may move. Each returned configuration is judged by Pinocchio alone:
 
 - its angles lie inside the limits exactly (no slack), its Pinocchio q inside the model's limits;
-- Pinocchio's pose errors equal the errors sample() reports, to 1e-9 (errors recomputed after the maps);
+- Pinocchio's pose errors equal the errors sample() and solve() report, to 1e-9 (sample() recomputes them
+  after the maps, so a map that moved the tip would show);
 - `converged` is true exactly where Pinocchio's errors are within the tolerances.
 """
 import functools
@@ -174,7 +175,7 @@ def test_spread_keeps_every_boundary_seed_inside_the_limits_exactly():
 
 def test_sample_at_the_map_boundaries_is_judged_exact_by_pinocchio():
     """sample() on the whole catalogue (well over 10,000 samples, seeds at and next to every map boundary,
-    targets their Pinocchio FK, no DLS): every sample is converged, every returned configuration reaches its
+    targets their Pinocchio FK, no DLS; flips and whole turns): every sample is converged, every returned configuration reaches its
     target by Pinocchio's FK to 1e-9, inside the limits exactly, with the errors sample() reports; the maps
     did move samples (a flip or a turn on over 5% of them)."""
     rng = np.random.default_rng(2)
@@ -185,7 +186,7 @@ def test_sample_at_the_map_boundaries_is_judged_exact_by_pinocchio():
         theta = boundary_seeds(sym, rng) if sym else s.uniform(np.zeros((1, 4, 4)), 24, rng)[0]
         seeds.theta = theta[:, None, :]
         T = pin_poses(s, s.to_user(theta)[1])
-        out = s.sample(T, n=SAMPLES, polish_steps=0, seed=int(rng.integers(1 << 30)))
+        out = s.sample(T, n=SAMPLES, polish_steps=0, seed=int(rng.integers(1 << 30)), turns=True)
         K = len(theta) * SAMPLES
         q, a = out.q.reshape(K, -1), out.joint_angles.reshape(K, -1)
         Tk = np.repeat(T, SAMPLES, axis=0)
@@ -248,7 +249,7 @@ def test_model_sample_and_solve_are_judged_by_pinocchio(net, name):
     near = s.solve(T[:16], closest_to=s.to_user(theta[:16])[1], seed=2)
     assert_judged_by_pinocchio(s, near.q, near.joint_angles, near.position_error, near.orientation_error,
                                near.converged, T[:16])
-    out = s.sample(T[:16], n=32, seed=3)
+    out = s.sample(T[:16], n=32, seed=3, turns=True)
     K = 16 * 32
     assert_judged_by_pinocchio(s, out.q.reshape(K, -1), out.joint_angles.reshape(K, -1), out.position_error.ravel(),
                                out.orientation_error.ravel(), out.converged.ravel(), np.repeat(T[:16], 32, axis=0))

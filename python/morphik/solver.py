@@ -537,8 +537,10 @@ class Solver:
             th, e_p, e_o = self.polisher(th, Tk, polish_steps)
             theta[:, k:k + kk], ep[:, k:k + kk], eo[:, k:k + kk] = th.reshape(B, kk, dof), e_p.reshape(B, kk), e_o.reshape(B, kk)
         maps = self.symmetries if turns else self._flips
-        if self.options.sample_symmetries and maps:  # the errors hold: exact maps (to 1e-9 of the reach)
+        if self.options.sample_symmetries and maps:  # exact maps; the errors reported are the mapped samples'
             theta = maps.spread(theta, rng)
+            e_p, e_o = self.polisher.errors(theta.reshape(B * n, dof), np.repeat(Tc, n, axis=0))
+            ep, eo = e_p.reshape(B, n), e_o.reshape(B, n)
         ok = self._converged(theta, ep, eo)
         if single:
             return SampleSet(theta[0], ep[0], eo[0], ok[0], self.to_user, self._continuous)
