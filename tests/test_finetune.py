@@ -7,7 +7,6 @@ import torch
 
 from morphik import finetune, robots
 from morphik.checkpoint import load_checkpoint
-from morphik.errors import CheckpointError
 from morphik.model import ModelConfig, MorphIK
 from morphik.solver import Solver, SolverOptions
 
@@ -27,18 +26,17 @@ def raw_error(solver, T):
     return float(np.mean(r.position_error)) / solver.chain.reach
 
 
-def pretrained_or_tiny():
-    """The shipped checkpoint (the real use case); a tiny untrained model where none is shipped."""
-    try:
-        return load_checkpoint()
-    except CheckpointError:
-        return tiny_net()
+def pretrained():
+    """The shipped checkpoint (the real use case); one that does not load fails the test, no stand-in."""
+    net = load_checkpoint()
+    assert (net.metadata.get("progress") or {}).get("step", 0) > 0, "the shipped checkpoint holds no training"
+    return net
 
 
 def test_finetuning_lowers_raw_error(ur5):
     """100 fine-tuning steps lower the raw best-of-16 error of the pretrained model on that robot (same targets,
     same sampling seed) by at least 20%."""
-    s = Solver(ur5.pinocchio_model(), ur5.tip, base=ur5.base, checkpoint=pretrained_or_tiny(), options=SolverOptions(seed=0))
+    s = Solver(ur5.pinocchio_model(), ur5.tip, base=ur5.base, checkpoint=pretrained(), options=SolverOptions(seed=0))
     T = s.chain.fk(s.chain.random_q(64, np.random.default_rng(0)))
     before = raw_error(s, T)
     info = s.finetune(steps=100, batch_size=128, lr=3e-4, progress=False)

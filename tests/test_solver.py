@@ -1,32 +1,32 @@
 """`morphik.Solver` end to end on example-robot-data robots, judged with Pinocchio's own FK.
 
-Uses the shipped checkpoint when present, else an untrained tiny model: the solver's DLS polish and refinement
-of failing targets must then still deliver (the properties below hold for any seeds)."""
+Uses the shipped checkpoint, and only it: a checkpoint that does not load (or loads untrained) fails every test
+that needs it, rather than passing quietly on an untrained stand-in."""
 import os
 import tempfile
 
 import numpy as np
 import pinocchio as pin
 import pytest
-import torch
 
 from morphik import InvalidChain, InvalidTarget, Solver, SolverOptions, UnknownFrame, UnsupportedJoint, robots
-from morphik.errors import CheckpointError
 from morphik.seeds import ConfigurationSeeds
 
 ROBOTS = [("panda", 7), ("ur5", 6), ("talos_torso_left_arm", 9)]
 
 
+def shipped_net():
+    """The shipped checkpoint, loaded; a CheckpointError or an untrained network fails the caller."""
+    from morphik.checkpoint import load_checkpoint
+
+    net = load_checkpoint()
+    assert (net.metadata.get("progress") or {}).get("step", 0) > 0, "the shipped checkpoint holds no training"
+    return net
+
+
 @pytest.fixture(scope="module")
 def net():
-    from morphik.checkpoint import load_checkpoint
-    from morphik.model import ModelConfig, MorphIK
-
-    try:
-        return load_checkpoint()
-    except CheckpointError:
-        torch.manual_seed(0)
-        return MorphIK(ModelConfig.tiny()).eval()
+    return shipped_net()
 
 
 @pytest.fixture(scope="module")
@@ -348,19 +348,23 @@ def test_sample_explores_at_its_own_temperature(net):
 
 
 def test_sample_spreads_over_whole_turns_and_finds_more_distinct_solutions(solvers):
-    """On UR5, `sample()` with `sample_symmetries` (the default) returns the same share of converged samples as
-    without, all still converged by Pinocchio's FK, and more distinct solutions: the wraps a prior's draws in
-    one turn miss."""
+    """On UR5, `sample(turns=True)` with `sample_symmetries` (the default) returns the same share of converged
+    samples as without, all still converged by Pinocchio's FK, and more distinct joint-space solutions (the
+    paper's count): the wraps a prior's draws in one turn miss. The arm shapes stay the same."""
     e, solver = solvers["ur5"]
     model = solver.pin_model
     T = pin_targets(e, model, 4, np.random.default_rng(12))
     flat = Solver(model, tip=e.tip, base=e.base, checkpoint=solver.net, options=SolverOptions(seed=0, sample_symmetries=False))
     more = 0
     for X in T:
-        a, b = flat.sample(X, n=64, seed=1), solver.sample(X, n=64, seed=1)
+        a, b = flat.sample(X, n=64, seed=1, turns=True), solver.sample(X, n=64, seed=1, turns=True)
         np.testing.assert_array_equal(a.converged, b.converged)
-        ep, eo = solver.errors(b.q[b.converged], np.repeat(X[None], b.converged.sum(), axis=0))
-        assert np.all(ep < 1e-3) and np.all(eo < np.radians(1.0))
-        more += len(b.distinct()) - len(a.distinct())
-        assert len(b.distinct()) >= len(a.distinct())
+        data = model.createData()
+        for q in b.q[b.converged]:  # converged by Pinocchio's FK, not morphik's
+            P = pin_pose(model, data, q, e.base, e.tip)
+            assert np.linalg.norm(P.translation - X[:3, 3]) < 1e-3
+            assert np.linalg.norm(pin.log3(P.rotation.T @ X[:3, :3])) < np.radians(1.0)
+        more += len(b.distinct(turns=True)) - len(a.distinct(turns=True))
+        assert len(b.distinct(turns=True)) >= len(a.distinct(turns=True))
+        assert len(b.distinct()) == len(a.distinct())  # UR5 has no flip triple: the same arm shapes
     assert more > 0
