@@ -120,7 +120,7 @@ def test_subcommand_help_is_package_code(command, capsys, monkeypatch, tmp_path)
     (["bench", "--no-such-flag"], "morphik bench: error: unrecognized arguments: --no-such-flag"),
     (["solve", "--urdf", "x.urdf", "--tip", "t", "--xyz", "0", "0", "0", "--quat", "0", "0", "0", "1",
       "--samples", "0"], "morphik solve: error: argument --samples: expected an integer >= 1, got 0"),
-    (["solve", "--urdf", "x.urdf"], "morphik solve: error: the following arguments are required: --tip, --xyz, --quat"),
+    (["solve", "--urdf", "x.urdf"], "morphik solve: error: the following arguments are required: --xyz, --quat"),
     (["no-such-command"], "morphik: error: argument command: invalid choice: 'no-such-command'"),
 ])
 def test_bad_arguments_are_one_line_exit_2(argv, message, capsys):

@@ -8,6 +8,7 @@ BUILTIN = {
     "UnsupportedJoint": ValueError, "InvalidChain": ValueError, "InvalidTarget": ValueError,
     "UnknownFrame": KeyError, "UnknownRobot": KeyError, "URDFNotFound": FileNotFoundError,
     "InvalidURDF": ValueError, "RobotDataNotFound": FileNotFoundError, "CheckpointError": RuntimeError,
+    "InvalidArgument": ValueError, "UnknownRobotOrFile": KeyError,
 }
 
 

@@ -103,7 +103,7 @@ def test_base_not_an_ancestor_of_the_tip():
         Chain.from_pinocchio(model_of(BAXTER), tip="left_gripper", base="right_upper_shoulder")
     msg = str(exc.value)
     assert "right_upper_shoulder" in msg and "left_gripper" in msg and "not an ancestor" in msg and "left_upper_shoulder" in msg
-    with pytest.raises(InvalidChain, match="not an ancestor"):
+    with pytest.raises(InvalidChain, match="base frame 'panda_link5' is below tip frame 'panda_link3'.*swap"):
         Chain.from_pinocchio(model_of(PANDA), tip="panda_link3", base="panda_link5")
 
 
@@ -117,7 +117,7 @@ def test_chain_without_joints():
     """Base and tip on the same rigid body (or base == tip) raise InvalidChain."""
     with pytest.raises(InvalidChain, match="no joint between"):
         Chain.from_pinocchio(model_of(PANDA), tip="panda_hand_tcp", base="panda_link7")
-    with pytest.raises(InvalidChain, match="no joint between"):
+    with pytest.raises(InvalidChain, match="tip and base are the same frame 'panda_link3'"):
         Chain.from_pinocchio(model_of(PANDA), tip="panda_link3", base="panda_link3")
 
 

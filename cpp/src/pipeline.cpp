@@ -120,6 +120,21 @@ struct Target {
     }
   }
 
+  // One more step from below kPrecision (quadratic convergence: down to rounding, ~1e-16), kept where better.
+  void last_step(double* q, double& e_p, double& e_o) {
+    DLSOptions one = opt.dls;
+    one.pos_tol = one.rot_tol = 0.0;
+    one.adaptive_power = 2.0;
+    std::vector<double> x(q, q + c.n);
+    double p2, o2;
+    polish(x.data(), T, one, 1, p2, o2);
+    if (spec_score(opt, p2, o2) < spec_score(opt, e_p, e_o)) {
+      std::copy(x.begin(), x.end(), q);
+      e_p = p2;
+      e_o = o2;
+    }
+  }
+
   bool exact(double e_p, double e_o) const {
     return (opt.dls.pos_weight == 0.0 || e_p < kPrecision) && (opt.dls.rot_weight == 0.0 || e_o < kPrecision);
   }
@@ -152,6 +167,7 @@ struct Target {
       std::copy(theta + s * n, theta + (s + 1) * n, start.begin());
       double e_p, e_o;
       polish(start.data(), T, full, opt.final_steps, e_p, e_o);
+      if (exact(e_p, e_o)) last_step(start.data(), e_p, e_o);
       const bool spec = in_spec(opt, e_p, e_o);
       if (spec_score(opt, e_p, e_o) < spec_score(opt, out.ep, out.eo) && (spec || !out.ok)) {
         std::copy(start.begin(), start.end(), selected);
@@ -177,6 +193,7 @@ struct Target {
       double* q = starts.data() + found[m] * n;
       double e_p, e_o;
       polish(q, T, full, opt.final_steps, e_p, e_o);
+      if (exact(e_p, e_o)) last_step(q, e_p, e_o);
       if (in_spec(opt, e_p, e_o) && spec_score(opt, e_p, e_o) < spec_score(opt, out.ep, out.eo)) {
         std::copy(q, q + n, selected);
         out.pick = -1;  // a restart of the final stage, not one of the candidates
