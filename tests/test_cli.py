@@ -83,14 +83,23 @@ def _script_commands() -> dict:
 SCRIPTS = _script_commands()
 
 
+DEV_TOOLS = {"mutate"}
+"""Scripts that are tools of the checkout, not package features (scripts/mutate.py edits a copy of the source
+tree): exempt from being thin, still barred from sys.path."""
+
+
 def test_every_script_is_a_thin_entry_point():
-    """Every script in scripts/ only calls the `main` of a package module that is also a `morphik` subcommand,
-    and never edits sys.path (that shadows the installed package: ImportError `_core`)."""
+    """Every script in scripts/ only calls the `main` of a package module that is also a `morphik` subcommand
+    (the checkout's own tools in DEV_TOOLS aside), and never edits sys.path (that shadows the installed package:
+    ImportError `_core`)."""
     assert {"train", "evaluate", "compare", "bench_core", "bench", "finetune", "dataset_table"} <= set(SCRIPTS)
     for name, command in SCRIPTS.items():
         text = (REPO / "scripts" / f"{name}.py").read_text()
+        assert "sys.path" not in text, name
+        if name in DEV_TOOLS:
+            continue
         assert command is not None, f"scripts/{name}.py runs no morphik subcommand's module"
-        assert "sys.path" not in text and "\ndef " not in text and "\nclass " not in text, name
+        assert "\ndef " not in text and "\nclass " not in text, name
 
 
 @pytest.mark.parametrize("script", sorted(SCRIPTS))

@@ -138,10 +138,9 @@ def killed(tmp_path_factory):
     (base / "staller.py").write_text(STALLER)
     rng = np.random.default_rng(int(time.time()))
     cmds = {"train": [str(base / "child.py"), "train", str(base / "train"), str(base / "train.jsonl"), str(INTERVAL_S)],
-            "stall": [str(base / "staller.py"), str(base / "stall" / "last.pt"), str(base / "stall" / "marker")]}
-    if TEACHER.exists():
-        cmds["distill"] = [str(base / "child.py"), "distill", str(base / "distill"), str(base / "distill.jsonl"),
-                           str(INTERVAL_S), str(TEACHER)]
+            "stall": [str(base / "staller.py"), str(base / "stall" / "last.pt"), str(base / "stall" / "marker")],
+            "distill": [str(base / "child.py"), "distill", str(base / "distill"), str(base / "distill.jsonl"),
+                        str(INTERVAL_S), str(TEACHER)]}  # the shipped teacher: missing, the test fails
     (base / "stall").mkdir()
     procs = {k: subprocess.Popen([sys.executable, *c], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                                  env=_env()) for k, c in cmds.items()}
@@ -202,7 +201,6 @@ def test_training_killed_at_a_random_moment_resumes_from_a_whole_checkpoint(kill
     assert out["stop"] == "steps" and out["progress"]["step"] == st["progress"]["step"] + 3
 
 
-@pytest.mark.skipif(not TEACHER.exists(), reason="needs the shipped teacher models/morphik-cpu-xs.pt")
 def test_distillation_killed_at_a_random_moment_resumes_from_a_whole_checkpoint(killed):
     """The same for a tiny distillation run: last.pt is a whole state at most one interval old, and resumes."""
     from morphik.distill import DistillConfig, distill
