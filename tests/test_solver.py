@@ -52,8 +52,9 @@ def pin_targets(e, model, k, rng):
     return np.stack([pin_pose(model, data, qq, e.base, e.tip).homogeneous for qq in q])
 
 
-def in_model_limits(model, solver, q, tol=1e-6):
-    """Revolute chain joints within the model's position limits; continuous ones on the unit circle."""
+def in_model_limits(model, solver, q, tol=0.0):
+    """Revolute chain joints within the model's position limits (exactly: the clamp is exact); continuous ones on
+    the unit circle."""
     m = solver.chain.pinocchio_map
     rev, con = ~m.continuous, m.continuous
     iq = m.idx_q
