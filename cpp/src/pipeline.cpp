@@ -93,29 +93,28 @@ struct Target {
     }
   }
 
-  // Up to `restart_rounds` rounds of uniform restarts, each start replacing a worse candidate.
+  // Up to `restart_rounds` rounds of `restarts` uniform restarts (as many as asked, whatever S): the starts,
+  // best first, replace the worst candidates where they score better (the best S of both are kept).
   void restart(std::uint64_t stream) {
-    const int n = c.n, k = std::min(opt.restarts, S);
-    std::vector<int> order(S);
-    std::vector<double> start_ep(k), start_eo(k), starts(k * n);
+    const int n = c.n, k = opt.restarts;
+    std::vector<int> order(k);
+    std::vector<double> start_ep(k), start_eo(k), start_score(k), starts(k * n);
     for (int round = 0; k > 0 && round < opt.restart_rounds && !any_ok(); ++round) {
       for (int j = 0; j < k; ++j) {  // fresh uniform seeds, polished
         double* q = starts.data() + j * n;
         for (int i = 0; i < n; ++i) q[i] = lower[i] + (upper[i] - lower[i]) * uniform01(stream);
         polish(q, T, opt.dls, opt.restart_steps, start_ep[j], start_eo[j]);
+        start_score[j] = spec_score(opt, start_ep[j], start_eo[j]);
       }
-      // the j-th start replaces the j-th worst candidate where it scores better
       std::iota(order.begin(), order.end(), 0);
-      std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return score[a] > score[b]; });
-      std::vector<int> worst(order.begin(), order.begin() + k);
-      for (int j = 0; j < k; ++j) {
-        const int s = worst[j];
-        if (spec_score(opt, start_ep[j], start_eo[j]) < score[s]) {
-          std::copy(starts.begin() + j * n, starts.begin() + (j + 1) * n, theta + s * n);
-          ep[s] = start_ep[j];
-          eo[s] = start_eo[j];
-          update(s);
-        }
+      std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return start_score[a] < start_score[b]; });
+      for (int j : order) {
+        const int s = (int)(std::max_element(score.begin(), score.end()) - score.begin());  // the current worst
+        if (!(start_score[j] < score[s])) break;
+        std::copy(starts.begin() + j * n, starts.begin() + (j + 1) * n, theta + s * n);
+        ep[s] = start_ep[j];
+        eo[s] = start_eo[j];
+        update(s);
       }
     }
   }
@@ -177,7 +176,7 @@ struct Target {
         out.ok = spec;
       }
     }
-    const int k = std::min(opt.restarts, S);
+    const int k = opt.restarts;
     if (!out.ok || exact(out.ep, out.eo) || k == 0) return out;
     std::vector<double> starts(k * n), s_ep(k), s_eo(k);
     std::vector<int> found;

@@ -81,7 +81,7 @@ def cmd_solve(args) -> int:
         t0 = time.perf_counter()
         best = solver.solve(T, samples=args.samples)
         t_best = time.perf_counter() - t0
-        ss = solver.sample(T, n=max(args.samples, args.explore))
+        ss = solver.sample(T, n=args.explore)
     shapes = ss.distinct(args.threshold)
     keep = others_than(ss.joint_angles[shapes], best.joint_angles[0], args.threshold, shapes)
     keep = keep[np.argsort(ss.position_error[keep] + ss.orientation_error[keep])][: args.max_solutions]
@@ -97,7 +97,7 @@ def cmd_solve(args) -> int:
         return 0 if best.converged[0] else 1
     print(f"{solver.chain.n}-DoF chain {base or solver.pin_model.frames[0].name} -> {tip}: {', '.join(names)}  (model: {label})")
     status = "converged" if best.converged[0] else "NOT converged (best effort)"
-    print(f"best of {args.samples} ({t_best * 1e3:.1f} ms): {status}, position error "
+    print(f"best of {args.samples or solver.default_samples} ({t_best * 1e3:.1f} ms): {status}, position error "
           f"{best.position_error[0] * 1e3:.4f} mm, orientation error {np.degrees(best.orientation_error[0]):.4f} deg")
     fmt = lambda v: "[" + ", ".join(f"{x:+.5f}" for x in v) + "]"  # noqa: E731
     print(f"  joint angles [rad] {fmt(best.joint_angles[0])}")
@@ -165,7 +165,7 @@ def cmd_demo(args) -> int:
     rng = np.random.default_rng(args.seed)
     set_threads(args.threads)  # for the whole command
     print(f"morphik demo: {len(names)} robots from example-robot-data, {args.targets} random reachable targets each, "
-          f"best of {args.samples} + 3 DLS steps; model: {label}")
+          f"best of {args.samples or 'the default'} seeds + 3 DLS steps; model: {label}")
     rows, fig = [], None
     for name in tqdm(names, desc="robots", unit="robot", leave=False):
         e = robots.get(name)
@@ -252,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--targets", type=positive_int, default=64, help="random reachable targets per robot (one batch call)")
     d.add_argument("--single", type=nonnegative_int, default=8, help="single-target calls per robot for the timing")
     d.add_argument("--distinct-targets", type=nonnegative_int, default=4, help="targets per robot for the distinct count (128 samples)")
-    d.add_argument("--samples", type=positive_int, default=16)
+    d.add_argument("--samples", type=positive_int, default=None, help="seeds per target (default: the solver's, 6 model seeds)")
     d.add_argument("--figure-robot", default=None, help="robot of the PNG (default: the pose with the most distinct solutions)")
     d.add_argument("--out", default="morphik-demo.png", help="PNG path")
     d.add_argument("--checkpoint", default=None)
@@ -266,7 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--base", default=None, help="base frame (default: the catalogue entry's, or the model's root)")
     s.add_argument("--xyz", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"), help="target position in the base frame")
     s.add_argument("--quat", type=float, nargs=4, required=True, metavar=("X", "Y", "Z", "W"), help="target orientation")
-    s.add_argument("--samples", type=positive_int, default=16, help="model samples for the best solution")
+    s.add_argument("--samples", type=positive_int, default=None,
+                   help="model samples for the best solution (default: the solver's, 6)")
     s.add_argument("--explore", type=positive_int, default=128, help="samples for the distinct solutions")
     s.add_argument("--max-solutions", type=nonnegative_int, default=10, help="distinct solutions to print")
     s.add_argument("--threshold", type=positive_float, default=0.25, help="distinct: rad apart in at least one joint")

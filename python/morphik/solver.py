@@ -35,7 +35,14 @@ from .errors import InvalidArgument
 if TYPE_CHECKING:  # torch loads with the first network (model seeds), not with `import morphik`
     import torch
 
-__all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutions", "SAMPLE_POLISH_STEPS"]
+__all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutions", "SAMPLE_POLISH_STEPS",
+           "MODEL_SAMPLES", "UNIFORM_SAMPLES"]
+
+MODEL_SAMPLES = 6
+"""Default seeds per target of a model-seeded `solve()`: the same solve rate as 16 on the dev arms at 0.84x the
+uniform-seeded pipeline's single-target time and 1.67x its batch-512 throughput (results/seed_budget.md)."""
+UNIFORM_SAMPLES = 16
+"""Default seeds per target of a `solve()` with uniform or custom seeds (the baseline's own default)."""
 
 SAMPLE_POLISH_STEPS = 10
 """Default DLS steps of `Solver.sample` (results/polish_budget.md: 3 steps leave many 6-DoF targets without a
@@ -47,6 +54,9 @@ class SolverOptions:
     """Tolerances and knobs of `Solver` (lengths in the robot's unit, usually metres).
 
     Attributes:
+        samples: seeds per target of `solve()` when the call does not say; None: `MODEL_SAMPLES` (6) with model
+            seeds, whose seeds land near a solution, and `UNIFORM_SAMPLES` (16) with uniform or custom seeds
+            (the measured table: results/seed_budget.md).
         position_tolerance: a solution converges within this position error [m].
         orientation_tolerance: ... and this orientation error [rad] (default 1 degree).
         position_weight, orientation_weight: weights of the two error components in the DLS step, the
@@ -90,6 +100,7 @@ class SolverOptions:
         bf16: run the model in torch with bfloat16 (GPUs); on the CPU the compiled float32 forward pass is faster.
     """
 
+    samples: Optional[int] = None
     position_tolerance: float = 1e-3
     orientation_tolerance: float = float(np.radians(1.0))
     position_weight: float = 1.0
@@ -281,6 +292,13 @@ class Solver:
         return self._net
 
     @property
+    def default_samples(self) -> int:
+        """Seeds per target of a `solve()` that does not say: `SolverOptions.samples`, else by seed source."""
+        if self.options.samples is not None:
+            return _count(self.options.samples, "SolverOptions.samples")
+        return MODEL_SAMPLES if self._seed_kind == "model" else UNIFORM_SAMPLES
+
+    @property
     def packed(self) -> PackedChains:
         """The canonical chain, packed as the network and the training code take it."""
         return self._packed
@@ -380,17 +398,17 @@ class Solver:
         for _ in range(opt.restart_rounds if opt.restarts > 0 else 0):
             if not failing.size:
                 break
-            k = min(opt.restarts, theta.shape[1])
+            k, S = opt.restarts, theta.shape[1]
             starts = self.uniform(Tc[failing], k, rng).reshape(-1, self.chain.n)
             rows = np.repeat(failing, k)
             th, e_p, e_o = pol(starts, Tc[rows], opt.restart_steps)
-            new_score = pol.score(e_p, e_o).reshape(failing.size, k)
-            old_score = pol.score(ep[failing], eo[failing])
-            worst = np.argsort(-old_score, axis=1)[:, :k]
-            better = new_score < np.take_along_axis(old_score, worst, axis=1)
-            r, j = np.nonzero(better)
-            rr, cc, src = failing[r], worst[r, j], r * k + j
-            theta[rr, cc], ep[rr, cc], eo[rr, cc] = th[src], e_p[src], e_o[src]
+            th, e_p, e_o = th.reshape(failing.size, k, -1), e_p.reshape(failing.size, k), e_o.reshape(failing.size, k)
+            # the best S of the candidates and the starts (as the C++ stages: starts best first replace the worst)
+            pool_th = np.concatenate([theta[failing], th], axis=1)
+            pool_ep, pool_eo = np.concatenate([ep[failing], e_p], axis=1), np.concatenate([eo[failing], e_o], axis=1)
+            keep = np.sort(np.argsort(pol.score(pool_ep, pool_eo), axis=1, kind="stable")[:, :S], axis=1)
+            r = np.arange(failing.size)[:, None]
+            theta[failing], ep[failing], eo[failing] = pool_th[r, keep], pool_ep[r, keep], pool_eo[r, keep]
             failing = failing[~pol.in_spec(ep[failing], eo[failing]).any(axis=1)]
 
     def _collision_free(self, q_pin: np.ndarray) -> np.ndarray:
@@ -413,12 +431,13 @@ class Solver:
         return ok
 
     # public calls ----------------------------------------------------------------------------------
-    def solve(self, targets: Any, samples: int = 16, polish_steps: int = 3, closest_to: Optional[Any] = None,
+    def solve(self, targets: Any, samples: Optional[int] = None, polish_steps: int = 3, closest_to: Optional[Any] = None,
               q_init: Optional[Any] = None, seed: Optional[int] = None) -> IKResult:
         """One configuration per target (a `pinocchio.SE3`, a list of them, (4,4) or (B,4,4) in the base frame).
 
         Args:
-            samples: seeds per target from the seed source.
+            samples: seeds per target from the seed source (None: `SolverOptions.samples`, whose default depends
+                on the seed source: 6 model seeds, 16 uniform ones).
             polish_steps: DLS steps on every seed; 0 returns the raw best-of-`samples` seeds (no DLS, no
                 refinement, no restarts, no final polish).
             closest_to: a Pinocchio q `(nq,)` or `(B,nq)`: pick the converged candidate nearest to it in joint
@@ -430,7 +449,8 @@ class Solver:
 
         Unreachable targets come back with `converged=False` and the best effort.
         """
-        samples, polish_steps = _count(samples, "samples"), _count(polish_steps, "polish_steps", 0)
+        samples = self.default_samples if samples is None else _count(samples, "samples")
+        polish_steps = _count(polish_steps, "polish_steps", 0)
         T, Tc = self.to_canonical(targets)
         B, n = T.shape[0], self.chain.n
         rng = self.rng(seed)

@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "distill": ("morphik.distill", "distil the flow model into the one-step student (scripts/distill.py)"),
     "sampler-table": ("morphik.sampler_table", "seed sources side by side: uniform, flow, one-step (scripts/sampler_table.py)"),
     "robots-manifest": ("morphik.robots", "the catalogue's arms as a manifest for the acceptance checks"),
+    "seed-budget": ("morphik.commands.seed_budget", "seeds per target: model counts vs uniform seeds (scripts/seed_budget.py)"),
     "precision": ("morphik.commands.precision", "exactness of solutions, cost of unreachable batches (scripts/precision.py)"),
     "real-vs-generated": ("morphik.evaluation.gap", "the prior on real arms vs held-out generated robots (scripts/real_vs_generated.py)"),
 }
