@@ -170,6 +170,18 @@ def cmd_signal(a) -> dict:
         print(markdown_table(["weights", "MSE", "FK pos", "FK ori", "WTA pos", "WTA ori"],
                              [[os.path.basename(r["checkpoint"])] + [f"{r['grad_norm_unit'][k]:.4f}" for k in
                               ("mse", "fk_pos", "fk_ori", "wta_pos", "wta_ori")] for r in out["grad"]]))
+    if a.polish:
+        from .signal import target_quality
+
+        out["targets"] = target_quality(tuple(a.polish), seed=a.seed)
+        print("### The regression targets: the teacher's 4-step endpoints after k DLS steps (per draw, training "
+              "distribution)\n")
+        print(markdown_table(["polish steps", "pos % reach, mean [median]", "ori deg, mean [median]",
+                              "within 0.1% and 1 deg", "ori < 5 deg", "moved (RMS, normalised)", "ms per 1024 draws"],
+                             [[r["polish_steps"], f"{r['pos_mean']:.2f} [{r['pos_median']:.2f}]",
+                               f"{r['ori_mean']:.1f} [{r['ori_median']:.1f}]", f"{r['in_spec']:.0%}",
+                               f"{r['ori_under_5']:.0%}", f"{r['move_rms_x']:.3f}", f"{r['ms_per_1024']:.1f}"]
+                              for r in out["targets"]]))
     net = _load(a.checkpoint)
     for g in (robot_group(x, a.per_class) for x in a.groups):
         for src in (net, None):
@@ -185,6 +197,24 @@ def cmd_signal(a) -> dict:
                            f"{r['all_over_20']:.0%}", f"{r['common_ratio']:.2f}", f"{r['pairwise_deg']:.1f}",
                            f"{r['rank_corr_pos_ori']:.2f}"] for r in out["spread"]]))
     return out
+
+
+def cmd_capacity(a) -> dict:
+    from .capacity import capacity_run
+
+    r = capacity_run(a.robot, minutes=a.minutes, lambda_anchor=a.lambda_anchor, w_pos=a.w_pos, w_ori=a.w_ori,
+                     max_steps=a.max_steps, eval_every_s=a.eval_every, checkpoint=a.checkpoint, seed=a.seed)
+    print(f"### {a.robot} ({r['dof']}-DoF) alone from the shipped weights: lambda_anchor {a.lambda_anchor:g}, "
+          f"w_pos {a.w_pos:g}, w_ori {a.w_ori:g} (raw best-of-16 on {128} fixed targets; EMA)\n")
+    print(markdown_table(
+        ["step", "train s", "rule: pos % / full deg [median] / half deg", "rule: ori < 5 / > 30 deg",
+         "pose score: pos % / full deg", "best ori of 16", "all draws: pos % / deg"],
+        [[c["step"], c["train_s"],
+          f"{c['rule']['pos_mean']:.2f} / {c['rule']['ori_full_mean']:.1f} [{c['rule']['ori_full_median']:.1f}] / {c['rule']['ori_half_mean']:.1f}",
+          f"{c['rule']['ori_under_5']:.0%} / {c['rule'].get('ori_over_30', float('nan')):.0%}", f"{c['pose']['pos_mean']:.2f} / {c['pose']['ori_full_mean']:.1f}",
+          f"{c['orientation']['ori_full_mean']:.1f}", f"{c['all']['pos_mean']:.1f} / {c['all']['ori_full_mean']:.1f}"]
+         for c in r["curve"]]))
+    return r
 
 
 def main(argv: Optional[list] = None) -> None:
@@ -213,16 +243,27 @@ def main(argv: Optional[list] = None) -> None:
     sg = sub.add_parser("signal", help="gradient norms of the loss terms; the spread of the 16 draws")
     sg.add_argument("checkpoints", nargs="*", help="student exports for the gradient split (default: the shipped one)")
     sg.add_argument("--batches", type=int, default=8)
+    sg.add_argument("--polish", type=int, nargs="*", default=[], help="also the regression targets after these "
+                    "DLS step counts (e.g. 0 5 10 20 40)")
     sg.add_argument("--groups", nargs="+", default=["erd", "dev", "heldout"])
     sg.add_argument("--targets", type=int, default=32)
     sg.add_argument("--heldout-targets", type=int, default=8)
     sg.add_argument("--per-class", type=int, default=50)
+    c = sub.add_parser("capacity", help="one real arm trained alone from the shipped weights")
+    c.add_argument("--robot", default="panda")
+    c.add_argument("--minutes", type=float, default=10.0, help="training time (the monitor's time excluded)")
+    c.add_argument("--max-steps", type=int, default=None, help="stop here too (equal-step comparisons)")
+    c.add_argument("--lambda-anchor", type=float, default=0.0, help="0: the pure FK loss; 4: Solver.finetune()'s")
+    c.add_argument("--w-pos", type=float, default=5.0)
+    c.add_argument("--w-ori", type=float, default=1.0)
+    c.add_argument("--eval-every", type=float, default=60.0, help="seconds of training between monitor runs")
+    c.add_argument("--tag", default=None, help="JSON name suffix")
     a = ap.parse_args(argv)
     from ..._threads import set_threads
 
     set_threads(1)
-    data = {"metric": cmd_metric, "evaluate": cmd_evaluate, "wrist": cmd_wrist, "ratio": cmd_ratio, "signal": cmd_signal}[a.cmd](a)
-    _write(a.out, a.cmd, {"args": {k: v for k, v in vars(a).items()}, **data})
+    data = {"metric": cmd_metric, "evaluate": cmd_evaluate, "wrist": cmd_wrist, "ratio": cmd_ratio, "signal": cmd_signal, "capacity": cmd_capacity}[a.cmd](a)
+    _write(a.out, a.cmd + (f"-{a.tag}" if getattr(a, "tag", None) else ""), {"args": {k: v for k, v in vars(a).items()}, **data})
 
 
 if __name__ == "__main__":

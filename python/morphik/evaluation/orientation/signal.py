@@ -154,3 +154,48 @@ def draw_spread(net, group: RobotGroup, per_robot: int, seed: int = 0) -> dict:
             "ori_std_within": float(deg.std(1).mean()), "between_share": float(between / max(total, 1e-12)),
             "all_over_20": float(np.mean(srt[:, 0] > 20)), "common_ratio": float(common.mean()),
             "pairwise_deg": float(pair_mean.mean()), "rank_corr_pos_ori": float(np.nanmean(rho))}
+
+
+def target_quality(polish_steps=(0, 5, 10, 20, 40), batches: int = 2, targets: int = 256, seed: int = 0,
+                   teacher_path: str = "models/morphik-cpu-xs.pt", teacher_steps: int = 4, pool=None) -> list[dict]:
+    """The distillation's regression targets (the teacher's `teacher_steps`-step endpoints, 4 draws per target of
+    the training distribution) after each number of DLS polish steps (`distill.polish_targets`): their position
+    [% of reach] and orientation [deg] errors per draw, the share within 1 mm-of-a-1-m-arm and 1 deg, how far the
+    polish moved them (RMS over joints, normalised units), and the polish's time per 1024 draws."""
+    from ...distill import _load_teacher, polish_targets, teacher_map
+    from ...training import OnlineData
+
+    teacher, _ = _load_teacher(teacher_path)
+    if pool is None:
+        from ...zoo import load_zoo
+        pool = load_zoo(split="train")
+    data = OnlineData(pool)
+    gen = torch.Generator().manual_seed(seed)
+    acc = {s: {"pos": [], "ori": [], "move": [], "sec": 0.0} for s in polish_steps}
+    import time
+
+    for _ in range(batches):
+        ch, T, _theta = data.batch(targets, gen)
+        B, n = T.shape[0], ch.w.shape[1]
+        z = torch.randn(B, 4, n, generator=gen) * ch.mask[:, None, :].float()
+        x_t = teacher_map(teacher, ch, T, z, teacher_steps)
+        rows = torch.arange(B).repeat_interleave(4)
+        c_ = ch.index(rows)
+        dof = ch.dof.float()[:, None]
+        for s in polish_steps:
+            t0 = time.perf_counter()
+            x = polish_targets(ch, T, x_t, s) if s > 0 else x_t
+            acc[s]["sec"] += time.perf_counter() - t0
+            Th = kinematics.fk(c_.w, c_.p, c_.M, c_.to_theta(x.reshape(B * 4, n)))
+            ep, eo = kinematics.pose_error(Th, T[rows])
+            acc[s]["pos"].append(ep.numpy() * 100)
+            acc[s]["ori"].append(np.degrees(eo.numpy()))
+            acc[s]["move"].append(torch.sqrt((((x - x_t) ** 2) * ch.mask[:, None, :]).sum(-1) / dof).reshape(-1).numpy())
+    out = []
+    for s, v in acc.items():
+        p, o, m = (np.concatenate(v[k]) for k in ("pos", "ori", "move"))
+        out.append({"polish_steps": s, "pos_mean": float(p.mean()), "pos_median": float(np.median(p)),
+                    "ori_mean": float(o.mean()), "ori_median": float(np.median(o)),
+                    "in_spec": float(np.mean((p < 0.1) & (o < 1.0))), "ori_under_5": float(np.mean(o < 5)),
+                    "move_rms_x": float(m.mean()), "ms_per_1024": 1e3 * v["sec"] / (batches * targets * 4 / 1024)})
+    return out
