@@ -17,7 +17,7 @@ from morphik import Solver, SolverOptions, robots
 ADAPTIVE_REF = 0.1  # kAdaptiveRef: lambda^2 scaled by min(1, |W e| / 0.1)
 TOL = 1e-12
 # a 6-, 7-, 8- and 9-DoF chain; tiago's arm has continuous joints (cos/sin in Pinocchio's q)
-NAMES = ["ur5", "panda", "tiago_arm", "kuka_kr6r900sixx_wrist2", "talos_torso_left_arm"]
+NAMES = ["ur5", "panda", "tiago_arm", "icub_torso_yaw_left_arm", "talos_torso_left_arm"]
 
 
 @functools.lru_cache(maxsize=None)

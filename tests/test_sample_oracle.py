@@ -126,7 +126,7 @@ CATALOGUE = [e.name for e in robots.catalogue()]
 def test_boundary_seeds_cover_every_map():
     """The seeds sit on both sides of each boundary: for every turn joint of the catalogue, seeds a whole turn
     from a limit exactly and a hair past it; for every flip triple whose flipped first angle can reach a limit
-    (24 of the catalogue's), seeds flipping exactly onto it and a hair past it."""
+    (22 of example-robot-data's), seeds flipping exactly onto it and a hair past it."""
     rng = np.random.default_rng(0)
     mapped = reachable = 0
     for name in CATALOGUE:
@@ -150,7 +150,7 @@ def test_boundary_seeds_cover_every_map():
         for j in sym.turn_cols:
             hi = sym.upper[j]
             assert np.any(np.abs(rows[:, j] + TWO_PI - hi) <= 1e-15) and np.any(rows[:, j] + TWO_PI > hi), name
-    assert mapped >= 30 and reachable >= 20, (mapped, reachable)  # 37 and 24 with the manifest's robots
+    assert mapped >= 30 and reachable >= 20, (mapped, reachable)  # 33 and 22 from example-robot-data alone
 
 
 def test_spread_keeps_every_boundary_seed_inside_the_limits_exactly():
@@ -228,7 +228,7 @@ def net():
     return load_checkpoint()  # the shipped prior; a CheckpointError fails the tests that need it
 
 
-@pytest.mark.parametrize("name", ["panda", "ur5", "kuka_kr6r900sixx", "talos_torso_left_arm", "pr2_left_arm_wrist2"])
+@pytest.mark.parametrize("name", ["panda", "ur5", "kinova_j2s6s200_anymal", "talos_torso_left_arm", "pr2_left_arm_wrist2"])
 def test_model_sample_and_solve_are_judged_by_pinocchio(net, name):
     """With the shipped prior, solve() (most accurate, and closest_to) and sample() on targets at and near the
     joint limits and the maps' boundaries: exact limits, Pinocchio's errors reported, converged exactly where
