@@ -228,13 +228,18 @@ class Copy:
         return failed, passed, time.time() - t0, note
 
 
+def check(f: Fault, text: str) -> None:
+    """ValueError unless the text `f` replaces occurs exactly once in `text` (the file's source)."""
+    if text.count(f.old) != 1:
+        raise ValueError(f"fault {f.name}: the text to replace occurs {text.count(f.old)} times in {f.path} "
+                         f"(the source changed: update the fault)")
+
+
 def apply(copy: Copy, f: Fault) -> str:
     """Applies `f` to the copy; returns the original text of the file."""
     src = copy.tree / f.path
     text = src.read_text()
-    if text.count(f.old) != 1:
-        raise ValueError(f"fault {f.name}: the text to replace occurs {text.count(f.old)} times in {f.path} "
-                         f"(the source changed: update the fault)")
+    check(f, text)
     src.write_text(text.replace(f.old, f.new))
     if not f.cpp:
         shutil.copyfile(src, copy.installed(f.path))
@@ -292,7 +297,11 @@ def main(argv=None) -> int:
         log(f"baseline: {len(base_passed)} passed, {len(base_failed)} failed in {base_s:.0f} s {note}")
         order = [f for f in chosen if not f.cpp] + [f for f in chosen if f.cpp]  # C++ faults last: one build each
         for f in order:
-            text = apply(copy, f)
+            try:
+                text = apply(copy, f)
+            except ValueError as e:
+                rows.append((f, "stale", set(), 0.0, [str(e)]))
+                continue
             built, out = copy.build() if f.cpp else (True, "")
             if not built:
                 rows.append((f, "build failed", set(), 0.0, out.strip().splitlines()[-1:]))
