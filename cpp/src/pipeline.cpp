@@ -73,24 +73,30 @@ struct Target {
     return false;
   }
   double best_score() const { return *std::min_element(score.begin(), score.end()); }
-  bool needs_restarts() const { return opt.polish_steps > 0 && opt.restarts > 0 && !any_ok(); }
+  bool failing() const { return opt.polish_steps > 0 && !any_ok(); }
 
-  // `polish_steps` on every seed; `refine_steps` more on the best few where none reached the target.
-  void polish_and_refine() {
-    const int n = c.n;
+  // `polish_steps` on every seed.
+  void polish_seeds() {
     for (int s = 0; s < S; ++s) {
-      polish(theta + s * n, T, opt.dls, opt.polish_steps, ep[s], eo[s]);
+      polish(theta + s * c.n, T, opt.dls, opt.polish_steps, ep[s], eo[s]);
       update(s);
     }
-    if (opt.polish_steps == 0 || opt.refine_steps == 0 || any_ok()) return;
-    std::vector<int> order(S);
-    std::iota(order.begin(), order.end(), 0);
-    std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return score[a] < score[b]; });
-    for (int j = 0; j < std::min(opt.refine_candidates, S); ++j) {
-      const int s = order[j];
-      polish(theta + s * n, T, opt.dls, opt.refine_steps, ep[s], eo[s]);
-      update(s);
+  }
+
+  // A target none of whose seeds reached it: `refine_steps` more on its best few, then the restarts.
+  void rescue(std::uint64_t stream) {
+    const int n = c.n;
+    if (opt.refine_steps > 0) {
+      std::vector<int> order(S);
+      std::iota(order.begin(), order.end(), 0);
+      std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return score[a] < score[b]; });
+      for (int j = 0; j < std::min(opt.refine_candidates, S); ++j) {
+        const int s = order[j];
+        polish(theta + s * n, T, opt.dls, opt.refine_steps, ep[s], eo[s]);
+        update(s);
+      }
     }
+    if (opt.restarts > 0 && !any_ok()) restart(stream);
   }
 
   // Up to `restart_rounds` rounds of `restarts` uniform restarts (as many as asked, whatever S): the starts,
@@ -214,8 +220,8 @@ Selected solve_candidates(const ChainView& c, const double* lower, const double*
                           const Pose& T, const PipelineOptions& opt, std::uint64_t stream, double* ep, double* eo,
                           bool* ok, double* selected) {
   Target t(c, lower, upper, theta, S, T, opt, ep, eo, ok);
-  t.polish_and_refine();
-  if (t.needs_restarts()) t.restart(stream);
+  t.polish_seeds();
+  if (t.failing()) t.rescue(stream);
   return opt.select ? t.select(selected, final_stream(stream)) : Selected{};
 }
 
@@ -231,15 +237,16 @@ void solve_batch(const ChainView& c, const double* lower, const double* upper, d
   std::vector<char> failing(B);
   parallel_for(B, [&](long b) {
     Target t = target(b);
-    t.polish_and_refine();
-    failing[b] = t.needs_restarts();
+    t.polish_seeds();
+    failing[b] = t.failing();
     best[b] = t.best_score();
   }, grain);
   std::vector<long> fail;
   for (long b = 0; b < B; ++b)
     if (failing[b]) fail.push_back(b);
-  // the nearest to spec first (ties by index: reproducible), in chunks of `cap`; the next chunk only while
-  // restarts keep paying (a batch of unreachable targets stops after one chunk)
+  // the rescue (refinement, then restarts) of the failing targets: nearest to spec first (ties by index:
+  // reproducible), in chunks of `cap`, the next chunk only while rescues keep paying (a batch of unreachable
+  // targets stops after one chunk)
   std::stable_sort(fail.begin(), fail.end(), [&](long a, long b) { return best[a] < best[b]; });
   const long cap = std::max<long>(1, std::max<long>(opt.restart_targets, (long)std::ceil(opt.restart_share * (double)B)));
   for (long lo = 0; lo < (long)fail.size();) {
@@ -249,7 +256,7 @@ void solve_batch(const ChainView& c, const double* lower, const double* upper, d
       const long b = fail[lo + j];
       Target t = target(b);
       t.rescore();
-      t.restart(target_stream(seed, b));
+      t.rescue(target_stream(seed, b));
       solved[j] = t.any_ok();
     }, 1);
     const long got = std::count(solved.begin(), solved.end(), 1);

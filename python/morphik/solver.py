@@ -78,12 +78,12 @@ class SolverOptions:
         final_candidates: where the selected solution stops short of machine precision (a slow basin, a joint
             limit in the way), the next in-spec candidates, best first, get the same final polish, up to this
             many in all; the most accurate result is returned.
-        restart_targets, restart_share, restart_yield: the restarts' bound per `solve` call. The targets that no
-            seed reached get restarts in chunks of `max(restart_targets, ceil(restart_share * B))`, those nearest
-            to spec first; the next chunk starts only while at least `restart_yield` of the last one got solved.
-            A batch of unreachable targets then costs a bounded multiple of a reachable batch (one chunk), a
-            batch the seeds serve badly still gets every restart, and the bound is a count, not a time: a given
-            seed reproduces the same result.
+        restart_targets, restart_share, restart_yield: the rescue's bound per `solve` call. The targets that no
+            seed reached get the refinement and the restarts in chunks of `max(restart_targets, ceil(restart_share
+            * B))`, those nearest to spec first; the next chunk starts only while at least `restart_yield` of the
+            last one got solved. A batch of unreachable targets then costs a bounded multiple of a reachable
+            batch (one chunk), a batch the seeds serve badly still gets every rescue, and the bound is a count,
+            not a time: a given seed reproduces the same result.
         early_stop: each sample stops iterating once it is within the tolerances.
         seed: default seed of a call's random draws (None: a fresh draw every call); `seed=` of a call wins.
         threads: torch threads for the model (None: leave torch's setting alone; switching per call costs).
@@ -370,26 +370,35 @@ class Solver:
         return np.array(np.broadcast_to(self.canonical.to_canonical_q(angles), (batch, self.chain.n)))
 
     def refine(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, rng: np.random.Generator) -> None:
-        """More DLS on the best few seeds of targets that no seed reached yet, then uniform random restarts for
-        those still failing (in place, on `(B,S,...)` arrays)."""
+        """The rescue of targets that no seed reached yet (in place, on `(B,S,...)` arrays): more DLS on their best
+        few seeds, then uniform random restarts for those still failing; in chunks, nearest to spec first, the
+        next chunk only while the last one paid (`SolverOptions.restart_targets`, as the fused C++ stages)."""
         opt, pol = self.options, self.polisher
         failing = np.flatnonzero(~pol.in_spec(ep, eo).any(axis=1))
-        if opt.refine_steps > 0 and failing.size:
-            k = min(opt.refine_candidates, theta.shape[1])
-            rows = np.repeat(failing, k)
-            cols = np.argsort(pol.score(ep[failing], eo[failing]), axis=1)[:, :k].ravel()
-            th, e_p, e_o = pol(theta[rows, cols], Tc[rows], opt.refine_steps)
-            theta[rows, cols], ep[rows, cols], eo[rows, cols] = th, e_p, e_o
-            failing = np.flatnonzero(~pol.in_spec(ep, eo).any(axis=1))
-        if failing.size and opt.restarts > 0:  # in chunks, nearest to spec first (as the fused C++ stages)
-            best = pol.score(ep[failing], eo[failing]).min(axis=1)
-            order = failing[np.argsort(best, kind="stable")]
-            cap = max(1, opt.restart_targets, int(np.ceil(opt.restart_share * theta.shape[0])))
-            for lo in range(0, order.size, cap):
-                chunk = np.sort(order[lo:lo + cap])
-                self._restart(theta, ep, eo, Tc, rng, chunk)
-                if pol.in_spec(ep[chunk], eo[chunk]).any(axis=1).sum() < opt.restart_yield * chunk.size:
-                    break
+        if not failing.size:
+            return
+        best = pol.score(ep[failing], eo[failing]).min(axis=1)
+        order = failing[np.argsort(best, kind="stable")]
+        cap = max(1, opt.restart_targets, int(np.ceil(opt.restart_share * theta.shape[0])))
+        for lo in range(0, order.size, cap):
+            chunk = np.sort(order[lo:lo + cap])
+            self._refine(theta, ep, eo, Tc, chunk)
+            still = chunk[~pol.in_spec(ep[chunk], eo[chunk]).any(axis=1)]
+            if opt.restarts > 0 and still.size:
+                self._restart(theta, ep, eo, Tc, rng, still)
+            if pol.in_spec(ep[chunk], eo[chunk]).any(axis=1).sum() < opt.restart_yield * chunk.size:
+                break
+
+    def _refine(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, failing: np.ndarray) -> None:
+        """`refine_steps` more DLS steps on the best `refine_candidates` seeds of the targets `failing` (in place)."""
+        opt, pol = self.options, self.polisher
+        if opt.refine_steps <= 0 or not failing.size:
+            return
+        k = min(opt.refine_candidates, theta.shape[1])
+        rows = np.repeat(failing, k)
+        cols = np.argsort(pol.score(ep[failing], eo[failing]), axis=1)[:, :k].ravel()
+        th, e_p, e_o = pol(theta[rows, cols], Tc[rows], opt.refine_steps)
+        theta[rows, cols], ep[rows, cols], eo[rows, cols] = th, e_p, e_o
 
     def _restart(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, rng: np.random.Generator,
                  failing: np.ndarray) -> None:

@@ -22,11 +22,11 @@ struct PipelineOptions {
   int restart_steps = 60;
   int final_steps = 20;    // steps on the selected candidate, until kPrecision (machine precision, near enough)
   int final_candidates = 4;  // in-spec candidates tried in turn, best first, until one polishes to kPrecision
-  // Restarts per batch: the targets that no candidate reached get restarts in chunks of `max(restart_targets,
-  // ceil(restart_share * B))`, nearest to spec first; the next chunk starts only while at least `restart_yield`
-  // of the last one got solved. A batch of unreachable targets then costs a bounded multiple of a reachable
-  // one, while a batch the seeds serve badly still gets all its restarts; the bound is a count, not a time, so
-  // a given seed reproduces the same result.
+  // The rescue per batch: the targets that no candidate reached get the refinement and the restarts in chunks
+  // of `max(restart_targets, ceil(restart_share * B))`, nearest to spec first; the next chunk starts only while
+  // at least `restart_yield` of the last one got solved. A batch of unreachable targets then costs a bounded
+  // multiple of a reachable one, while a batch the seeds serve badly still gets every rescue; the bound is a
+  // count, not a time, so a given seed reproduces the same result.
   int restart_targets = 8;
   double restart_share = 0.05;
   double restart_yield = 0.25;

@@ -46,16 +46,28 @@ def pinocchio_errors(solver: "morphik.Solver", q: np.ndarray, T: np.ndarray) -> 
 
 def unreachable(solver: "morphik.Solver", T: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Targets beyond reach (positions pushed to 1.5-3x the reach) and targets at a reachable position with the tool
-    turned by a random rotation (most of which the arm cannot take there)."""
+    turned by a random rotation that the arm cannot take there: turned targets that an exhaustive uniform search
+    (256 seeds, 60 DLS steps each, with restarts) does not solve, as many as `T` (fewer where the arm takes
+    almost every orientation)."""
     import pinocchio as pin
+
+    import morphik
 
     far = T.copy()
     d = rng.normal(size=(len(T), 3))
     far[:, :3, 3] = d / np.linalg.norm(d, axis=1, keepdims=True) * solver.chain.reach * rng.uniform(1.5, 3, (len(T), 1))
-    turned = T.copy()
-    for k in range(len(T)):
-        turned[k, :3, :3] = pin.exp3(rng.normal(size=3) * 2.0) @ T[k, :3, :3]
-    return far, turned
+    search = morphik.Solver(solver.pin_model, tip=solver.tip, base=solver.base, seeds="uniform",
+                            options=morphik.SolverOptions(restart_share=1.0))
+    kept = []
+    for _ in range(4):
+        turned = np.repeat(T, 2, axis=0)
+        for k in range(len(turned)):
+            turned[k, :3, :3] = pin.exp3(rng.normal(size=3) * 2.0) @ turned[k, :3, :3]
+        r = search.solve(turned, samples=256, polish_steps=60, seed=0)
+        kept.extend(turned[~r.converged])
+        if len(kept) >= len(T):
+            break
+    return far, np.array(kept[:len(T)])
 
 
 def timed(solver: "morphik.Solver", T: np.ndarray) -> tuple[float, "morphik.IKResult"]:
@@ -89,7 +101,7 @@ def run(a) -> int:
             arms += [(e["name"], os.path.join(root, e["urdf"]), e["tip"], e["base"]) for e in json.load(open(a.manifest))]
         arms += [(n, robots.get(n).urdf, robots.get(n).tip, robots.get(n).base) for n in ERD_ARMS]
     print(f"{'robot':24s} {'DoF':>3s} {'exact':>7s} {'conv':>7s} {'max conv ep':>11s} {'max conv eo':>11s} "
-          f"{'reach ms':>8s} {'far ms':>8s} {'turn ms':>8s} {'far/r':>6s} {'turn/r':>6s}")
+          f"{'reach ms':>8s} {'far ms':>8s} {'turn ms':>8s} {'far/r':>6s} {'turn/r':>6s} {'turns':>5s}")
     rows = []
     for name, urdf, tip, base in arms:
         solver = morphik.Solver(urdf, tip=tip, base=base, seeds=a.seeds)
@@ -101,21 +113,24 @@ def run(a) -> int:
         c = r.converged
         far, turned = unreachable(solver, T[:a.batch], rng)
         t_r, _ = timed(solver, T[:a.batch])
-        t_f, _ = timed(solver, far)
-        t_t, _ = timed(solver, turned)
+        t_f, r_f = timed(solver, far)
+        t_t, r_t = timed(solver, turned) if len(turned) else (float("nan"), None)
+        t_r2 = timed(solver, T[:len(turned)])[0] if 0 < len(turned) < len(far) else t_r  # a reachable batch as large
         rows.append(dict(robot=name, dof=solver.chain.n, exact=exact, converged=float(c.mean()),
                          max_ep=float(ep[c].max()) if c.any() else float("nan"),
                          max_eo=float(eo[c].max()) if c.any() else float("nan"), reach_ms=1e3 * t_r,
-                         far_ms=1e3 * t_f, turn_ms=1e3 * t_t))
+                         far_ms=1e3 * t_f, turn_ms=1e3 * t_t, turned=len(turned), far_ratio=t_f / t_r,
+                         turn_ratio=t_t / t_r2))
         x = rows[-1]
         print(f"{name:24s} {x['dof']:3d} {100 * exact:6.2f}% {100 * x['converged']:6.2f}% {x['max_ep']:11.2e} "
               f"{x['max_eo']:11.2e} {x['reach_ms']:8.1f} {x['far_ms']:8.1f} {x['turn_ms']:8.1f} "
-              f"{t_f / t_r:6.2f} {t_t / t_r:6.2f}", flush=True)
+              f"{x['far_ratio']:6.2f} {x['turn_ratio']:6.2f} {len(turned):5d}", flush=True)
     ex = np.mean([x["exact"] for x in rows])
     print(f"all: {100 * ex:.2f}% of targets within 1e-9 m and 1e-9 rad (by Pinocchio); worst arm "
           f"{100 * min(x['exact'] for x in rows):.2f}%; unreachable/reachable time, worst: "
-          f"{max(x['far_ms'] / x['reach_ms'] for x in rows):.2f} (beyond reach), "
-          f"{max(x['turn_ms'] / x['reach_ms'] for x in rows):.2f} (turned)")
+          f"{max(x['far_ratio'] for x in rows):.2f} (beyond reach), "
+          f"{np.nanmax([x['turn_ratio'] for x in rows]):.2f} (turned: the turned targets an exhaustive search does not "
+          f"solve, against a reachable batch as large)")
     return 0
 
 
