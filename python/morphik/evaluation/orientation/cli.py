@@ -7,8 +7,6 @@ import json
 import os
 from typing import Optional
 
-import numpy as np
-
 from ..report import markdown_table
 
 __all__ = ["main"]

@@ -17,7 +17,10 @@ import numpy as np
 from ...chain import Chain, pose_error
 from .common import Draws, RobotGroup, half_angle_deg, prior_draws, select
 
-__all__ = ["wrist_resolve", "joint_errors", "noise_ratio"]
+__all__ = ["wrist_resolve", "joint_errors", "noise_ratio", "TIE_RAD"]
+
+TIE_RAD = 1e-4
+"""Wrist solutions whose orientation errors differ by less than this [rad] count as equally good."""
 
 
 def _split(chain: Chain, k: int) -> tuple[Chain, Chain]:
@@ -35,8 +38,9 @@ def _selected(d: Draws, group: RobotGroup, rule: str) -> np.ndarray:
 def wrist_resolve(net, group: RobotGroup, per_robot: int, seed: int = 0, k: int = 3, restarts: int = 15,
                   steps: int = 60, rule: str = "rule") -> dict:
     """Per target (the prior's draw selected by `rule`): orientation before, after re-solving the last `k` joints
-    for orientation only (from the prior's values: "local"; best of those and `restarts` uniform starts:
-    "global"), the position error before and after, and how far the tool point moved [% of reach]."""
+    for orientation only (from the prior's values: "local"; the best of those and `restarts` uniform starts,
+    ties within `TIE_RAD` going to the least tool motion: "global"), the position error before and after, and
+    how far the tool point moved [% of reach]."""
     rng = np.random.default_rng(seed)
     d = prior_draws(net, group, per_robot, rng)
     th0 = _selected(d, group, rule)
@@ -52,19 +56,21 @@ def wrist_resolve(net, group: RobotGroup, per_robot: int, seed: int = 0, k: int 
         A = head.fk(th[:, :n - k])
         subT = np.linalg.inv(A) @ d.T[rows]
         starts = [th[:, n - k:]] + [tail.random_q(len(rows), rng) for _ in range(restarts)]
-        best_q, best_o = None, None
-        for s, q0 in enumerate(starts):
-            out = tail.polish(q0, subT, steps=steps, pos_weight=0.0, rot_weight=1.0)
-            o = out.orientation_error[:, -1]
-            if s == 0:
-                local_q = out.q
-            if best_o is None:
-                best_q, best_o = out.q.copy(), o.copy()
-            else:
-                better = o < best_o
-                best_q[better], best_o[better] = out.q[better], o[better]
         T0 = chain.fk(th)
-        for tag, qw in (("local", local_q), ("global", best_q)):
+        qs, oris, moves = [], [], []
+        for q0 in starts:
+            out = tail.polish(q0, subT, steps=steps, pos_weight=0.0, rot_weight=1.0)
+            T2 = chain.fk(np.concatenate([th[:, :n - k], out.q], axis=1))
+            qs.append(out.q)
+            oris.append(out.orientation_error[:, -1])
+            moves.append(np.linalg.norm(T2[:, :3, 3] - T0[:, :3, 3], axis=1))
+        oris, moves = np.array(oris), np.array(moves)
+        # global: the lowest orientation; among starts within TIE_RAD of it, the one that moves the tool least
+        # (several wrist solutions give the same orientation: a flipped wrist is not a better answer)
+        tie = oris <= oris.min(axis=0) + TIE_RAD
+        pick = np.argmin(np.where(tie, moves, np.inf), axis=0)
+        best_q = np.stack(qs)[pick, np.arange(len(rows))]
+        for tag, qw in (("local", qs[0]), ("global", best_q)):
             th2 = np.concatenate([th[:, :n - k], qw], axis=1)
             T2 = chain.fk(th2)
             ep, eo = pose_error(T2, d.T[rows])

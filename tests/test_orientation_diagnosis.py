@@ -1,0 +1,69 @@
+"""The orientation diagnosis (morphik.evaluation.orientation): the facts its report rests on."""
+import numpy as np
+import pytest
+import torch
+
+from morphik import kinematics
+from morphik.evaluation.orientation import Draws, half_angle_deg, robot_group, select, uniform_draws
+from morphik.evaluation.orientation.wrist import _split, wrist_resolve
+
+
+def _random_rotations(n, rng):
+    q = rng.standard_normal((n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+                     np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+                     np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], 1)
+
+
+def test_half_angle_is_the_quaternion_distance():
+    """arccos |<q1, q2>| equals half the full rotation angle of R1^T R2, and never exceeds 90 degrees."""
+    rng = np.random.default_rng(0)
+    R1, R2 = _random_rotations(500, rng), _random_rotations(500, rng)
+    T1, T2 = np.tile(np.eye(4), (500, 1, 1)), np.tile(np.eye(4), (500, 1, 1))
+    T1[:, :3, :3], T2[:, :3, :3] = R1, R2
+    _, full = kinematics.pose_error(torch.from_numpy(T1), torch.from_numpy(T2))
+    q1 = kinematics.quaternion_from_matrix(torch.from_numpy(R1)).numpy()
+    q2 = kinematics.quaternion_from_matrix(torch.from_numpy(R2)).numpy()
+    quat = np.degrees(np.arccos(np.clip(np.abs(np.sum(q1 * q2, axis=1)), 0, 1)))
+    np.testing.assert_allclose(half_angle_deg(full.numpy()), quat, atol=1e-5)
+    assert quat.max() <= 90.0 and np.degrees(full.numpy()).max() > 150.0
+
+
+def test_selection_rules_pick_what_they_say():
+    """Each rule picks the column of its own score: the solver's rule weighs 1 mm (robot units) like 1 degree."""
+    ep = np.array([[0.010, 0.002, 0.030]])          # fractions of a 1 m reach: 10 mm, 2 mm, 30 mm
+    eo = np.radians([[1.0, 20.0, 0.5]])
+    d = Draws(np.zeros(1, dtype=np.int64), None, None, None, ep, eo)
+    assert select(d, "position")[0] == 1 and select(d, "orientation")[0] == 2
+    assert select(d, "rule", np.ones(1))[0] == 0        # 10 + 1 < 2 + 20 < 30 + 0.5
+    assert select(d, "pose")[0] == 0 and select(d, "none")[0] == 0
+    with pytest.raises(ValueError):
+        select(d, "nearest")
+
+
+def test_wrist_split_composes_to_the_chain():
+    """The arm part (identity tool) times the wrist part (the chain's tool) is the chain's FK, for any split."""
+    g = robot_group("heldout", per_class=1)
+    rng = np.random.default_rng(1)
+    for r in range(len(g)):
+        chain = g.chains.chain(r)
+        q = chain.random_q(5, rng)
+        for k in (2, 3):
+            head, tail = _split(chain, k)
+            np.testing.assert_allclose(head.fk(q[:, :-k]) @ tail.fk(q[:, -k:]), chain.fk(q), atol=1e-12)
+
+
+def test_wrist_resolve_reaches_orientation_when_the_draws_are_exact(monkeypatch):
+    """A prior that returns the target's own configuration leaves nothing to re-solve: orientation stays ~0 and
+    the tool does not move, though restarts find other wrist solutions of the same orientation."""
+    import morphik.evaluation.orientation.wrist as wrist
+
+    g = robot_group("heldout", per_class=1)
+    d = uniform_draws(g, 4, np.random.default_rng(2))
+    exact = Draws(d.idx, d.q, d.T, np.repeat(d.q[:, None], 16, axis=1), d.ep * 0, d.eo * 0)
+    monkeypatch.setattr(wrist, "prior_draws", lambda net, group, per, rng: exact)
+    out = wrist_resolve(None, g, 4, restarts=2, steps=10)
+    for tag in ("local", "global"):   # restarts find other wrist solutions of equal orientation: not taken
+        assert out[f"ori_{tag}"]["full_mean"] < 1e-4 and out[f"move_{tag}"]["mean"] < 1e-6
