@@ -338,14 +338,14 @@ def test_sigint_at_a_random_moment_of_solver_finetune_keeps_the_last_finished_st
         return real_run(self, steps, progress)
 
     path = tmp_path / "ft.pt"
-    BUDGET = 2000  # ~10 ms a step: a SIGINT that gets lost costs 20 s, not a hang
+    budget = 2000  # ~10 ms a step: a SIGINT that gets lost costs 20 s, not a hang
     finetune.FineTuner.run = armed
     try:
-        info = s.finetune(steps=BUDGET, batch_size=16, progress=False, save=path)
+        info = s.finetune(steps=budget, batch_size=16, progress=False, save=path)
     finally:
         finetune.FineTuner.run = real_run
     steps = info["finetune_steps"]
-    assert 0 < steps < BUDGET, "the SIGINT did not stop fine-tuning"
+    assert 0 < steps < budget, "the SIGINT did not stop fine-tuning"
     ref = finetune.FineTuner(_tiny_flow(), ur5_packed, batch_size=16)
     ref.run(steps, progress=False)
     assert torch.equal(_params(load_checkpoint(path)), _params(ref.ema))
