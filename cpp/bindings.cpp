@@ -14,12 +14,15 @@
 
 #include "morphik/canonical.hpp"
 #include "morphik/capsules.hpp"
+#include "morphik/chain_solver.hpp"
+#include "morphik/errors.hpp"
 #include "morphik/dls.hpp"
 #include "morphik/kinematics.hpp"
 #include "morphik/onestep.hpp"
 #include "morphik/parallel.hpp"
 #include "morphik/pipeline.hpp"
 #include "morphik/symmetry.hpp"
+#include "morphik/weights.hpp"
 
 namespace py = pybind11;
 using namespace morphik;
@@ -373,6 +376,140 @@ std::unique_ptr<OneStepForward> make_onestep(
   }
 }
 
+
+// morphik::Solver from the Python Solver's imported chain (arrays) and its options (keywords).
+std::unique_ptr<Solver> make_solver(const Arr& w, const Arr& p, const Arr& lower, const Arr& upper, const Arr& M,
+                                    int nq, const IntArr& idx_q, const BoolArr& continuous, const Arr& q_ref,
+                                    const std::vector<std::string>& joint_names, const std::string& name,
+                                    const std::string& base, const std::string& tip, const py::object& weights,
+                                    const std::string& seeds, const py::dict& options) {
+  require_shape(w, {{kAny, "n"}, 3}, "w");
+  const py::ssize_t n = w.shape(0);
+  require_shape(p, {{n, "n"}, 3}, "p");
+  require_shape(lower, {{n, "n"}}, "lower");
+  require_shape(upper, {{n, "n"}}, "upper");
+  require_shape(M, {4, 4}, "M");
+  require_shape(idx_q, {{n, "n"}}, "idx_q");
+  require_shape(continuous, {{n, "n"}}, "continuous");
+  require_shape(q_ref, {{nq, "nq"}}, "q_ref");
+  ImportedChain ic;
+  ic.chain.n = (int)n;
+  ic.chain.w.assign(w.data(), w.data() + 3 * n);
+  ic.chain.p.assign(p.data(), p.data() + 3 * n);
+  ic.chain.lower.assign(lower.data(), lower.data() + n);
+  ic.chain.upper.assign(upper.data(), upper.data() + n);
+  std::copy(M.data(), M.data() + 16, ic.chain.M.begin());
+  ic.map.nq = nq;
+  ic.map.idx_q.assign(idx_q.data(), idx_q.data() + n);
+  ic.map.continuous.assign(continuous.data(), continuous.data() + n);
+  ic.map.q_ref = Eigen::Map<const Eigen::VectorXd>(q_ref.data(), nq);
+  ic.map.joint_names = joint_names;
+  ic.name = name;
+  ic.base = base;
+  ic.tip = tip;
+  SolverOptions o;
+  for (auto item : options) {
+    const std::string k = py::str(item.first);
+    const py::handle v = item.second;
+    if (k == "position_tolerance") o.position_tolerance = v.cast<double>();
+    else if (k == "orientation_tolerance") o.orientation_tolerance = v.cast<double>();
+    else if (k == "position_weight") o.position_weight = v.cast<double>();
+    else if (k == "orientation_weight") o.orientation_weight = v.cast<double>();
+    else if (k == "damping") o.damping = v.cast<double>();
+    else if (k == "refine_steps") o.refine_steps = v.cast<int>();
+    else if (k == "refine_candidates") o.refine_candidates = v.cast<int>();
+    else if (k == "restarts") o.restarts = v.cast<int>();
+    else if (k == "restart_steps") o.restart_steps = v.cast<int>();
+    else if (k == "restart_rounds") o.restart_rounds = v.cast<int>();
+    else if (k == "final_steps") o.final_steps = v.cast<int>();
+    else if (k == "early_stop") o.early_stop = v.cast<bool>();
+    else if (k == "noise_scale") o.noise_scale = v.cast<double>();
+    else if (k == "sample_noise_scale") o.sample_noise_scale = v.is_none() ? NAN : v.cast<double>();
+    else if (k == "sample_symmetries") o.sample_symmetries = v.cast<bool>();
+    else if (k == "samples") o.samples = v.cast<int>();
+    else if (k == "polish_steps") o.polish_steps = v.cast<int>();
+    else if (k == "sample_polish_steps") o.sample_polish_steps = v.cast<int>();
+    else if (k == "seed") { if (!v.is_none()) o.seed = v.cast<std::uint64_t>(); }
+    else if (k == "threads") o.threads = v.cast<int>();
+    else if (k == "isa") o.isa = v.cast<std::string>();
+    else throw InvalidArgument("unknown solver option '" + k + "'");
+  }
+  if (seeds == "uniform") {
+    o.seeds = SeedSource::Uniform;
+    return std::make_unique<Solver>(std::move(ic), o, OneStepModel{});
+  }
+  if (seeds != "model") throw InvalidArgument("seeds must be 'model' or 'uniform', got '" + seeds + "'");
+  if (py::isinstance<py::bytes>(weights)) {  // a network handed over in memory (morphik.weights.weights_bytes)
+    const std::string bytes = weights.cast<std::string>();
+    return std::make_unique<Solver>(std::move(ic), o, parse_weights(bytes.data(), bytes.size(), "<network>"));
+  }
+  if (!weights.is_none()) o.weights = py::str(weights);
+  return std::make_unique<Solver>(std::move(ic), o);
+}
+
+py::tuple run_solver(Solver& s, const Arr& targets, const py::object& noise, const py::object& seeds,
+                     const py::object& q_init, const py::object& closest_to, int polish_steps, std::uint64_t stream) {
+  require_shape(targets, {{kAny, "B"}, 4, 4}, "targets");
+  const py::ssize_t B = targets.shape(0), n = s.n(), nq = s.nq();
+  BatchRequest r;
+  r.B = B;
+  r.targets = targets.data();
+  r.polish_steps = polish_steps;
+  r.stream = stream;
+  Arr32 z;
+  Arr th, qi, ct;
+  if (!noise.is_none()) {
+    z = noise.cast<Arr32>();
+    require_shape(z, {{B, "B"}, {kAny, "S"}, {s.n_max(), "n_max"}}, "noise");
+    require_finite32(z, "noise");
+    r.S = (int)z.shape(1);
+    r.noise = z.data();
+  }
+  if (!seeds.is_none()) {
+    th = seeds.cast<Arr>();
+    require_shape(th, {{B, "B"}, {kAny, "S"}, {n, "n"}}, "seeds");
+    require_finite(th, "seeds");
+    r.S = (int)th.shape(1);
+    r.seeds = th.data();
+  }
+  if (!q_init.is_none()) {
+    qi = q_init.cast<Arr>();
+    if (qi.ndim() != 2 || qi.shape(1) != nq)
+      throw InvalidArgument("q_init must have shape (B, nq=" + std::to_string(nq) + ") or (nq,), got " + shape_text(qi));
+    r.q_init = qi.data();
+    r.q_init_rows = (long)qi.shape(0);
+  }
+  if (!closest_to.is_none()) {
+    ct = closest_to.cast<Arr>();
+    if (ct.ndim() != 2 || ct.shape(1) != nq)
+      throw InvalidArgument("closest_to must have shape (B, nq=" + std::to_string(nq) + ") or (nq,), got " +
+                            shape_text(ct));
+    r.closest_to = ct.data();
+    r.closest_rows = (long)ct.shape(0);
+  }
+  BatchResult out;
+  {
+    py::gil_scoped_release release;
+    s.solve_batch(r, out);
+  }
+  auto arr = [](const std::vector<double>& v, std::vector<py::ssize_t> shape) {
+    py::array_t<double> a(shape);
+    std::copy(v.begin(), v.end(), a.mutable_data());
+    return a;
+  };
+  auto flags = [](const std::vector<unsigned char>& v, std::vector<py::ssize_t> shape) {
+    py::array_t<bool> a(shape);
+    std::copy(v.begin(), v.end(), a.mutable_data());
+    return a;
+  };
+  const py::ssize_t S = out.S;
+  py::object cand = py::none();
+  if (!out.shortcut)
+    cand = py::make_tuple(arr(out.theta, {B, S, n}), arr(out.cand_position_error, {B, S}),
+                          arr(out.cand_orientation_error, {B, S}), flags(out.cand_converged, {B, S}));
+  return py::make_tuple(arr(out.q, {B, nq}), arr(out.angles, {B, n}), arr(out.position_error, {B}),
+                        arr(out.orientation_error, {B}), flags(out.converged, {B}), cand);
+}
 }  // namespace
 
 PYBIND11_MODULE(_core, m) {
@@ -675,4 +812,93 @@ PYBIND11_MODULE(_core, m) {
       }, py::arg("Tc"), py::arg("z"), py::arg("lower"), py::arg("upper"),
          "forward mapped to joint angles (B, S, n) float64: the first n normalised values x as\n"
          "(lower + upper) / 2 + (upper - lower) / 2 * x, clamped to [lower, upper] (the seeds of one solve).");
+
+  // morphik::Error subclasses -> morphik.errors (the classes are looked up when an error is raised)
+  py::register_exception_translator([](std::exception_ptr p) {
+    try {
+      if (p) std::rethrow_exception(p);
+    } catch (const morphik::Error& e) {
+      const char* cls = dynamic_cast<const morphik::UnsupportedJoint*>(&e) ? "UnsupportedJoint"
+                        : dynamic_cast<const morphik::UnknownFrame*>(&e)   ? "UnknownFrame"
+                        : dynamic_cast<const morphik::InvalidChain*>(&e)   ? "InvalidChain"
+                        : dynamic_cast<const morphik::InvalidTarget*>(&e)  ? "InvalidTarget"
+                        : dynamic_cast<const morphik::InvalidArgument*>(&e) ? "InvalidArgument"
+                        : dynamic_cast<const morphik::CheckpointError*>(&e) ? "CheckpointError"
+                                                                             : "MorphikError";
+      py::object errors = py::module_::import("morphik.errors");
+      py::object exc = errors.attr(cls)(e.what());
+      if (auto* j = dynamic_cast<const morphik::UnsupportedJoint*>(&e)) {
+        exc.attr("joint") = j->joint;
+        exc.attr("kind") = j->kind;
+      } else if (auto* f = dynamic_cast<const morphik::UnknownFrame*>(&e)) {
+        exc.attr("frame") = f->frame;
+        exc.attr("role") = f->role;
+      } else if (auto* c = dynamic_cast<const morphik::CheckpointError*>(&e)) {
+        exc.attr("path") = c->path;
+      }
+      PyErr_SetObject(exc.get_type().ptr(), exc.ptr());
+    }
+  });
+
+  py::class_<Solver>(m, "Solver",
+      "morphik::Solver (cpp/include/morphik/chain_solver.hpp) over an imported chain: the stages of a solve after\n"
+      "the import, in one call. Built by morphik.Solver; `weights` are a network's bytes in the C++ weights format\n"
+      "(morphik.weights.weights_bytes), a weights file path, or None (the shipped prior); seeds 'model' or\n"
+      "'uniform'; options: the SolverOptions fields by name.")
+      .def(py::init(&make_solver), py::arg("w"), py::arg("p"), py::arg("lower"), py::arg("upper"), py::arg("M"),
+           py::arg("nq"), py::arg("idx_q"), py::arg("continuous"), py::arg("q_ref"), py::arg("joint_names"),
+           py::arg("name"), py::arg("base"), py::arg("tip"), py::kw_only(), py::arg("weights") = py::none(),
+           py::arg("seeds") = "model", py::arg("options") = py::dict())
+      .def("solve", &run_solver, py::arg("targets"), py::kw_only(), py::arg("noise") = py::none(),
+           py::arg("seeds") = py::none(), py::arg("q_init") = py::none(), py::arg("closest_to") = py::none(),
+           py::arg("polish_steps") = 3, py::arg("stream") = 0,
+           "B targets (B,4,4) in the base frame, with the prior's noise (B,S,n_max) float32 (temperature applied)\n"
+           "or canonical seeds (B,S,n); q_init / closest_to (rows, nq) with rows 1 or B. Returns (q (B,nq),\n"
+           "joint_angles (B,n), pos_err (B,), rot_err (B,), converged (B,), candidates) with candidates None on\n"
+           "the q_init shortcut, else (theta (B,S',n) canonical, pos_err (B,S'), rot_err (B,S'), converged (B,S')).")
+      .def("model_seeds", [](Solver& s, const Arr& Tc, const Arr32& z) {
+        require_shape(Tc, {{kAny, "B"}, 4, 4}, "Tc");
+        const py::ssize_t B = Tc.shape(0);
+        require_shape(z, {{B, "B"}, {kAny, "S"}, {s.n_max(), "n_max"}}, "z");
+        require_finite(Tc, "Tc");
+        require_finite32(z, "z");
+        const py::ssize_t S = z.shape(1);
+        py::array_t<double> out({B, S, (py::ssize_t)s.n()});
+        double* o = out.mutable_data();
+        py::gil_scoped_release release;
+        s.model_seeds(Tc.data(), z.data(), B, S, o);
+        return out;
+      }, py::arg("Tc"), py::arg("z"),
+         "The prior's canonical seeds (B,S,n) for canonical targets Tc (B,4,4) and noise z (B,S,n_max) float32.")
+      .def("to_canonical", [](const Solver& s, const Arr& T) {
+        require_shape(T, {{kAny, "B"}, 4, 4}, "T");
+        py::array_t<double> out({T.shape(0), (py::ssize_t)4, (py::ssize_t)4});
+        s.to_canonical(T.data(), (long)T.shape(0), out.mutable_data());
+        return out;
+      }, py::arg("T"), "Targets (B,4,4) in the base frame -> the canonical frame (InvalidTarget if not rigid).")
+      .def_property_readonly("n", &Solver::n)
+      .def_property_readonly("nq", &Solver::nq)
+      .def_property_readonly("n_max", &Solver::n_max)
+      .def_property_readonly("scale", &Solver::scale)
+      .def_property_readonly("isa", [](const Solver& s) { return std::string(s.isa()); })
+      .def_property_readonly("canonical", [](const Solver& s) {
+        const Chain& c = s.canonical();
+        const py::ssize_t n = c.n;
+        auto vec = [](const double* d, std::vector<py::ssize_t> shape) {
+          py::array_t<double> a(shape);
+          std::copy(d, d + a.size(), a.mutable_data());
+          return a;
+        };
+        py::dict out;
+        out["w"] = vec(c.w.data(), {n, 3});
+        out["p"] = vec(c.p.data(), {n, 3});
+        out["lower"] = vec(c.lower.data(), {n});
+        out["upper"] = vec(c.upper.data(), {n});
+        out["M"] = vec(c.M.data(), {4, 4});
+        out["base"] = vec(s.base(), {4, 4});
+        out["flips"] = vec(s.flips(), {n});
+        out["offsets"] = vec(s.offsets(), {n});
+        out["scale"] = s.scale();
+        return out;
+      }, "The canonical chain and its maps: dict(w, p, lower, upper, M, base, flips, offsets, scale).");
 }

@@ -124,25 +124,25 @@ OneStepForward::OneStepForward(OneStepWeights w, const std::string& isa) : w_(st
                             w_.out_w.data(), w_.out_b.data(), w_.mask.data()};
 }
 
-void OneStepForward::modulation(const double* Tc, long B, float* ada) const {
+void OneStepForward::modulation(const double* Tc, long B, float* ada, int threads) const {
   const long n_mod = w_.size.n_mod();
   const long chunks = (B + kTargetsPerChunk - 1) / kTargetsPerChunk;
   parallel_for(chunks, [&](long c) {
     const long b0 = c * kTargetsPerChunk, b1 = std::min(B, b0 + kTargetsPerChunk);
     k_.modulation(v_, Tc + 16 * b0, b1 - b0, ada + b0 * n_mod);
-  }, std::max(1L, kMinTargetsPerThread / kTargetsPerChunk));
+  }, std::max(1L, kMinTargetsPerThread / kTargetsPerChunk), threads);
 }
 
-void OneStepForward::forward(const double* Tc, const float* z, long B, long S, float* out) const {
+void OneStepForward::forward(const double* Tc, const float* z, long B, long S, float* out, int threads) const {
   if (B <= 0 || S <= 0) return;
   const long rows = B * S;
   std::vector<float> ada((size_t)B * w_.size.n_mod());
-  modulation(Tc, B, ada.data());
+  modulation(Tc, B, ada.data(), threads);
   const long chunks = (rows + kRowsPerChunk - 1) / kRowsPerChunk;
   parallel_for(chunks, [&](long c) {
     const long r0 = c * kRowsPerChunk, r1 = std::min(rows, r0 + kRowsPerChunk);
     k_.head(v_, ada.data(), S, r0, r1, z, out);
-  }, std::max(1L, kMinRowsPerThread / kRowsPerChunk));
+  }, std::max(1L, kMinRowsPerThread / kRowsPerChunk), threads);
 }
 
 }  // namespace morphik

@@ -13,7 +13,7 @@ namespace {
 struct Polish {
   const ChainView& c;
   const double *lower, *upper;
-  std::vector<double> pe, re;
+  std::vector<double>&pe, &re;
   // `steps` DLS steps on q (n, in place); returns the final (position, orientation) errors.
   void operator()(double* q, const Pose& T, const DLSOptions& o, int steps, double& ep, double& eo) {
     DLSOptions opt = o;
@@ -25,6 +25,22 @@ struct Polish {
     eo = re[steps];
   }
 };
+
+// A stable sort of `order` by `less` without std::stable_sort's temporary buffer (an allocation) on small ranges;
+// the result is the same (a stable order is unique).
+template <class Less>
+void stable_order(std::vector<int>& order, Less less) {
+  if (order.size() > 64) {
+    std::stable_sort(order.begin(), order.end(), less);
+    return;
+  }
+  for (size_t i = 1; i < order.size(); ++i) {
+    const int v = order[i];
+    size_t j = i;
+    for (; j > 0 && less(v, order[j - 1]); --j) order[j] = order[j - 1];
+    order[j] = v;
+  }
+}
 
 }  // namespace
 
@@ -39,12 +55,34 @@ double spec_score(const PipelineOptions& opt, double ep, double eo) {
   return s;
 }
 
+void PipelineScratch::reserve(int S, int n, const PipelineOptions& opt) {
+  const int k = std::max(0, std::min(opt.restarts, S));
+  const int steps = std::max({opt.polish_steps, opt.refine_steps, opt.restart_steps, opt.final_steps, 0});
+  score.reserve(S);
+  order.reserve(S);
+  worst.reserve(k);
+  start.reserve(n);
+  start_ep.reserve(k);
+  start_eo.reserve(k);
+  starts.reserve((size_t)k * n);
+  pe.reserve(steps + 1);
+  re.reserve(steps + 1);
+}
+
 Selected solve_candidates(const ChainView& c, const double* lower, const double* upper, double* theta, int S,
                           const Pose& T, const PipelineOptions& opt, std::uint64_t stream, double* ep, double* eo,
                           bool* ok, double* selected) {
+  PipelineScratch scratch;
+  return solve_candidates(c, lower, upper, theta, S, T, opt, stream, ep, eo, ok, selected, scratch);
+}
+
+Selected solve_candidates(const ChainView& c, const double* lower, const double* upper, double* theta, int S,
+                          const Pose& T, const PipelineOptions& opt, std::uint64_t stream, double* ep, double* eo,
+                          bool* ok, double* selected, PipelineScratch& ws) {
   const int n = c.n;
-  Polish polish{c, lower, upper, {}, {}};
-  std::vector<double> score(S);
+  Polish polish{c, lower, upper, ws.pe, ws.re};
+  std::vector<double>& score = ws.score;
+  score.resize(S);
   auto any_ok = [&] {
     for (int s = 0; s < S; ++s)
       if (ok[s]) return true;
@@ -58,13 +96,15 @@ Selected solve_candidates(const ChainView& c, const double* lower, const double*
     polish(theta + s * n, T, opt.dls, opt.polish_steps, ep[s], eo[s]);
     update(s);
   }
-  std::vector<int> order(S);
-  std::vector<double> start(n);
+  std::vector<int>& order = ws.order;
+  order.resize(S);
+  std::vector<double>& start = ws.start;
+  start.resize(n);
   if (opt.polish_steps > 0 && !any_ok()) {
     if (opt.refine_steps > 0) {  // more steps on the best few
       const int k = std::min(opt.refine_candidates, S);
       std::iota(order.begin(), order.end(), 0);
-      std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return score[a] < score[b]; });
+      stable_order(order, [&](int a, int b) { return score[a] < score[b]; });
       for (int j = 0; j < k; ++j) {
         const int s = order[j];
         polish(theta + s * n, T, opt.dls, opt.refine_steps, ep[s], eo[s]);
@@ -72,7 +112,10 @@ Selected solve_candidates(const ChainView& c, const double* lower, const double*
       }
     }
     const int k = std::min(opt.restarts, S);
-    std::vector<double> start_ep(k), start_eo(k), starts(k * n);
+    std::vector<double>&start_ep = ws.start_ep, &start_eo = ws.start_eo, &starts = ws.starts;
+    start_ep.resize(k);
+    start_eo.resize(k);
+    starts.resize((size_t)k * n);
     for (int round = 0; k > 0 && round < opt.restart_rounds && !any_ok(); ++round) {
       for (int j = 0; j < k; ++j) {  // fresh uniform seeds, polished
         double* q = starts.data() + j * n;
@@ -81,8 +124,9 @@ Selected solve_candidates(const ChainView& c, const double* lower, const double*
       }
       // the j-th start replaces the j-th worst candidate where it scores better
       std::iota(order.begin(), order.end(), 0);
-      std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return score[a] > score[b]; });
-      std::vector<int> worst(order.begin(), order.begin() + k);
+      stable_order(order, [&](int a, int b) { return score[a] > score[b]; });
+      std::vector<int>& worst = ws.worst;
+      worst.assign(order.begin(), order.begin() + k);
       for (int j = 0; j < k; ++j) {
         const int s = worst[j];
         if (spec_score(opt, start_ep[j], start_eo[j]) < score[s]) {

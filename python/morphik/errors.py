@@ -7,12 +7,17 @@ is one line that names the culprit (a joint, a frame, a path, the offending targ
     ├── UnsupportedJoint   (ValueError)         a chain joint that is not revolute/continuous, or is a mimic joint
     ├── InvalidChain       (ValueError)         no joints, a DoF outside 6-9, base not above the tip, bad limits
     ├── InvalidTarget      (ValueError)         a target that is not a finite rigid transform
+    ├── InvalidArgument    (ValueError)         a wrong-size q_init, a bad option or count (from the C++ Solver)
     ├── UnknownFrame       (KeyError)           a tip or base frame the model lacks (lists close names)
     ├── UnknownRobot       (KeyError)           a name the real-robot catalogue lacks (lists close names)
     ├── URDFNotFound       (FileNotFoundError)  a URDF path that does not exist
     ├── InvalidURDF        (ValueError)         a URDF file that Pinocchio cannot read
     ├── RobotDataNotFound  (FileNotFoundError)  example-robot-data's robot folder is missing
     └── CheckpointError    (RuntimeError)       a checkpoint that is missing, unreadable or of another version
+
+The C++ library throws the same names (`morphik::Error` and its subclasses, cpp/include/morphik/errors.hpp);
+the bindings raise these classes with the C++ fields set as attributes (`UnsupportedJoint.joint`, `.kind`;
+`UnknownFrame.frame`, `.role`; `CheckpointError.path`).
 
 `morphik`'s command line prints a `MorphikError` as one line and exits with status 2.
 """
@@ -22,6 +27,7 @@ __all__ = [
     "UnsupportedJoint",
     "InvalidChain",
     "InvalidTarget",
+    "InvalidArgument",
     "UnknownFrame",
     "UnknownRobot",
     "URDFNotFound",
@@ -55,6 +61,11 @@ class InvalidChain(MorphikError, ValueError):
 class InvalidTarget(MorphikError, ValueError):
     """A target pose that is not a finite rigid transform (shape, NaN/inf, rotation block, bottom row), or an
     empty batch of them."""
+
+
+class InvalidArgument(MorphikError, ValueError):
+    """An argument of the wrong shape or value: a q_init of the wrong size, a negative count, a bad option
+    (`morphik::InvalidArgument` in C++)."""
 
 
 class UnknownFrame(_KeyErrorMessage, MorphikError, KeyError):

@@ -89,11 +89,11 @@ class OneStepForward {
   const char* isa() const { return k_.isa; }
 
   // AdaLN modulation ada (B, n_mod) of canonical targets Tc (B, row-major 4x4).
-  void modulation(const double* Tc, long B, float* ada) const;
+  void modulation(const double* Tc, long B, float* ada, int threads = 0) const;
 
   // Normalised joint values out (B, S, n_max), unclamped, for targets Tc (B, 4x4) and noise z (B, S, n_max).
-  // Large batches are split over num_threads() threads.
-  void forward(const double* Tc, const float* z, long B, long S, float* out) const;
+  // Large batches are split over `threads` threads (0: num_threads()).
+  void forward(const double* Tc, const float* z, long B, long S, float* out, int threads = 0) const;
 
   // The instruction sets compiled in that this CPU runs, best last ("generic" first).
   static std::vector<std::string> available_isas();

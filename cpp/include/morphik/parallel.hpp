@@ -19,10 +19,12 @@ namespace detail {
 bool pool_run(long chunks, int threads, const std::function<void(long)>& task);
 }  // namespace detail
 
-// Calls fn(i) for i in [0, count), split over threads when the batch is large enough to pay for them.
+// Calls fn(i) for i in [0, count), split over threads when the batch is large enough to pay for them; at most
+// max_threads threads, the caller included (0: num_threads()). One thread runs fn on the caller alone.
 template <class F>
-void parallel_for(long count, F&& fn, long min_per_thread = 256) {
-  int threads = (int)std::min<long>(num_threads(), std::max<long>(1, count / min_per_thread));
+void parallel_for(long count, F&& fn, long min_per_thread = 256, int max_threads = 0) {
+  const int cap = max_threads > 0 ? max_threads : num_threads();
+  int threads = (int)std::min<long>(cap, std::max<long>(1, count / min_per_thread));
   if (threads > 1) {
     const long chunks = std::min<long>(count, 4L * threads);  // a few chunks per thread: early-stopped work balances
     const long size = (count + chunks - 1) / chunks;

@@ -4,6 +4,7 @@
 // (`morphik.Solver` with a geometry model, or `closest_to`), without a round trip per stage.
 #pragma once
 #include <cstdint>
+#include <vector>
 
 #include "morphik/dls.hpp"
 #include "morphik/types.hpp"
@@ -35,11 +36,22 @@ struct Selected {
   bool ok = false;
 };
 
+// The pipeline's working buffers: reserved once (e.g. per Solver), a call within the reserved sizes allocates nothing.
+struct PipelineScratch {
+  std::vector<double> score, start, start_ep, start_eo, starts, pe, re;
+  std::vector<int> order, worst;
+  void reserve(int S, int n, const PipelineOptions& opt);
+};
+
 // Runs the stages on the S candidates `theta (S*n)` of one target (in place), writing their errors ep, eo (S)
 // and in-spec flags ok (S); with `opt.select` writes the selected configuration into `selected (n)`.
 // Restart draws come from a generator seeded with `stream` (a solve reproduces exactly for a given stream).
 Selected solve_candidates(const ChainView& c, const double* lower, const double* upper, double* theta, int S,
                           const Pose& target, const PipelineOptions& opt, std::uint64_t stream, double* ep,
                           double* eo, bool* ok, double* selected);
+// The same with the caller's buffers.
+Selected solve_candidates(const ChainView& c, const double* lower, const double* upper, double* theta, int S,
+                          const Pose& target, const PipelineOptions& opt, std::uint64_t stream, double* ep,
+                          double* eo, bool* ok, double* selected, PipelineScratch& scratch);
 
 }  // namespace morphik
