@@ -3,6 +3,7 @@
 // argument, the expected shape and the shape it got.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
 
 #include <algorithm>
 #include <cmath>
@@ -392,6 +393,9 @@ std::unique_ptr<Solver> make_solver(const Arr& w, const Arr& p, const Arr& lower
   require_shape(idx_q, {{n, "n"}}, "idx_q");
   require_shape(continuous, {{n, "n"}}, "continuous");
   require_shape(q_ref, {{nq, "nq"}}, "q_ref");
+  if ((py::ssize_t)joint_names.size() != n)
+    throw InvalidArgument("joint_names must hold n = " + std::to_string(n) + " names, got " +
+                          std::to_string(joint_names.size()));
   ImportedChain ic;
   ic.chain.n = (int)n;
   ic.chain.w.assign(w.data(), w.data() + 3 * n);
@@ -447,7 +451,7 @@ std::unique_ptr<Solver> make_solver(const Arr& w, const Arr& p, const Arr& lower
   return std::make_unique<Solver>(std::move(ic), o);
 }
 
-py::tuple run_solver(Solver& s, const Arr& targets, const py::object& noise, const py::object& seeds,
+py::object run_solver(Solver& s, const Arr& targets, const py::object& noise, const py::object& seeds,
                      const py::object& q_init, const py::object& closest_to, int polish_steps, std::uint64_t stream) {
   require_shape(targets, {{kAny, "B"}, 4, 4}, "targets");
   const py::ssize_t B = targets.shape(0), n = s.n(), nq = s.nq();
@@ -502,6 +506,7 @@ py::tuple run_solver(Solver& s, const Arr& targets, const py::object& noise, con
     std::copy(v.begin(), v.end(), a.mutable_data());
     return a;
   };
+  if (out.S < 0) return py::none();  // q_init alone did not answer: seeds needed
   const py::ssize_t S = out.S;
   py::object cand = py::none();
   if (!out.shortcut)
@@ -853,7 +858,8 @@ PYBIND11_MODULE(_core, m) {
            py::arg("seeds") = py::none(), py::arg("q_init") = py::none(), py::arg("closest_to") = py::none(),
            py::arg("polish_steps") = 3, py::arg("stream") = 0,
            "B targets (B,4,4) in the base frame, with the prior's noise (B,S,n_max) float32 (temperature applied)\n"
-           "or canonical seeds (B,S,n); q_init / closest_to (rows, nq) with rows 1 or B. Returns (q (B,nq),\n"
+           "or canonical seeds (B,S,n); q_init / closest_to (rows, nq) with rows 1 or B. With q_init and neither\n"
+           "noise nor seeds: the q_init shortcut alone, None where it does not answer. Returns (q (B,nq),\n"
            "joint_angles (B,n), pos_err (B,), rot_err (B,), converged (B,), candidates) with candidates None on\n"
            "the q_init shortcut, else (theta (B,S',n) canonical, pos_err (B,S'), rot_err (B,S'), converged (B,S')).")
       .def("model_seeds", [](Solver& s, const Arr& Tc, const Arr32& z) {

@@ -467,6 +467,10 @@ def binding_calls():
     T = c.fk(q)
     one = dict(w=c.w, p=c.p, M=c.M)
     packed = dict(w=P.w, p=P.p, M=P.M, dof=P.dof)
+    solver_args = dict(w=c.w, p=c.p, lower=c.lower, upper=c.upper, M=c.M, nq=c.n, idx_q=np.arange(c.n),
+                       continuous=np.zeros(c.n, bool), q_ref=np.zeros(c.n), joint_names=[f"j{i}" for i in range(c.n)],
+                       name="random", base="", tip="tool", seeds="uniform")
+    uniform, model = _core.Solver(**solver_args), _core.Solver(**dict(solver_args, seeds="model"))
     return {
         "fk": (_core.fk, dict(one, q=q)),
         "fk_jacobian": (_core.fk_jacobian, dict(one, q=q)),
@@ -487,6 +491,10 @@ def binding_calls():
             one, lower=c.lower, upper=c.upper, theta=np.stack([q, q, q], axis=1), targets=T, polish_steps=2,
             damping=0.05, pos_weight=1.0, rot_weight=1.0, pos_spec=1e-3, rot_spec=0.0175, early_stop=True,
             refine_steps=3, refine_candidates=2, restarts=2, restart_rounds=1, restart_steps=3, final_steps=2)),
+        "Solver": (_core.Solver, solver_args),
+        "Solver.solve": (uniform.solve, dict(targets=T, seeds=np.stack([q, q, q], axis=1), q_init=q, closest_to=q)),
+        "Solver.model_seeds": (model.model_seeds, dict(Tc=model.to_canonical(T), z=np.zeros((2, 3, 9), np.float32))),
+        "Solver.to_canonical": (model.to_canonical, dict(T=T)),
     }
 
 
@@ -505,19 +513,22 @@ def wrong_shapes(a, rows_free=False):
 # n (or B and N) come from w, and B of dls from q0: a wrong one is reported through the arrays that disagree
 SIZE_DEFINING = {(name, "w") for name in ("fk", "fk_jacobian", "link_points", "dls", "self_collision", "canonicalize",
                                           "reach", "fk_packed", "dls_packed", "self_collision_packed",
-                                          "solve_candidates")} | {("dls", "q0"), ("solve_candidates", "theta")} | \
-    {("spread_symmetries", "lower"), ("spread_symmetries", "flip_first")}
+                                          "solve_candidates", "Solver")} | {("dls", "q0"), ("solve_candidates", "theta")} | \
+    {("spread_symmetries", "lower"), ("spread_symmetries", "flip_first"), ("Solver.solve", "targets"),
+     ("Solver.model_seeds", "Tc")}
 ROWS_FREE = {("fk", "q"), ("fk_jacobian", "q"), ("link_points", "q"), ("self_collision", "q"), ("pose_defects", "T"),
-             ("spread_symmetries", "theta")}
+             ("spread_symmetries", "theta"), ("Solver.solve", "q_init"), ("Solver.solve", "closest_to"),
+             ("Solver.to_canonical", "T")}
 # 1-D arguments of any length: only their rank is checked (one entry short is valid)
 LENGTH_FREE = {("spread_symmetries", "turn_cols")}
+NOT_ARRAYS = {("Solver", "joint_names")}  # a list of names (its length is checked: InvalidArgument)
 
 
 def test_every_binding_is_covered_by_the_shape_tests():
     """Every function of `_core` that takes arrays is in binding_calls (a new binding must be added there)."""
     scalar_only = {"set_num_threads", "get_num_threads"}
     names = {n for n in dir(_core) if not n.startswith("_") and callable(getattr(_core, n))}
-    assert names - scalar_only == set(binding_calls())
+    assert names - scalar_only == {k.split(".")[0] for k in binding_calls()}
 
 
 @pytest.mark.parametrize("name", list(binding_calls()))
@@ -527,7 +538,7 @@ def test_every_binding_rejects_wrong_shapes(name):
     fn, kwargs = binding_calls()[name]
     fn(**kwargs)
     for arg, value in kwargs.items():
-        if np.ndim(value) == 0:  # scalar options
+        if np.ndim(value) == 0 or (name, arg) in NOT_ARRAYS:  # scalar options
             continue
         pattern = r"must have shape \(|joints|joint slots" if (name, arg) in SIZE_DEFINING else rf"^{arg} must have shape \("
         bads = wrong_shapes(value, rows_free=(name, arg) in ROWS_FREE)
@@ -599,12 +610,14 @@ def test_stub_describes_every_binding_with_its_signature():
     py.typed ships beside it."""
     pkg = pathlib.Path(morphik.__file__).parent
     tree = ast.parse((pkg / "_core.pyi").read_text())
-    stub = {}
+    stub, classes = {}, set()
     for node in tree.body:
         if isinstance(node, ast.FunctionDef):
             stub[node.name] = node  # the last definition (the implementation after any overloads)
+        elif isinstance(node, ast.ClassDef):
+            classes.add(node.name)
     names = {n for n in dir(_core) if not n.startswith("_") and callable(getattr(_core, n))}
-    assert set(stub) == names
+    assert set(stub) | (classes & names) == names
     for name, node in stub.items():
         pos, kw, defaults = _runtime_signature(getattr(_core, name))
         a = node.args

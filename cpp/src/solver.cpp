@@ -52,7 +52,8 @@ void check_chain(ImportedChain& ic) {
     double* w = c.w.data() + 3 * i;
     const double norm = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
     if (norm < 1e-12) throw InvalidChain("chain '" + name + "': zero axis direction at joint " + std::to_string(i));
-    for (int k = 0; k < 3; ++k) w[k] /= norm;
+    if (std::abs(norm - 1.0) > 4e-16)  // a unit axis (as the Python Chain hands it over) is kept bit for bit
+      for (int k = 0; k < 3; ++k) w[k] /= norm;
     if (c.lower[i] > c.upper[i]) {
       const std::string joint = i < ic.map.joint_names.size() ? "'" + ic.map.joint_names[i] + "'" : std::to_string(i);
       throw InvalidChain("chain '" + name + "': lower limit above upper limit at joint " + joint + " (lower " +
@@ -129,16 +130,23 @@ std::vector<Flip> flip_triples(const Chain& c, double tol = 1e-9) {
   return out;
 }
 
-void require_pose(const double* T, long b) {
-  switch (pose_defect(T, kRotationTolerance, kBottomRowTolerance)) {
-    case kPoseOk: return;
-    case kPoseNotFinite: throw InvalidTarget("targets [" + std::to_string(b) + "] contain NaN or inf");
-    case kPoseBottomRow:
-      throw InvalidTarget("targets [" + std::to_string(b) +
-                          "] have a bottom row other than [0, 0, 0, 1]; a pose is a rigid transform");
-    default:
-      throw InvalidTarget("targets [" + std::to_string(b) +
-                          "] have a 3x3 block that is not a rotation (R R^T != I or det R != 1)");
+// The checks of python/morphik/poses.py, as_poses: NaN/inf first, then the bottom row, then the rotation block,
+// each naming every offending target (the first 10).
+void require_poses(const double* T, long B) {
+  for (PoseDefect defect : {kPoseNotFinite, kPoseBottomRow, kPoseNotRotation}) {
+    std::string idx;
+    long count = 0;
+    for (long b = 0; b < B; ++b)
+      if (pose_defect(T + 16 * b, kRotationTolerance, kBottomRowTolerance) == defect) {
+        if (count < 10) idx += (idx.empty() ? "" : ", ") + std::to_string(b);
+        ++count;
+      }
+    if (count == 0) continue;
+    const std::string which = "targets [" + idx + "]" + (count > 10 ? " (and " + std::to_string(count - 10) + " more)" : "");
+    if (defect == kPoseNotFinite) throw InvalidTarget(which + " contain NaN or inf");
+    if (defect == kPoseBottomRow)
+      throw InvalidTarget(which + " have a bottom row other than [0, 0, 0, 1]; a pose is a rigid transform");
+    throw InvalidTarget(which + " have a 3x3 block that is not a rotation (R R^T != I or det R != 1)");
   }
 }
 
@@ -386,15 +394,16 @@ Solver::~Solver() = default;
 void Solver::Impl::run(const BatchRequest& r, BatchResult& out, Work& w) {
   const long B = r.B;
   if (B < 1) throw InvalidTarget("targets is an empty batch; give at least one pose");
-  if (r.S < 1) throw InvalidArgument("samples must be an integer >= 1, got " + std::to_string(r.S));
+  const bool probe = r.q_init && !r.noise && !r.seeds && r.S == 0;  // the q_init shortcut alone
+  if (r.S < 1 && !probe) throw InvalidArgument("samples must be an integer >= 1, got " + std::to_string(r.S));
   if (r.polish_steps < 0) throw InvalidArgument("polish_steps must be an integer >= 0");
-  if ((r.noise == nullptr) == (r.seeds == nullptr)) throw InvalidArgument("give either noise or seeds");
+  if ((r.noise == nullptr) == (r.seeds == nullptr) && !probe) throw InvalidArgument("give either noise or seeds");
   if (r.noise != nullptr && !net) throw InvalidArgument("noise given to a solver without a network");
   if (r.q_init && r.q_init_rows != 1 && r.q_init_rows != B)
     throw InvalidArgument(std::to_string(r.q_init_rows) + " configurations for " + std::to_string(B) + " targets");
   if (r.closest_to && r.closest_rows != 1 && r.closest_rows != B)
     throw InvalidArgument(std::to_string(r.closest_rows) + " configurations for " + std::to_string(B) + " targets");
-  for (long b = 0; b < B; ++b) require_pose(r.targets + 16 * b, b);
+  require_poses(r.targets, B);
   auto finite_rows = [&](const double* q, long rows, const char* what) {
     for (long i = 0; i < rows * nq; ++i)
       if (!std::isfinite(q[i])) throw InvalidArgument(std::string(what) + " contains NaN or inf");
@@ -463,6 +472,10 @@ void Solver::Impl::run(const BatchRequest& r, BatchResult& out, Work& w) {
       out.cand_position_error.clear();
       out.cand_orientation_error.clear();
       out.cand_converged.clear();
+      return;
+    }
+    if (probe) {  // the shortcut does not answer: the caller draws seeds and calls again
+      out.S = -1;
       return;
     }
   }
@@ -602,7 +615,7 @@ void Solver::Impl::single(const Eigen::Matrix4d& target, const Eigen::VectorXd* 
     req.q_init_rows = 1;
   }
   std::uint64_t s = call_stream();
-  require_pose(T, 0);
+  require_poses(T, 1);
   if (opt.seeds == SeedSource::Model) {
     work.z.resize((size_t)opt.samples * n_max);
     draw_noise(s, opt.samples, opt.noise_scale, work.z.data());
@@ -647,7 +660,7 @@ std::vector<IKResult> Solver::sample(const Eigen::Matrix4d& target, int count) {
   double T[16], Tc[16];
   for (int r = 0; r < 4; ++r)
     for (int c = 0; c < 4; ++c) T[4 * r + c] = target(r, c);
-  require_pose(T, 0);
+  require_poses(T, 1);
   m.to_canonical(T, Tc);
   const int n = m.n;
   std::uint64_t s = m.call_stream();
@@ -701,10 +714,8 @@ void Solver::model_seeds(const double* Tc, const float* z, long B, long S, doubl
 }
 
 void Solver::to_canonical(const double* T, long B, double* Tc) const {
-  for (long b = 0; b < B; ++b) {
-    require_pose(T + 16 * b, b);
-    impl_->to_canonical(T + 16 * b, Tc + 16 * b);
-  }
+  require_poses(T, B);
+  for (long b = 0; b < B; ++b) impl_->to_canonical(T + 16 * b, Tc + 16 * b);
 }
 
 const ImportedChain& Solver::chain() const { return impl_->src; }

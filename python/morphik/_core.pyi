@@ -7,7 +7,7 @@ chains, configurations and targets raise ValueError too. Batched calls release t
 
 Shapes: n joints, B batch items; packed chains pad every chain to N joint slots (`dof` of them used).
 """
-from typing import Literal, TypedDict, overload
+from typing import Literal, Optional, TypedDict, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -159,3 +159,40 @@ class _OneStepForward:
     def forward(self, Tc: ArrayLike, z: ArrayLike) -> _F32:
         """Normalised joint values (B, S, n_max) float32, unclamped, for canonical targets Tc (B, 4, 4) and noise
         z (B, S, n_max); large batches are split over get_num_threads() threads."""
+
+
+class Solver:
+    """`morphik::Solver` (cpp/include/morphik/chain_solver.hpp) over an imported chain: every stage of a solve
+    after the import in one call (`morphik.Solver.solve` without a geometry model). `weights`: a network's bytes in
+    the C++ weights format (`morphik.weights.weights_bytes`), a weights file path, or None (the shipped prior);
+    seeds "model" or "uniform" (no network: seeds are handed to `solve`); options: SolverOptions fields by name
+    (plus samples, polish_steps, sample_polish_steps, seed, threads, isa). Errors: morphik.errors' classes."""
+
+    def __init__(self, w: ArrayLike, p: ArrayLike, lower: ArrayLike, upper: ArrayLike, M: ArrayLike, nq: int,
+                 idx_q: ArrayLike, continuous: ArrayLike, q_ref: ArrayLike, joint_names: list[str], name: str,
+                 base: str, tip: str, *, weights: object = None, seeds: str = "model", options: dict = {}) -> None: ...
+    def solve(self, targets: ArrayLike, *, noise: object = None, seeds: object = None, q_init: object = None,
+              closest_to: object = None, polish_steps: int = 3, stream: int = 0
+              ) -> Optional[tuple[_F, _F, _F, _F, NDArray[np.bool_], Optional[tuple[_F, _F, _F, NDArray[np.bool_]]]]]:
+        """B targets (B,4,4) in the base frame with the prior's noise (B,S,n_max) float32 (temperature applied) or
+        canonical seeds (B,S,n); q_init / closest_to (rows, nq), rows 1 or B. With q_init and neither noise nor
+        seeds: the q_init shortcut alone, None where it does not answer. Returns (q (B,nq), joint_angles
+        (B,n), pos_err, rot_err, converged (B,), candidates): candidates None on the q_init shortcut, else
+        (theta (B,S',n) canonical, pos_err (B,S'), rot_err (B,S'), converged (B,S'))."""
+    def model_seeds(self, Tc: ArrayLike, z: ArrayLike) -> _F:
+        """The prior's canonical seeds (B,S,n) for canonical targets Tc (B,4,4) and noise z (B,S,n_max) float32."""
+    def to_canonical(self, T: ArrayLike) -> _F:
+        """Targets (B,4,4) in the base frame -> the canonical frame (InvalidTarget if not rigid transforms)."""
+    @property
+    def n(self) -> int: ...
+    @property
+    def nq(self) -> int: ...
+    @property
+    def n_max(self) -> int: ...
+    @property
+    def scale(self) -> float: ...
+    @property
+    def isa(self) -> str: ...
+    @property
+    def canonical(self) -> CanonicalDict:
+        """The canonical chain and its maps: dict(w, p, lower, upper, M, base, flips, offsets, scale)."""

@@ -70,10 +70,14 @@ class ModelSeeds:
     each call costs the query token's pass through the encoder plus one head evaluation per sample; on the
     CPU it runs in the compiled forward pass (`morphik.fastpath.FastOneStep`, no torch dispatch). A flow
     network (`MorphIK`) runs its encoder per target and `flow_steps` Euler steps.
+
+    `cpp`: a `_core.Solver` of this chain and network (what `morphik.Solver` builds): its robot encoding and
+    forward pass serve the fast path, so the seeds are the ones its `solve` draws from the same noise.
     """
 
     def __init__(self, net: torch.nn.Module, chain: Chain, flow_steps: int = 10, threads: Optional[int] = None,
-                 bf16: bool = False, fast_path_samples: int = FAST_PATH_SAMPLES, noise_scale: float = 1.0):
+                 bf16: bool = False, fast_path_samples: int = FAST_PATH_SAMPLES, noise_scale: float = 1.0,
+                 cpp: Any = None):
         from .model import chain_tensors
         from .onestep import OneStepIK
 
@@ -94,11 +98,16 @@ class ModelSeeds:
         lo, hi = chain.lower, chain.upper
         self._mid, self._half = 0.5 * (lo + hi), 0.5 * (hi - lo)
         if self.one_step:
-            from .fastpath import FastOneStep
-
             with torch.inference_mode():
                 self.cache = net.robot_cache(self.tensors)
-            if self.device.type == "cpu":
+            if cpp is not None and self.device.type == "cpu":
+                self.fast = cpp  # the C++ Solver's encoding and forward pass, mapped to angles in the same call
+                self._angles = lambda Tc, z, lower, upper: cpp.model_seeds(Tc, z)
+                if not self.bf16:
+                    self.fast_path_samples = 1 << 62
+            elif self.device.type == "cpu":
+                from .fastpath import FastOneStep
+
                 self.fast = FastOneStep(net, chain)
                 self._forward = self.fast.cpp.forward if self.fast.cpp is not None else self.fast
                 # forward and the map to angles in one compiled call (the same arithmetic as `_to_theta`)
@@ -120,6 +129,20 @@ class ModelSeeds:
         if self.fast is not None and B * samples <= min(self.fast_path_samples, MODEL_CHUNK):
             return self._fast(Tc, samples, rng)  # the batch-1 path: no torch, no thread switch, one call
         return self._chunked(Tc, samples, rng)
+
+    def noise(self, B: int, samples: int, rng: np.random.Generator) -> np.ndarray:
+        """The noise `(B, samples, n_max)` float32 that `self(Tc, samples, rng)` draws for B targets, in the same
+        order (chunk by chunk for large requests), temperature applied: what the C++ Solver takes."""
+        if self.fast is not None and B * samples <= min(self.fast_path_samples, MODEL_CHUNK):
+            return self._noise((B, samples, self.n_max), rng)
+        z = np.empty((B, samples, self.n_max), dtype=np.float32)
+        per = max(1, MODEL_CHUNK // max(1, samples))
+        for s in range(0, B, per):
+            b = min(B, s + per) - s
+            for k in range(0, samples, MODEL_CHUNK):
+                kk = min(samples, k + MODEL_CHUNK) - k
+                z[s:s + b, k:k + kk] = self._noise((b, kk, self.n_max), rng)
+        return z
 
     def _noise(self, shape: tuple, rng: np.random.Generator) -> np.ndarray:
         z = rng.standard_normal(shape, dtype=np.float32)

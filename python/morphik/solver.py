@@ -15,6 +15,11 @@ A thin stateful wrapper over public stages, batched end to end:
 
 `q_init` is the tracking path: it is checked first and returned unchanged when it already solves the target,
 polished when it nearly does, and otherwise joins the candidates.
+
+Without a geometry model, `solve` is one call of the C++ `morphik::Solver` (`_core.Solver`, the same class C++
+programs use): Python draws the noise (or the seeds) and the restart stream from the call's generator, and C++
+runs the canonical map, the q_init shortcut, the forward pass, the candidate pipeline, the selection and the map
+back to Pinocchio's q.
 """
 from __future__ import annotations
 
@@ -25,6 +30,7 @@ from typing import Any, Callable, Optional, Union
 import numpy as np
 import torch
 
+from . import _core
 from .chain import DEFAULT_DAMPING, PackedChains, pack
 from .poses import as_poses
 from .polish import Polisher
@@ -233,6 +239,8 @@ class Solver:
         cc = self.canonical.chain
         self.symmetries = ChainSymmetries.of_chain(cc.w, cc.p, cc.lower, cc.upper, self._continuous)
         self.checkpoint = checkpoint
+        self._cpp: Any = None  # the C++ Solver that runs solve(); `_cpp_noise`: it takes the prior's noise
+        self._cpp_noise = False
         self._fresh = np.random.default_rng()
         self._seed_kind = seeds if isinstance(seeds, str) else "custom"
         self._custom_seeds = None if isinstance(seeds, str) else seeds
@@ -241,6 +249,8 @@ class Solver:
         self._sample_seeds: Optional[ModelSeeds] = None
         if seeds == "model" or adapt:
             self._install(self._load_net(checkpoint))
+        if self._cpp is None:  # uniform or custom seeds, or a network C++ does not run: seeds handed over
+            self._cpp = self._cpp_solver("uniform")
         self.adapt_cache_hit: Optional[bool] = None  # set by adapt=True: whether cached weights were found
         if adapt:
             from .finetune import adapted_network
@@ -287,11 +297,34 @@ class Solver:
             return checkpoint.to(self.device).eval()
         return load_checkpoint(checkpoint, device=self.device)
 
+    def _cpp_solver(self, kind: str, weights: Optional[bytes] = None) -> Any:
+        """The C++ Solver of this chain with these options: kind "model" (the network's weights in the C++
+        format) or "uniform" (no network: the seeds come from Python)."""
+        o, c, m = self.options, self.chain, self.chain.pinocchio_map
+        options = dict(position_tolerance=o.position_tolerance, orientation_tolerance=o.orientation_tolerance,
+                       position_weight=o.position_weight, orientation_weight=o.orientation_weight, damping=o.damping,
+                       refine_steps=o.refine_steps, refine_candidates=o.refine_candidates, restarts=o.restarts,
+                       restart_steps=o.restart_steps, restart_rounds=o.restart_rounds, final_steps=o.final_steps,
+                       early_stop=o.early_stop, threads=0)
+        return _core.Solver(c.w, c.p, c.lower, c.upper, c.M, m.nq, m.idx_q, m.continuous, m.q_ref,
+                            list(c.joint_names or [f"joint{i}" for i in range(c.n)]), c.name, self.base or "",
+                            self.tip, weights=weights, seeds=kind, options=options)
+
     def _install(self, net: torch.nn.Module) -> None:
+        from .onestep import OneStepIK
+
         self._net = net.eval()
+        cpp = None
+        if isinstance(net, OneStepIK) and self.device.type == "cpu" and not self.options.bf16:
+            from .weights import weights_bytes
+
+            cpp = self._cpp_solver("model", weights_bytes(net.state_dict(), net.config_dict(), "F32"))
+            self._cpp, self._cpp_noise = cpp, True
+        elif self._cpp_noise:  # a network C++ does not run replaces one it did
+            self._cpp, self._cpp_noise = self._cpp_solver("uniform"), False
         self._model_seeds = ModelSeeds(net, self.canonical.chain, flow_steps=self.options.flow_steps,
                                        threads=self.options.threads, bf16=self.options.bf16,
-                                       noise_scale=self.options.noise_scale)
+                                       noise_scale=self.options.noise_scale, cpp=cpp)
         hot = self.options.sample_noise_scale
         self._sample_seeds = self._model_seeds if hot is None else self._model_seeds.with_noise_scale(hot)
 
@@ -391,6 +424,8 @@ class Solver:
         Unreachable targets come back with `converged=False` and the best effort.
         """
         samples, polish_steps = _count(samples, "samples"), _count(polish_steps, "polish_steps", 0)
+        if self.geometry_model is None:  # every stage in one C++ call (collision checks need pinocchio)
+            return self._solve_cpp(targets, samples, polish_steps, closest_to, q_init, seed)
         T, Tc = self.to_canonical(targets)
         B, n = T.shape[0], self.chain.n
         rng = self.rng(seed)
@@ -421,19 +456,6 @@ class Solver:
         if extra:
             theta = np.concatenate([theta] + [e[:, None, :] for e in extra], axis=1)
         S = theta.shape[1]
-        if self.geometry_model is None and pol.fused:  # every stage in one C++ call (collision checks need pinocchio)
-            o = self.options
-            out = pol.candidates(theta, Tc, polish_steps, refine_steps=o.refine_steps,
-                                 refine_candidates=o.refine_candidates,
-                                 restarts=o.restarts, restart_rounds=o.restart_rounds, restart_steps=o.restart_steps,
-                                 final_steps=o.final_steps, select=ref is None, seed=int(rng.integers(1 << 62)))
-            if ref is None:
-                theta, ep, eo, ok, _, th_sel, ep_sel, eo_sel, ok_sel = out
-                angles, q = self.to_user(th_sel)
-                return IKResult(q=q, joint_angles=angles, position_error=ep_sel, orientation_error=eo_sel,
-                                converged=ok_sel, samples=SampleSet(theta, ep, eo, ok, self.to_user, self._continuous))
-            theta, ep, eo, ok = out
-            return self._select(theta, ep, eo, ok, ref, Tc, polish_steps)
         Tk = np.repeat(Tc, S, axis=0)
         if polish_steps > 0:
             th, ep, eo = pol(theta.reshape(B * S, n), Tk, polish_steps)
@@ -445,6 +467,29 @@ class Solver:
             self.refine(theta, ep, eo, Tc, rng)
         ok = self._converged(theta, ep, eo)
         return self._select(theta, ep, eo, ok, ref, Tc, polish_steps)
+
+    def _solve_cpp(self, targets: Any, samples: int, polish_steps: int, closest_to: Optional[Any],
+                   q_init: Optional[Any], seed: Optional[int]) -> IKResult:
+        """`solve` without a geometry model: the call's random draws here, every stage in one C++ call."""
+        T = _pose_array(targets)
+        B = T.shape[0]
+        q_init, closest_to = _configurations(q_init), _configurations(closest_to)
+        if q_init is not None and not self._cpp_noise:  # a seed source is only called when q_init does not answer
+            out = self._cpp.solve(T, q_init=q_init, polish_steps=polish_steps)
+            if out is not None:
+                return IKResult(*out[:5])
+        rng = self.rng(seed)
+        if self._cpp_noise:
+            noise, seeds = self._model_seeds.noise(B, samples, rng), None
+        else:
+            Tc = self._cpp.to_canonical(T) if self._seed_kind != "uniform" else np.zeros((B, 4, 4))
+            noise, seeds = None, np.ascontiguousarray(self.seed_source(Tc, samples, rng).reshape(B, samples, -1))
+        q, angles, ep, eo, ok, cand = self._cpp.solve(
+            T, noise=noise, seeds=seeds, q_init=q_init, closest_to=closest_to,
+            polish_steps=polish_steps, stream=int(rng.integers(1 << 62)))
+        samples_set = None if cand is None else SampleSet(*cand, self.to_user, self._continuous)
+        return IKResult(q=q, joint_angles=angles, position_error=ep, orientation_error=eo, converged=ok,
+                        samples=samples_set)
 
     def _select(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, ok: np.ndarray,
                 ref: Optional[np.ndarray], Tc: np.ndarray, polish_steps: int) -> IKResult:
@@ -531,6 +576,32 @@ class Solver:
         from .chain import pose_error
 
         return pose_error(self.forward(q), as_poses(targets))
+
+
+def _pose_array(targets: Any) -> np.ndarray:
+    """Targets as a float64 array `(B,4,4)`: one `pinocchio.SE3`, a list of them, (4,4) or (B,4,4). Their values
+    are checked by the C++ Solver (InvalidTarget); a wrong shape goes through `as_poses` for its message."""
+    if type(targets).__name__ == "SE3" and hasattr(targets, "homogeneous"):
+        return np.asarray(targets.homogeneous, dtype=np.float64)[None]
+    if isinstance(targets, (list, tuple)) and targets and all(type(t).__name__ == "SE3" for t in targets):
+        return np.stack([np.asarray(t.homogeneous, dtype=np.float64) for t in targets])
+    try:
+        T = np.asarray(targets, dtype=np.float64)
+    except (TypeError, ValueError):
+        return as_poses(targets)
+    if T.ndim == 2:
+        T = T[None]
+    if T.ndim != 3 or T.shape[1:] != (4, 4) or T.shape[0] == 0:
+        return as_poses(targets)
+    return np.ascontiguousarray(T)
+
+
+def _configurations(q: Any) -> Optional[np.ndarray]:
+    """Pinocchio configurations `(nq,)` or `(B,nq)` as a float64 `(rows, nq)` array (None stays None)."""
+    if q is None:
+        return None
+    q = np.asarray(q, dtype=np.float64)
+    return q[None] if q.ndim == 1 else q
 
 
 def _count(x: Any, name: str, minimum: int = 1) -> int:

@@ -75,7 +75,8 @@ struct IKResult {
 struct BatchRequest {
   long B = 0;
   const double* targets = nullptr;     // (B, 4, 4) row-major, base frame; checked (InvalidTarget)
-  int S = 0;                           // seeds per target
+  int S = 0;                           // seeds per target (0 with neither noise nor seeds: the q_init
+                                       // shortcut alone; BatchResult::S is -1 when it does not answer)
   const float* noise = nullptr;        // (B, S, n_max) the prior's noise, temperature applied; or
   const double* seeds = nullptr;       // (B, S, n) canonical seeds (uniform or the caller's)
   const double* q_init = nullptr;      // (q_init_rows, nq), q_init_rows 1 or B; nullptr: none
@@ -88,7 +89,7 @@ struct BatchRequest {
 
 struct BatchResult {
   bool shortcut = false;  // q_init answered every target: no candidates
-  int S = 0;              // candidates per target (seeds, then q_init, then closest_to)
+  int S = 0;              // candidates per target (seeds, then q_init, then closest_to); -1: seeds needed
   std::vector<double> q, angles, position_error, orientation_error;  // (B, nq), (B, n), (B), (B)
   std::vector<unsigned char> converged;                              // (B)
   std::vector<double> theta, cand_position_error, cand_orientation_error;  // (B, S, n) canonical, (B, S), (B, S)

@@ -1,0 +1,309 @@
+// morphik::Solver on imported chains, without Pinocchio: the bad-input battery, the Python pipeline reproduced
+// exactly from the same noise and restart stream (parity fixtures), no heap allocation on the tracking path, and
+// threads = 1 starting no thread.
+#include <doctest/doctest.h>
+
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <new>
+#include <string>
+
+#include "fixtures.hpp"
+#include "morphik/chain_solver.hpp"
+#include "morphik/kinematics.hpp"
+#include "morphik/weights.hpp"
+
+using namespace morphik;
+
+// Counting operator new: `g_counting` on, every allocation of this process is counted.
+static std::atomic<long> g_allocations{0};
+static std::atomic<bool> g_counting{false};
+void* operator new(std::size_t n) {
+  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(n ? n : 1)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t n) { return operator new(n); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+// A UR5-like 6-DoF arm (z, y, y, y, z, y axes), limits +-2 pi, nq = 6 (joint i at q[i]).
+ImportedChain ur_like(int n = 6) {
+  ImportedChain ic;
+  const double axes[9][3] = {{0, 0, 1}, {0, 1, 0}, {0, 1, 0}, {0, 1, 0}, {0, 0, 1}, {0, 1, 0}, {0, 0, 1}, {0, 1, 0}, {1, 0, 0}};
+  const double pts[9][3] = {{0, 0, 0.089}, {0, 0.136, 0.089}, {0.425, 0.016, 0.089}, {0.817, 0.016, 0.089},
+                            {0.817, 0.109, 0.089}, {0.817, 0.109, -0.006}, {0.817, 0.2, -0.006}, {0.9, 0.2, -0.006},
+                            {0.95, 0.2, -0.006}};
+  ic.chain.n = n;
+  for (int i = 0; i < n; ++i) {
+    for (int k = 0; k < 3; ++k) {
+      ic.chain.w.push_back(axes[i][k]);
+      ic.chain.p.push_back(pts[i][k]);
+    }
+    ic.chain.lower.push_back(-2 * kPi);
+    ic.chain.upper.push_back(2 * kPi);
+    ic.map.idx_q.push_back(i);
+    ic.map.continuous.push_back(0);
+    ic.map.joint_names.push_back("j" + std::to_string(i));
+  }
+  const double M[16] = {1, 0, 0, 1.0, 0, 1, 0, 0.3, 0, 0, 1, -0.006, 0, 0, 0, 1};
+  std::copy(M, M + 16, ic.chain.M.begin());
+  ic.map.nq = n;
+  ic.map.q_ref = Eigen::VectorXd::Zero(n);
+  ic.name = "ur_like";
+  ic.base = "base";
+  ic.tip = "tool";
+  return ic;
+}
+
+Eigen::Matrix4d fk_of(const ImportedChain& ic, const Eigen::VectorXd& q) {
+  double T[16];
+  pose_to(fk(ic.chain.view(), q.data()), T);
+  Eigen::Matrix4d out;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) out(r, c) = T[4 * r + c];
+  return out;
+}
+
+template <class E, class F>
+void throws_one_line(F&& f) {
+  bool thrown = false;
+  try {
+    f();
+  } catch (const E& e) {
+    thrown = true;
+    const Error* base = &e;  // every one is a morphik::Error and a std::runtime_error
+    const std::runtime_error* rt = &e;
+    CHECK(base != nullptr);
+    CHECK(rt != nullptr);
+    CHECK(std::string(e.what()).find('\n') == std::string::npos);
+    CHECK(!std::string(e.what()).empty());
+  }
+  CHECK(thrown);
+}
+
+int thread_count() {
+  std::ifstream f("/proc/self/status");
+  std::string key;
+  while (f >> key)
+    if (key == "Threads:") {
+      int n;
+      f >> n;
+      return n;
+    }
+  return -1;
+}
+
+}  // namespace
+
+TEST_CASE("bad chains raise InvalidChain") {
+  SolverOptions o;
+  o.seeds = SeedSource::Uniform;
+  throws_one_line<InvalidChain>([&] { Solver s(ur_like(5), o); });  // too few joints for the model
+  {
+    ImportedChain ic = ur_like(9);
+    ic.chain.n = 0;
+    throws_one_line<InvalidChain>([&] { Solver s(ic, o); });
+  }
+  ImportedChain nan = ur_like();
+  nan.chain.p[4] = NAN;
+  throws_one_line<InvalidChain>([&] { Solver s(nan, o); });
+  ImportedChain zero = ur_like();
+  zero.chain.w[3] = zero.chain.w[4] = zero.chain.w[5] = 0.0;
+  throws_one_line<InvalidChain>([&] { Solver s(zero, o); });
+  ImportedChain limits = ur_like();
+  limits.chain.lower[2] = 1.0;
+  limits.chain.upper[2] = 0.0;
+  throws_one_line<InvalidChain>([&] { Solver s(limits, o); });
+  ImportedChain sizes = ur_like();
+  sizes.chain.p.pop_back();
+  throws_one_line<InvalidArgument>([&] { Solver s(sizes, o); });
+  ImportedChain map = ur_like();
+  map.map.idx_q[5] = 6;
+  throws_one_line<InvalidArgument>([&] { Solver s(map, o); });
+}
+
+TEST_CASE("bad options raise InvalidArgument; a missing weights file CheckpointError") {
+  auto with = [](auto set) {
+    SolverOptions o;
+    o.seeds = SeedSource::Uniform;
+    set(o);
+    return o;
+  };
+  throws_one_line<InvalidArgument>([&] { Solver s(ur_like(), with([](SolverOptions& o) { o.samples = 0; })); });
+  throws_one_line<InvalidArgument>([&] { Solver s(ur_like(), with([](SolverOptions& o) { o.position_weight = -1; })); });
+  throws_one_line<InvalidArgument>([&] {
+    Solver s(ur_like(), with([](SolverOptions& o) { o.position_weight = o.orientation_weight = 0; }));
+  });
+  throws_one_line<InvalidArgument>([&] { Solver s(ur_like(), with([](SolverOptions& o) { o.position_tolerance = 0; })); });
+  throws_one_line<InvalidArgument>([&] { Solver s(ur_like(), with([](SolverOptions& o) { o.damping = NAN; })); });
+  throws_one_line<InvalidArgument>([&] { Solver s(ur_like(), with([](SolverOptions& o) { o.restarts = -1; })); });
+  throws_one_line<InvalidArgument>([&] { Solver s(ur_like(), with([](SolverOptions& o) { o.isa = "avx9000"; o.seeds = SeedSource::Model; })); });
+  SolverOptions o;
+  o.weights = "/nonexistent/prior.safetensors";
+  throws_one_line<CheckpointError>([&] { Solver s(ur_like(), o); });
+}
+
+TEST_CASE("bad targets raise InvalidTarget; a bad q_init InvalidArgument; outside the limits is clamped") {
+  SolverOptions o;
+  o.seed = 3;
+  Solver s(ur_like(), o);
+  const ImportedChain ic = ur_like();
+  Eigen::VectorXd q(6);
+  q << 0.3, -0.8, 1.1, -0.4, 0.7, 0.2;
+  const Eigen::Matrix4d T = fk_of(ic, q);
+  Eigen::Matrix4d bad = T;
+  bad(0, 3) = NAN;
+  throws_one_line<InvalidTarget>([&] { s.solve(bad); });
+  bad = T;
+  bad(1, 1) = INFINITY;
+  throws_one_line<InvalidTarget>([&] { s.solve(bad); });
+  bad = T;
+  bad(3, 0) = 0.5;
+  throws_one_line<InvalidTarget>([&] { s.solve(bad); });
+  bad = T;
+  bad.block<3, 3>(0, 0) *= 2.0;
+  throws_one_line<InvalidTarget>([&] { s.solve(bad); });
+  throws_one_line<InvalidTarget>([&] { s.sample(bad, 8); });
+  throws_one_line<InvalidArgument>([&] { s.sample(T, 0); });
+  throws_one_line<InvalidArgument>([&] { s.solve(T, Eigen::VectorXd::Zero(5)); });
+  throws_one_line<InvalidArgument>([&] { s.solve(T, Eigen::VectorXd::Zero(7)); });
+  Eigen::VectorXd qn = q;
+  qn[2] = NAN;
+  throws_one_line<InvalidArgument>([&] { s.solve(T, qn); });
+  // a q_init outside the limits is accepted and clamped: the answer lies within them and solves the target
+  Eigen::VectorXd far = q;
+  far[0] = 9.0;  // beyond +2 pi
+  const IKResult r = s.solve(T, far);
+  CHECK(r.converged);
+  for (int i = 0; i < 6; ++i) {
+    CHECK(r.q[i] >= ic.chain.lower[i]);
+    CHECK(r.q[i] <= ic.chain.upper[i]);
+  }
+  // the solver still works after every error
+  const IKResult ok = s.solve(T);
+  CHECK(ok.converged);
+  CHECK(ok.position_error < 1e-3);
+}
+
+TEST_CASE("solve, tracking and sample on a chain (model seeds), judged by the chain's own FK") {
+  SolverOptions o;
+  o.seed = 11;
+  Solver s(ur_like(), o);
+  const ImportedChain ic = ur_like();
+  std::srand(5);
+  int solved = 0;
+  for (int k = 0; k < 16; ++k) {
+    Eigen::VectorXd q(6);
+    for (int i = 0; i < 6; ++i) q[i] = -3.0 + 6.0 * std::rand() / (double)RAND_MAX;
+    const Eigen::Matrix4d T = fk_of(ic, q);
+    const IKResult r = s.solve(T);
+    const Eigen::Matrix4d got = fk_of(ic, r.q);
+    const double ep = (got.block<3, 1>(0, 3) - T.block<3, 1>(0, 3)).norm();
+    CHECK(std::abs(ep - r.position_error) < 1e-9);
+    solved += r.converged && ep < 1e-3;
+  }
+  CHECK(solved == 16);
+  Eigen::VectorXd q(6);
+  q << 0.3, -0.8, 1.1, -0.4, 0.7, 0.2;
+  const Eigen::Matrix4d T = fk_of(ic, q);
+  const IKResult same = s.solve(T, q);  // in spec as given: returned bit for bit
+  CHECK(same.q == q);
+  const std::vector<IKResult> samples = s.sample(T, 64);
+  CHECK(samples.size() == 64);
+  int conv = 0;
+  for (const IKResult& r : samples) {
+    if (!r.converged) continue;
+    ++conv;
+    CHECK((fk_of(ic, r.q).block<3, 1>(0, 3) - T.block<3, 1>(0, 3)).norm() < 1e-3);
+  }
+  CHECK(conv >= 16);
+}
+
+TEST_CASE("no heap allocation on the tracking path; threads = 1 starts no thread") {
+  SolverOptions o;
+  o.seed = 2;
+  Solver s(ur_like(), o);
+  const ImportedChain ic = ur_like();
+  Eigen::VectorXd q(6), q_init(6);
+  q << 0.3, -0.8, 1.1, -0.4, 0.7, 0.2;
+  IKResult r = s.solve(fk_of(ic, q));  // sizes the result
+  const int threads = thread_count();
+  std::srand(9);
+  long allocations = 0;
+  int converged = 0;
+  for (int k = 0; k < 200; ++k) {  // Gaussian-ish steps of about 0.02 rad per joint, q_init the last answer
+    q_init = r.q;
+    for (int i = 0; i < 6; ++i) {
+      double g = 0.0;
+      for (int j = 0; j < 12; ++j) g += std::rand() / (double)RAND_MAX;
+      q[i] += 0.02 * (g - 6.0);
+    }
+    const Eigen::Matrix4d T = fk_of(ic, q);
+    g_allocations = 0;
+    g_counting = true;
+    s.solve(T, q_init, r);
+    g_counting = false;
+    allocations += g_allocations;
+    converged += r.converged;
+  }
+  CHECK(allocations == 0);
+  CHECK(converged == 200);
+  s.sample(fk_of(ic, q), 256);  // threads = 1 (the default): sample's batch runs on the caller
+  CHECK(thread_count() == threads);
+}
+
+TEST_CASE("the Python pipeline, reproduced exactly from its noise and restart stream (fixtures)") {
+  for (const char* robot : {"panda", "ur5", "xarm7"}) {
+    if (!fixtures::available(robot)) {
+      MESSAGE("parity fixtures not written (MORPHIK_CPP_FIXTURES); skipped");
+      return;
+    }
+    CAPTURE(robot);
+    const fixtures::Fixture f = fixtures::load(robot);
+    SolverOptions o;
+    o.threads = 0;
+    Solver s(fixtures::chain_of(f), o, load_weights(f.s("weights")));
+    const int nq = s.nq();
+    const auto& T = f.a("targets");
+    auto run = [&](const std::string& key, long b, const double* q_init) {
+      const auto& z = f.a(key + "_noise").v;
+      std::vector<float> noise(z.begin(), z.end());
+      BatchRequest r;
+      r.B = 1;
+      r.targets = T.v.data() + 16 * b;
+      r.S = 16;
+      r.noise = noise.data();
+      r.q_init = q_init;
+      r.q_init_rows = q_init ? 1 : 0;
+      r.polish_steps = 3;
+      r.stream = std::stoull(f.s(key + "_stream"));
+      BatchResult out;
+      s.solve_batch(r, out);
+      const auto& q = f.a(key + "_q").v;
+      bool same = true;
+      for (int i = 0; i < nq; ++i) same = same && out.q[i] == q[i];
+      CHECK(same);
+      CHECK(out.position_error[0] == f.a(key + "_ep").v[0]);
+      CHECK(out.orientation_error[0] == f.a(key + "_eo").v[0]);
+      return out;
+    };
+    for (long k = 0; k < T.shape[0]; ++k) {
+      const BatchResult out = run("solve" + std::to_string(k), k, nullptr);
+      CHECK((bool)out.converged[0] == (f.a("solve" + std::to_string(k) + "_ok").v[0] != 0.0));
+    }
+    for (long k = 0; k < 2; ++k) {
+      const std::string key = "track" + std::to_string(k);
+      const BatchResult out = run(key, k, f.a(key + "_q_init").v.data());
+      CHECK(out.shortcut == (f.a(key + "_shortcut").v[0] != 0.0));
+    }
+  }
+}
