@@ -124,6 +124,9 @@ install(FILES "${CMAKE_BINARY_DIR}/morphikConfig.cmake" "${CMAKE_BINARY_DIR}/mor
   DESTINATION ${MORPHIK_CMAKEDIR})
 install(FILES "${MORPHIK_WEIGHTS}" DESTINATION ${MORPHIK_MODELDIR})
 
+if(MORPHIK_BUILD_TESTS)
+  enable_testing()
+endif()
 if(MORPHIK_BUILD_TESTS OR MORPHIK_BUILD_BENCHMARK)
   add_subdirectory(cpp/tests)
 endif()

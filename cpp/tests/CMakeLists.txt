@@ -6,6 +6,7 @@
 # found (MORPHIK_PARITY_TESTS); the parity tests are skipped otherwise.
 find_package(doctest CONFIG REQUIRED)
 find_package(pinocchio CONFIG REQUIRED)
+find_package(example-robot-data CONFIG REQUIRED)  # EXAMPLE_ROBOT_DATA_MODEL_DIR: Panda, UR5, xArm7
 
 set(MORPHIK_FIXTURE_DIR "${CMAKE_BINARY_DIR}/fixtures")
 set(_parity_default OFF)
@@ -24,7 +25,8 @@ if(MORPHIK_BUILD_TESTS)
   target_compile_options(morphik_tests PRIVATE -Wall -Wextra)
 
   add_executable(morphik_pinocchio_tests test_main.cpp test_pinocchio.cpp)
-  target_link_libraries(morphik_pinocchio_tests PRIVATE morphik pinocchio::pinocchio doctest::doctest)
+  target_link_libraries(morphik_pinocchio_tests PRIVATE morphik pinocchio::pinocchio doctest::doctest
+                        example-robot-data::example-robot-data)
   target_compile_options(morphik_pinocchio_tests PRIVATE -Wall -Wextra)
 
   set(_env "MORPHIK_CPP_FIXTURES=${MORPHIK_FIXTURE_DIR}")
@@ -42,6 +44,6 @@ endif()
 
 if(MORPHIK_BUILD_BENCHMARK)
   add_executable(morphik_bench bench.cpp)
-  target_link_libraries(morphik_bench PRIVATE morphik pinocchio::pinocchio)
+  target_link_libraries(morphik_bench PRIVATE morphik pinocchio::pinocchio example-robot-data::example-robot-data)
   target_compile_options(morphik_bench PRIVATE -O3 -Wall -Wextra)
 endif()

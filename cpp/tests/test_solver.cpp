@@ -17,7 +17,11 @@
 
 using namespace morphik;
 
-// Counting operator new: `g_counting` on, every allocation of this process is counted.
+// Counting operator new: `g_counting` on, every allocation of this process is counted (malloc/free underneath,
+// so GCC's -Wmismatched-new-delete on the replacement itself is a false alarm).
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+#endif
 static std::atomic<long> g_allocations{0};
 static std::atomic<bool> g_counting{false};
 void* operator new(std::size_t n) {

@@ -42,8 +42,6 @@ const std::string kConfig =
     "\\\"n_layers\\\": 1, \\\"n_heads\\\": 2, \\\"ff_mult\\\": 2, \\\"cond_dim\\\": 4, \\\"head_width\\\": 4, "
     "\\\"head_blocks\\\": 1, \\\"head_mlp_mult\\\": 2, \\\"n_max\\\": 9, \\\"kind\\\": \\\"onestep\\\"}\"}";
 
-bool close(double a, double b, double tol) { return std::abs(a - b) <= tol * std::max(1.0, std::abs(b)); }
-
 }  // namespace
 
 TEST_CASE("a weights file: F16 entries convert exactly, the config is read") {
@@ -137,6 +135,6 @@ TEST_CASE("robot encoding and forward pass agree with torch (fixtures, 1e-5)") {
     double worst_x = 0.0;
     for (size_t i = 0; i < x.size(); ++i) worst_x = std::max(worst_x, std::abs(out[i] - x[i]) / std::max(1.0, std::abs(x[i])));
     CHECK(worst_x < 1e-5);
-    MESSAGE(robot << ": encoding " << worst << ", forward " << worst_x);
+    MESSAGE(std::string(robot) << ": encoding " << worst << ", forward " << worst_x);
   }
 }
