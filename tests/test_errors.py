@@ -8,6 +8,7 @@ BUILTIN = {
     "UnsupportedJoint": ValueError, "InvalidChain": ValueError, "InvalidTarget": ValueError,
     "UnknownFrame": KeyError, "UnknownRobot": KeyError, "URDFNotFound": FileNotFoundError,
     "InvalidURDF": ValueError, "RobotDataNotFound": FileNotFoundError, "CheckpointError": RuntimeError,
+    "InvalidArgument": ValueError,
 }
 
 
@@ -32,3 +33,26 @@ def test_one_class_per_error():
     assert robots.UnknownRobot is errors.UnknownRobot and robots.RobotDataNotFound is errors.RobotDataNotFound
     for name in ("MorphikError", "UnsupportedJoint", "UnknownFrame", "InvalidChain", "InvalidTarget", "CheckpointError"):
         assert getattr(morphik, name) is getattr(errors, name)
+
+
+def test_cpp_errors_arrive_as_these_classes_with_their_fields():
+    """morphik::Error subclasses thrown in C++ reach Python as morphik.errors' classes, with the C++ fields."""
+    import numpy as np
+
+    from morphik import _core
+
+    e = robots.get("panda")
+    solver = morphik.Solver(e.urdf, e.tip, base=e.base)
+    with pytest.raises(errors.InvalidTarget, match=r"targets \[0\] contain NaN or inf"):
+        solver._cpp.solve(np.full((1, 4, 4), np.nan), seeds=np.zeros((1, 2, 7)))
+    with pytest.raises(errors.InvalidArgument, match="q_init"):
+        solver.solve(np.eye(4), q_init=np.zeros(solver.pin_model.nq + 1))
+    c = solver.chain
+    args = (c.w, c.p, c.lower, c.upper, c.M, 9, np.arange(7), np.zeros(7, bool), np.zeros(9), ["j"] * 7, "x", "", "t")
+    with pytest.raises(errors.CheckpointError) as info:
+        _core.Solver(*args, weights="/no/such/weights.safetensors")
+    assert info.value.path == "/no/such/weights.safetensors"
+    lo = c.lower.copy()
+    lo[2] = c.upper[2] + 1
+    with pytest.raises(errors.InvalidChain, match="lower limit above upper limit"):
+        _core.Solver(c.w, c.p, lo, c.upper, *args[4:], seeds="uniform")

@@ -22,6 +22,16 @@ from .solver import IKResult, SampleSet, Solver, SolverOptions
 __version__ = "0.3.0"
 
 
+def get_cmake_dir() -> str:
+    """The folder of `morphikConfig.cmake` in the installed package (pybind11's convention): put it on
+    `CMAKE_PREFIX_PATH` (or pass it as `morphik_DIR`) to `find_package(morphik)` from C++."""
+    from pathlib import Path
+
+    from . import _core
+
+    return str(Path(_core.__file__).resolve().parent / "lib" / "cmake" / "morphik")
+
+
 def __getattr__(name: str):
     """`morphik.view(solver)`: the 3D viewer, imported on first use (its dependencies are the `viewer` extra)."""
     if name == "view":
@@ -44,5 +54,7 @@ __all__ = [
     "InvalidURDF", "URDFNotFound", "CheckpointError",
     # robots
     "robots", "zoo",
+    # C++
+    "get_cmake_dir",
     "__version__",
 ]

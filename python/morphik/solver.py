@@ -557,7 +557,8 @@ class Solver:
         """Fine-tune the network to this robot alone and install the result (what `adapt=True` spends by default).
 
         `steps` None: the default budget (`morphik.finetune.adapt_steps(net)`). Interrupting keeps the last good
-        weights; `save` writes a checkpoint `Solver(..., checkpoint=save)` loads. Returns a summary."""
+        weights; `save` writes a checkpoint `Solver(..., checkpoint=save)` loads, and for a one-step network the
+        same weights beside it as `<save>.safetensors` for C++ (`SolverOptions::weights`). Returns a summary."""
         from .finetune import finetune_network, save_finetuned
 
         net, summary = finetune_network(self.net, self._packed, steps=steps,
@@ -565,6 +566,12 @@ class Solver:
         self._install(net)
         if save is not None:
             save_finetuned(net, save, summary)
+            from .onestep import OneStepIK
+
+            if isinstance(net, OneStepIK):  # the same weights for C++ (SolverOptions::weights), beside the .pt
+                from .weights import save_weights, weights_path_of
+
+                save_weights(net, weights_path_of(save))
         return summary
 
     def forward(self, q: Any) -> np.ndarray:
