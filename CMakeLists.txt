@@ -25,9 +25,11 @@ set(CMAKE_CXX_STANDARD_REQUIRED ON)
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
-if(MORPHIK_SANITIZE)
+set(MORPHIK_OPT -O3)
+if(MORPHIK_SANITIZE)  # -O1 keeps the instrumented Eigen code quick to build and still fast enough to test
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
+  set(MORPHIK_OPT -O1 -g)
 endif()
 
 # Eigen 3.4: cmeel-eigen (installed under <site-packages>/cmeel.prefix, e.g. by the pin wheel) or the system's.
@@ -74,7 +76,7 @@ target_include_directories(morphik PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/cpp/include>
   $<INSTALL_INTERFACE:${MORPHIK_INCLUDEDIR}>)
 target_link_libraries(morphik PUBLIC Eigen3::Eigen Threads::Threads PRIVATE ${CMAKE_DL_LIBS})
-target_compile_options(morphik PRIVATE -O3 -Wall -Wextra)
+target_compile_options(morphik PRIVATE ${MORPHIK_OPT} -Wall -Wextra)
 target_compile_definitions(morphik PRIVATE EIGEN_MPL2_ONLY)
 set_target_properties(morphik PROPERTIES LIBRARY_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/lib" EXPORT_NAME morphik)
 file(MAKE_DIRECTORY "${CMAKE_BINARY_DIR}/models")
@@ -82,10 +84,11 @@ configure_file("${MORPHIK_WEIGHTS}" "${CMAKE_BINARY_DIR}/models/morphik-cpu-fast
 
 # The one-step network's kernels (cpp/src/onestep_kernels.cpp), compiled once per instruction set with Eigen's
 # namespace renamed per variant so their inline code never merges; onestep.cpp picks one at run time.
-set(MORPHIK_ONESTEP_ISAS generic)
+set(_morphik_isas generic)
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$" AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  list(APPEND MORPHIK_ONESTEP_ISAS avx2 avx512)
+  list(APPEND _morphik_isas avx2 avx512)
 endif()
+set(MORPHIK_ONESTEP_ISAS "${_morphik_isas}" CACHE STRING "instruction sets of the forward pass's kernels (generic first)")
 set(MORPHIK_ISA_FLAGS_avx2 -mavx2 -mfma)
 set(MORPHIK_ISA_FLAGS_avx512 -mavx2 -mfma -mavx512f -mavx512dq -mavx512vl -mavx512bw)
 foreach(isa IN LISTS MORPHIK_ONESTEP_ISAS)
@@ -93,7 +96,7 @@ foreach(isa IN LISTS MORPHIK_ONESTEP_ISAS)
   set_target_properties(onestep_${isa} PROPERTIES POSITION_INDEPENDENT_CODE ON CXX_VISIBILITY_PRESET hidden)
   target_include_directories(onestep_${isa} PRIVATE cpp/include)
   target_link_libraries(onestep_${isa} PRIVATE Eigen3::Eigen)
-  target_compile_options(onestep_${isa} PRIVATE -O3 -Wall -Wextra ${MORPHIK_ISA_FLAGS_${isa}})
+  target_compile_options(onestep_${isa} PRIVATE ${MORPHIK_OPT} -Wall -Wextra ${MORPHIK_ISA_FLAGS_${isa}})
   target_compile_definitions(onestep_${isa} PRIVATE EIGEN_MPL2_ONLY MORPHIK_ISA=${isa} Eigen=Eigen_${isa})
   target_sources(morphik PRIVATE $<TARGET_OBJECTS:onestep_${isa}>)
   target_compile_definitions(morphik PRIVATE MORPHIK_ONESTEP_HAS_${isa})

@@ -22,12 +22,12 @@ option(MORPHIK_PARITY_TESTS "ctest writes the parity fixtures with Python (tests
 if(MORPHIK_BUILD_TESTS)
   add_executable(morphik_tests test_main.cpp test_weights.cpp test_solver.cpp)
   target_link_libraries(morphik_tests PRIVATE morphik doctest::doctest)
-  target_compile_options(morphik_tests PRIVATE -Wall -Wextra)
+  target_compile_options(morphik_tests PRIVATE ${MORPHIK_OPT} -Wall -Wextra)
 
   add_executable(morphik_pinocchio_tests test_main.cpp test_pinocchio.cpp)
   target_link_libraries(morphik_pinocchio_tests PRIVATE morphik pinocchio::pinocchio doctest::doctest
                         example-robot-data::example-robot-data)
-  target_compile_options(morphik_pinocchio_tests PRIVATE -Wall -Wextra)
+  target_compile_options(morphik_pinocchio_tests PRIVATE ${MORPHIK_OPT} -Wall -Wextra)
 
   set(_env "MORPHIK_CPP_FIXTURES=${MORPHIK_FIXTURE_DIR}")
   add_test(NAME morphik_tests COMMAND morphik_tests)
