@@ -83,7 +83,7 @@ def robot_entries(name: str, net: torch.nn.Module) -> dict:
     e["targets"] = T
     for k in range(T.shape[0]):
         g = np.random.default_rng(100 + k)
-        e[f"solve{k}_noise"] = solver._model_seeds.noise(1, 16, g)
+        e[f"solve{k}_noise"] = solver._model_seeds.noise(1, solver.default_samples, g)
         e[f"solve{k}_stream"] = str(int(g.integers(1 << 62)))  # a decimal string: 62 bits do not fit a float64
         res = solver.solve(T[k], seed=100 + k)
         e[f"solve{k}_q"], e[f"solve{k}_ep"], e[f"solve{k}_eo"] = res.q[0], res.position_error, res.orientation_error
@@ -93,7 +93,7 @@ def robot_entries(name: str, net: torch.nn.Module) -> dict:
         q_init = ch.to_pinocchio_q(np.clip(q[k] + step, ch.lower, ch.upper))[0]
         g = np.random.default_rng(200 + k)
         e[f"track{k}_q_init"] = q_init
-        e[f"track{k}_noise"] = solver._model_seeds.noise(1, 16, g)
+        e[f"track{k}_noise"] = solver._model_seeds.noise(1, solver.default_samples, g)
         e[f"track{k}_stream"] = str(int(g.integers(1 << 62)))
         res = solver.solve(T[k], q_init=q_init, seed=200 + k)
         e[f"track{k}_q"], e[f"track{k}_ep"], e[f"track{k}_eo"] = res.q[0], res.position_error, res.orientation_error
@@ -144,5 +144,5 @@ def test_fixture_noise_is_what_solve_draws(name):
     solver._cpp_real, solver._cpp = solver._cpp, Spy()
     solver.solve(T, seed=7)
     g = np.random.default_rng(7)
-    np.testing.assert_array_equal(seen["noise"], solver._model_seeds.noise(1, 16, g))
+    np.testing.assert_array_equal(seen["noise"], solver._model_seeds.noise(1, solver.default_samples, g))
     assert seen["stream"] == int(g.integers(1 << 62))

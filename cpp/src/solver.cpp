@@ -23,7 +23,8 @@ namespace {
 constexpr double kTwoPi = 6.283185307179586476925286766559;
 constexpr double kRotationTolerance = 1e-6;  // python/morphik/poses.py: ROTATION_TOLERANCE
 constexpr double kBottomRowTolerance = 1e-9;  // ... BOTTOM_ROW_TOLERANCE
-constexpr std::uint64_t kTargetStream = 0xD1B54A32D192ED03ULL;
+constexpr int kModelSamples = 6;     // python/morphik/solver.py: MODEL_SAMPLES
+constexpr int kUniformSamples = 16;  // ... UNIFORM_SAMPLES
 
 std::string joint_list(const ImportedChain& c) {
   std::string out;
@@ -86,7 +87,10 @@ void check_options(const SolverOptions& o) {
   if (o.refine_steps < 0 || o.refine_candidates < 0 || o.restarts < 0 || o.restart_steps < 0 || o.restart_rounds < 0 ||
       o.final_steps < 0 || o.polish_steps < 0 || o.sample_polish_steps < 0)
     bad("step counts must be >= 0");
-  if (o.samples < 1) bad("samples must be >= 1, got " + std::to_string(o.samples));
+  if (o.samples < 0) bad("samples must be >= 1 (0: by seed source), got " + std::to_string(o.samples));
+  if (o.final_candidates < 0 || o.restart_targets < 0) bad("final_candidates and restart_targets must be >= 0");
+  if (!(o.restart_share >= 0 && o.restart_share <= 1) || !(o.restart_yield >= 0 && o.restart_yield <= 1))
+    bad("restart_share and restart_yield must be in [0, 1]");
   if (!(o.noise_scale >= 0) || !std::isfinite(o.noise_scale)) bad("noise_scale must be a number >= 0");
   if (!std::isnan(o.sample_noise_scale) && !(o.sample_noise_scale >= 0 && std::isfinite(o.sample_noise_scale)))
     bad("sample_noise_scale must be a number >= 0 (NaN: noise_scale)");
@@ -173,7 +177,8 @@ struct Solver::Impl {
     std::vector<unsigned char> ok0, untouched, inlim;
     std::unique_ptr<bool[]> okc;
     size_t okc_size = 0;
-    PipelineScratch scratch;
+    std::vector<Pose> poses;
+    std::vector<Selected> picks;
   } work;
   BatchResult one;  // the single-target calls' result buffers
 
@@ -275,6 +280,7 @@ Solver::Solver(ImportedChain chain, SolverOptions options, const OneStepModel& w
   check_chain(chain);
   m.src = std::move(chain);
   m.opt = std::move(options);
+  if (m.opt.samples == 0) m.opt.samples = m.opt.seeds == SeedSource::Model ? kModelSamples : kUniformSamples;
   m.n = m.src.chain.n;
   m.nq = m.src.map.nq;
   const int n = m.n;
@@ -323,6 +329,10 @@ Solver::Solver(ImportedChain chain, SolverOptions options, const OneStepModel& w
   p.restart_rounds = o.restart_rounds;
   p.restart_steps = o.restart_steps;
   p.final_steps = o.final_steps;
+  p.final_candidates = o.final_candidates;
+  p.restart_targets = o.restart_targets;
+  p.restart_share = o.restart_share;
+  p.restart_yield = o.restart_yield;
   m.polish_opt = p.dls;
   if (o.early_stop) {
     m.polish_opt.pos_tol = o.position_weight > 0 ? p.pos_spec : INFINITY;
@@ -372,7 +382,8 @@ Solver::Solver(ImportedChain chain, SolverOptions options, const OneStepModel& w
   w.x.reserve((size_t)S * std::max(1, m.n_max));
   w.okc.reset(new bool[S]);
   w.okc_size = S;
-  w.scratch.reserve(S, n, p);
+  w.poses.reserve(1);
+  w.picks.reserve(1);
   w.q_row.resize(m.nq);
   w.ang_row.resize(n);
   BatchResult& one = m.one;
@@ -520,27 +531,19 @@ void Solver::Impl::run(const BatchRequest& r, BatchResult& out, Work& w) {
   }
   bool* okc = w.okc.get();
   w.sel.resize(B * n);
-  const ChainView cv = canon.view();
-  auto one_target = [&](long b, PipelineScratch& scratch) {
-    const Selected sel = solve_candidates(cv, canon.lower.data(), canon.upper.data(), theta + b * S * n, S,
-                                          pose_from(Tc + 16 * b), po, r.stream ^ (kTargetStream * (std::uint64_t)(b + 1)),
-                                          ep + b * S, eo + b * S, okc + b * S, w.sel.data() + b * n, scratch);
-    for (int s = 0; s < S; ++s) ep[b * S + s] /= scale;
-    if (po.select) {
-      out.position_error[b] = sel.ep / scale;
-      out.orientation_error[b] = sel.eo;
-      out.converged[b] = sel.ok;
+  w.poses.resize(B);
+  w.picks.resize(B);
+  for (long b = 0; b < B; ++b) w.poses[b] = pose_from(Tc + 16 * b);
+  // the fused stages of the Python path (restarts bounded per batch; target b's draws from its own stream)
+  morphik::solve_batch(canon.view(), canon.lower.data(), canon.upper.data(), theta, B, S, w.poses.data(), po, r.stream, ep, eo,
+              okc, w.picks.data(), w.sel.data());
+  for (long i = 0; i < B * S; ++i) ep[i] /= scale;
+  if (po.select)
+    for (long b = 0; b < B; ++b) {
+      out.position_error[b] = w.picks[b].ep / scale;
+      out.orientation_error[b] = w.picks[b].eo;
+      out.converged[b] = w.picks[b].ok;
     }
-  };
-  const int nt = threads();
-  if (B == 1 || nt == 1) {
-    for (long b = 0; b < B; ++b) one_target(b, w.scratch);
-  } else {
-    parallel_for(B, [&](long b) {
-      PipelineScratch scratch;
-      one_target(b, scratch);
-    }, std::max<long>(1, 256 / S), nt);
-  }
   for (long i = 0; i < B * S; ++i) out.cand_converged[i] = okc[i];
 
   if (!po.select) {  // the in-spec candidate nearest closest_to, else the most accurate; then the final polish

@@ -142,7 +142,7 @@ TEST_CASE("bad options raise InvalidArgument; a missing weights file CheckpointE
     set(o);
     return o;
   };
-  throws_one_line<InvalidArgument>([&] { Solver s(ur_like(), with([](SolverOptions& o) { o.samples = 0; })); });
+  throws_one_line<InvalidArgument>([&] { Solver s(ur_like(), with([](SolverOptions& o) { o.samples = -1; })); });
   throws_one_line<InvalidArgument>([&] { Solver s(ur_like(), with([](SolverOptions& o) { o.position_weight = -1; })); });
   throws_one_line<InvalidArgument>([&] {
     Solver s(ur_like(), with([](SolverOptions& o) { o.position_weight = o.orientation_weight = 0; }));
@@ -284,7 +284,7 @@ TEST_CASE("the Python pipeline, reproduced exactly from its noise and restart st
       BatchRequest r;
       r.B = 1;
       r.targets = T.v.data() + 16 * b;
-      r.S = 16;
+      r.S = (int)f.a(key + "_noise").shape[1];
       r.noise = noise.data();
       r.q_init = q_init;
       r.q_init_rows = q_init ? 1 : 0;

@@ -25,10 +25,9 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Any, Callable, Optional, Union
+from typing import TYPE_CHECKING, Any, Callable, Optional, Union
 
 import numpy as np
-import torch
 
 from . import _core
 from .chain import DEFAULT_DAMPING, PackedChains, pack
@@ -37,8 +36,19 @@ from .polish import Polisher
 from .seeds import MODEL_CHUNK, ConfigurationSeeds, ModelSeeds, SeedSource, UniformSeeds
 from .select import most_accurate, nearest, wrapped_distance
 from .symmetry import ChainSymmetries
+from .errors import InvalidArgument
 
-__all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutions", "SAMPLE_POLISH_STEPS"]
+if TYPE_CHECKING:  # torch loads with the first network (model seeds), not with `import morphik`
+    import torch
+
+__all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutions", "SAMPLE_POLISH_STEPS",
+           "MODEL_SAMPLES", "UNIFORM_SAMPLES"]
+
+MODEL_SAMPLES = 6
+"""Default seeds per target of a model-seeded `solve()`: the same solve rate as 16 on the dev arms at 0.84x the
+uniform-seeded pipeline's single-target time and 1.67x its batch-512 throughput (results/seed_budget.md)."""
+UNIFORM_SAMPLES = 16
+"""Default seeds per target of a `solve()` with uniform or custom seeds (the baseline's own default)."""
 
 SAMPLE_POLISH_STEPS = 10
 """Default DLS steps of `Solver.sample` (results/polish_budget.md: 3 steps leave many 6-DoF targets without a
@@ -50,6 +60,9 @@ class SolverOptions:
     """Tolerances and knobs of `Solver` (lengths in the robot's unit, usually metres).
 
     Attributes:
+        samples: seeds per target of `solve()` when the call does not say; None: `MODEL_SAMPLES` (6) with model
+            seeds, whose seeds land near a solution, and `UNIFORM_SAMPLES` (16) with uniform or custom seeds
+            (the measured table: results/seed_budget.md).
         position_tolerance: a solution converges within this position error [m].
         orientation_tolerance: ... and this orientation error [rad] (default 1 degree).
         position_weight, orientation_weight: weights of the two error components in the DLS step, the
@@ -66,7 +79,17 @@ class SolverOptions:
             `restart_rounds` rounds, each on the targets the previous ones left unsolved (0.3-0.4% of the dev
             arms' targets after one round, with either seed source).
         final_steps: DLS steps on each selected solution (B of them, cheap), taking converged solutions from
-            the tolerance down to near machine precision (adaptive damping converges quadratically there).
+            the tolerance down to machine precision (adaptive damping converges quadratically there; a solution
+            stops stepping once its errors are below 1e-11 of the reach and 1e-11 rad).
+        final_candidates: where the selected solution stops short of machine precision (a slow basin, a joint
+            limit in the way), the next in-spec candidates, best first, get the same final polish, up to this
+            many in all; the most accurate result is returned.
+        restart_targets, restart_share, restart_yield: the restarts' bound per `solve` call. The targets that no
+            seed reached get restarts in chunks of `max(restart_targets, ceil(restart_share * B))`, those nearest
+            to spec first; the next chunk starts only while at least `restart_yield` of the last one got solved.
+            A batch of unreachable targets then costs a bounded multiple of a reachable batch (one chunk), a
+            batch the seeds serve badly still gets every restart, and the bound is a count, not a time: a given
+            seed reproduces the same result.
         early_stop: each sample stops iterating once it is within the tolerances.
         seed: default seed of a call's random draws (None: a fresh draw every call); `seed=` of a call wins.
         threads: torch threads for the model (None: leave torch's setting alone; switching per call costs).
@@ -77,12 +100,13 @@ class SolverOptions:
             prior spreads its samples over more solution branches (None: `noise_scale`; measured in
             results/noise_scale.md).
         sample_symmetries: `sample()` maps each sample through the chain's exact symmetries at random
-            (`symmetry.ChainSymmetries`): whole turns (2 pi k, uniformly among those within the limits) and the flip of
-            each spherical wrist or shoulder (three axes through one point). The same pose exactly, another
-            configuration; for either seed source.
+            (`symmetry.ChainSymmetries`): the flip of each spherical wrist or shoulder (three axes through one
+            point) and, with `sample(turns=True)`, whole turns (2 pi k, uniformly among those within the limits).
+            The same pose exactly, another configuration; for either seed source.
         bf16: run the model in torch with bfloat16 (GPUs); on the CPU the compiled float32 forward pass is faster.
     """
 
+    samples: Optional[int] = None
     position_tolerance: float = 1e-3
     orientation_tolerance: float = float(np.radians(1.0))
     position_weight: float = 1.0
@@ -94,7 +118,11 @@ class SolverOptions:
     restarts: int = 16
     restart_steps: int = 60
     restart_rounds: int = 3
-    final_steps: int = 5
+    final_steps: int = 20
+    final_candidates: int = 4
+    restart_targets: int = 8
+    restart_share: float = 0.05
+    restart_yield: float = 0.25
     early_stop: bool = True
     seed: Optional[int] = None
     threads: Optional[int] = None
@@ -146,16 +174,22 @@ class SampleSet:
     def __len__(self) -> int:
         return int(self.converged.shape[-1])
 
-    def distinct(self, threshold: float = 0.25) -> Union[np.ndarray, list]:
+    def distinct(self, threshold: float = 0.25, turns: bool = False) -> Union[np.ndarray, list]:
         """Indices of converged samples that differ from every other kept one by >= `threshold` rad in some
-        joint (continuous joints compared modulo 2 pi); a list of index arrays for B targets."""
-        if self.converged.ndim == 2:
-            return [self._distinct(a, c, threshold) for a, c in zip(self.joint_angles, self.converged)]
-        return self._distinct(self.joint_angles, self.converged, threshold)
+        joint; a list of index arrays for B targets.
 
-    def _distinct(self, angles: np.ndarray, ok: np.ndarray, threshold: float) -> np.ndarray:
+        By default the count is of distinct **arm shapes**: every joint is compared modulo 2 pi, since a
+        configuration a whole turn away draws the same arm. `turns=True` counts in joint space, as the paper
+        does: only continuous joints are compared modulo 2 pi, so a +-2 pi joint's whole turns count apart
+        (what cable routing or a motion planner may care about)."""
+        if self.converged.ndim == 2:
+            return [self._distinct(a, c, threshold, turns) for a, c in zip(self.joint_angles, self.converged)]
+        return self._distinct(self.joint_angles, self.converged, threshold, turns)
+
+    def _distinct(self, angles: np.ndarray, ok: np.ndarray, threshold: float, turns: bool) -> np.ndarray:
         idx = np.flatnonzero(ok)
-        return idx[distinct_solutions(angles[idx], threshold, self.continuous)]
+        periodic = self.continuous if turns else np.ones(angles.shape[-1], dtype=bool)
+        return idx[distinct_solutions(angles[idx], threshold, periodic)]
 
 
 @dataclass
@@ -183,7 +217,7 @@ class IKResult:
 
 def distinct_solutions(q: np.ndarray, threshold: float = 0.25, continuous: Optional[np.ndarray] = None) -> np.ndarray:
     """Greedy selection of rows of `q (S,n)` that differ from all selected ones by >= threshold in one joint
-    (columns flagged in `continuous` compared modulo 2 pi)."""
+    (columns flagged in `continuous` compared modulo 2 pi; all of them for arm shapes)."""
     kept: list[int] = []
     for i in range(q.shape[0]):
         if not kept or np.all(wrapped_distance(q[kept], q[i], continuous).max(axis=1) >= threshold):
@@ -217,12 +251,12 @@ class Solver:
         from .pinocchio_import import import_chain
 
         if isinstance(seeds, str) and seeds not in ("model", "uniform"):
-            raise ValueError(f"seeds must be 'model', 'uniform' or a seed source, got {seeds!r}")
+            raise InvalidArgument(f"seeds must be 'model', 'uniform' or a seed source, got {seeds!r}")
         self.urdf_path = os.fspath(model) if isinstance(model, (str, os.PathLike)) else None
         self.pin_model, self.chain = import_chain(model, tip, base=base, q_ref=q_ref)
         self.tip, self.base = tip, base
         self.options = options or SolverOptions()
-        self.device = torch.device(device)
+        self.device = device  # a torch device or its name; used when the network loads
         self.canonical = self.chain.canonical()
         self._base_inv = np.linalg.inv(self.canonical.base)
         self._packed = pack([self.canonical.chain])
@@ -238,6 +272,7 @@ class Solver:
         self._lower, self._upper = self.chain.lower, self.chain.upper
         cc = self.canonical.chain
         self.symmetries = ChainSymmetries.of_chain(cc.w, cc.p, cc.lower, cc.upper, self._continuous)
+        self._flips = ChainSymmetries(cc.lower, cc.upper, np.zeros(0, np.int64), self.symmetries.triples)
         self.checkpoint = checkpoint
         self._cpp: Any = None  # the C++ Solver that runs solve(); `_cpp_noise`: it takes the prior's noise
         self._cpp_noise = False
@@ -267,6 +302,13 @@ class Solver:
         return self._net
 
     @property
+    def default_samples(self) -> int:
+        """Seeds per target of a `solve()` that does not say: `SolverOptions.samples`, else by seed source."""
+        if self.options.samples is not None:
+            return _count(self.options.samples, "SolverOptions.samples")
+        return MODEL_SAMPLES if self._seed_kind == "model" else UNIFORM_SAMPLES
+
+    @property
     def packed(self) -> PackedChains:
         """The canonical chain, packed as the network and the training code take it."""
         return self._packed
@@ -291,6 +333,8 @@ class Solver:
         return self._model_seeds
 
     def _load_net(self, checkpoint: Any) -> torch.nn.Module:
+        import torch
+
         from .checkpoint import load_checkpoint
 
         if isinstance(checkpoint, torch.nn.Module):
@@ -305,7 +349,8 @@ class Solver:
                        position_weight=o.position_weight, orientation_weight=o.orientation_weight, damping=o.damping,
                        refine_steps=o.refine_steps, refine_candidates=o.refine_candidates, restarts=o.restarts,
                        restart_steps=o.restart_steps, restart_rounds=o.restart_rounds, final_steps=o.final_steps,
-                       early_stop=o.early_stop, threads=0)
+                       final_candidates=o.final_candidates, restart_targets=o.restart_targets,
+                       restart_share=o.restart_share, restart_yield=o.restart_yield, early_stop=o.early_stop, threads=0)
         return _core.Solver(c.w, c.p, c.lower, c.upper, c.M, m.nq, m.idx_q, m.continuous, m.q_ref,
                             list(c.joint_names or [f"joint{i}" for i in range(c.n)]), c.name, self.base or "",
                             self.tip, weights=weights, seeds=kind, options=options)
@@ -315,7 +360,9 @@ class Solver:
 
         self._net = net.eval()
         cpp = None
-        if isinstance(net, OneStepIK) and self.device.type == "cpu" and not self.options.bf16:
+        import torch
+
+        if isinstance(net, OneStepIK) and torch.device(self.device).type == "cpu" and not self.options.bf16:
             from .weights import weights_bytes
 
             cpp = self._cpp_solver("model", weights_bytes(net.state_dict(), net.config_dict(), "F32"))
@@ -355,7 +402,7 @@ class Solver:
         """Pinocchio configurations `(nq,)` or `(B,nq)` -> canonical angles `(batch, n)`."""
         angles = self.chain.from_pinocchio_q(np.asarray(q, dtype=np.float64))
         if angles.shape[0] not in (1, batch):
-            raise ValueError(f"{angles.shape[0]} configurations for {batch} targets")
+            raise InvalidArgument(f"{angles.shape[0]} configurations for {batch} targets")
         return np.array(np.broadcast_to(self.canonical.to_canonical_q(angles), (batch, self.chain.n)))
 
     def refine(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, rng: np.random.Generator) -> None:
@@ -370,20 +417,34 @@ class Solver:
             th, e_p, e_o = pol(theta[rows, cols], Tc[rows], opt.refine_steps)
             theta[rows, cols], ep[rows, cols], eo[rows, cols] = th, e_p, e_o
             failing = np.flatnonzero(~pol.in_spec(ep, eo).any(axis=1))
+        if failing.size and opt.restarts > 0:  # in chunks, nearest to spec first (as the fused C++ stages)
+            best = pol.score(ep[failing], eo[failing]).min(axis=1)
+            order = failing[np.argsort(best, kind="stable")]
+            cap = max(1, opt.restart_targets, int(np.ceil(opt.restart_share * theta.shape[0])))
+            for lo in range(0, order.size, cap):
+                chunk = np.sort(order[lo:lo + cap])
+                self._restart(theta, ep, eo, Tc, rng, chunk)
+                if pol.in_spec(ep[chunk], eo[chunk]).any(axis=1).sum() < opt.restart_yield * chunk.size:
+                    break
+
+    def _restart(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, rng: np.random.Generator,
+                 failing: np.ndarray) -> None:
+        """Up to `restart_rounds` rounds of uniform restarts on the targets `failing` (in place)."""
+        opt, pol = self.options, self.polisher
         for _ in range(opt.restart_rounds if opt.restarts > 0 else 0):
             if not failing.size:
                 break
-            k = min(opt.restarts, theta.shape[1])
+            k, S = opt.restarts, theta.shape[1]
             starts = self.uniform(Tc[failing], k, rng).reshape(-1, self.chain.n)
             rows = np.repeat(failing, k)
             th, e_p, e_o = pol(starts, Tc[rows], opt.restart_steps)
-            new_score = pol.score(e_p, e_o).reshape(failing.size, k)
-            old_score = pol.score(ep[failing], eo[failing])
-            worst = np.argsort(-old_score, axis=1)[:, :k]
-            better = new_score < np.take_along_axis(old_score, worst, axis=1)
-            r, j = np.nonzero(better)
-            rr, cc, src = failing[r], worst[r, j], r * k + j
-            theta[rr, cc], ep[rr, cc], eo[rr, cc] = th[src], e_p[src], e_o[src]
+            th, e_p, e_o = th.reshape(failing.size, k, -1), e_p.reshape(failing.size, k), e_o.reshape(failing.size, k)
+            # the best S of the candidates and the starts (as the C++ stages: starts best first replace the worst)
+            pool_th = np.concatenate([theta[failing], th], axis=1)
+            pool_ep, pool_eo = np.concatenate([ep[failing], e_p], axis=1), np.concatenate([eo[failing], e_o], axis=1)
+            keep = np.sort(np.argsort(pol.score(pool_ep, pool_eo), axis=1, kind="stable")[:, :S], axis=1)
+            r = np.arange(failing.size)[:, None]
+            theta[failing], ep[failing], eo[failing] = pool_th[r, keep], pool_ep[r, keep], pool_eo[r, keep]
             failing = failing[~pol.in_spec(ep[failing], eo[failing]).any(axis=1)]
 
     def _collision_free(self, q_pin: np.ndarray) -> np.ndarray:
@@ -406,12 +467,13 @@ class Solver:
         return ok
 
     # public calls ----------------------------------------------------------------------------------
-    def solve(self, targets: Any, samples: int = 16, polish_steps: int = 3, closest_to: Optional[Any] = None,
+    def solve(self, targets: Any, samples: Optional[int] = None, polish_steps: int = 3, closest_to: Optional[Any] = None,
               q_init: Optional[Any] = None, seed: Optional[int] = None) -> IKResult:
         """One configuration per target (a `pinocchio.SE3`, a list of them, (4,4) or (B,4,4) in the base frame).
 
         Args:
-            samples: seeds per target from the seed source.
+            samples: seeds per target from the seed source (None: `SolverOptions.samples`, whose default depends
+                on the seed source: 6 model seeds, 16 uniform ones).
             polish_steps: DLS steps on every seed; 0 returns the raw best-of-`samples` seeds (no DLS, no
                 refinement, no restarts, no final polish).
             closest_to: a Pinocchio q `(nq,)` or `(B,nq)`: pick the converged candidate nearest to it in joint
@@ -423,7 +485,8 @@ class Solver:
 
         Unreachable targets come back with `converged=False` and the best effort.
         """
-        samples, polish_steps = _count(samples, "samples"), _count(polish_steps, "polish_steps", 0)
+        samples = self.default_samples if samples is None else _count(samples, "samples")
+        polish_steps = _count(polish_steps, "polish_steps", 0)
         if self.geometry_model is None:  # every stage in one C++ call (collision checks need pinocchio)
             return self._solve_cpp(targets, samples, polish_steps, closest_to, q_init, seed)
         T, Tc = self.to_canonical(targets)
@@ -514,13 +577,16 @@ class Solver:
                         samples=SampleSet(theta, ep, eo, ok, self.to_user, self._continuous))
 
     def sample(self, target: Any, n: int = 128, polish_steps: int = SAMPLE_POLISH_STEPS,
-               seed: Optional[int] = None) -> SampleSet:
+               seed: Optional[int] = None, turns: bool = False) -> SampleSet:
         """Null-space exploration: `n` polished samples per target, with errors and a `converged` mask.
 
         One target (a `pinocchio.SE3`, (4,4) or (1,4,4)) gives arrays `(n, ...)`; B > 1 targets give
         `(B, n, ...)`. Large
         `n` runs in chunks, so memory stays bounded. No refinement and no restarts: every sample is a seed of
         the seed source (model seeds at `SolverOptions.sample_noise_scale`), polished `polish_steps` DLS steps.
+        With `SolverOptions.sample_symmetries`, each sample then takes the flips of the chain's spherical wrists
+        and shoulders at random; `turns=True` also spreads the joints with more than a turn of range over their
+        whole turns (the same arm shape, another configuration: for cable routing or planning).
         """
         n, polish_steps = _count(n, "n"), _count(polish_steps, "polish_steps", 0)
         T, Tc = self.to_canonical(target)
@@ -536,8 +602,11 @@ class Solver:
             Tk = np.repeat(Tc, kk, axis=0)
             th, e_p, e_o = self.polisher(th, Tk, polish_steps)
             theta[:, k:k + kk], ep[:, k:k + kk], eo[:, k:k + kk] = th.reshape(B, kk, dof), e_p.reshape(B, kk), e_o.reshape(B, kk)
-        if self.options.sample_symmetries and self.symmetries:  # the errors hold: exact maps (to 1e-9 of the reach)
-            theta = self.symmetries.spread(theta, rng)
+        maps = self.symmetries if turns else self._flips
+        if self.options.sample_symmetries and maps:  # exact maps; the errors reported are the mapped samples'
+            theta = maps.spread(theta, rng)
+            e_p, e_o = self.polisher.errors(theta.reshape(B * n, dof), np.repeat(Tc, n, axis=0))
+            ep, eo = e_p.reshape(B, n), e_o.reshape(B, n)
         ok = self._converged(theta, ep, eo)
         if single:
             return SampleSet(theta[0], ep[0], eo[0], ok[0], self.to_user, self._continuous)
@@ -613,5 +682,5 @@ def _configurations(q: Any) -> Optional[np.ndarray]:
 
 def _count(x: Any, name: str, minimum: int = 1) -> int:
     if isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {x!r}")
+        raise InvalidArgument(f"{name} must be an integer >= {minimum}, got {x!r}")
     return int(x)

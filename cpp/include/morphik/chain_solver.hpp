@@ -44,13 +44,17 @@ struct SolverOptions {
   int restarts = 16;             // uniform restarts per round for targets still failing, `restart_steps` each
   int restart_steps = 60;
   int restart_rounds = 3;
-  int final_steps = 5;           // DLS steps on the selected solution, towards machine precision
+  int final_steps = 20;          // DLS steps on the selected solution, towards machine precision
+  int final_candidates = 4;      // in-spec candidates given that final polish in turn where one stops short
+  int restart_targets = 8;       // restarts per batch: failing targets in chunks of max(restart_targets,
+  double restart_share = 0.05;   // ceil(restart_share * B)), the next chunk only while restart_yield of the
+  double restart_yield = 0.25;   // last one got solved (a single target always gets them)
   bool early_stop = true;        // each sample stops iterating once it is within the tolerances
   double noise_scale = 1.25;     // the prior's temperature in solve(): noise = noise_scale * N(0, I)
   double sample_noise_scale = 3.0;  // ... in sample() (NaN: noise_scale)
   bool sample_symmetries = true;    // sample() maps samples through the chain's whole turns and wrist flips
   // the Python solve() / sample() arguments
-  int samples = 16;              // seeds per solve
+  int samples = 0;               // seeds per solve (0: 6 with model seeds, 16 with uniform ones, as in Python)
   int polish_steps = 3;          // DLS steps on every seed (0: the best raw seed, no DLS at all)
   int sample_polish_steps = 10;  // DLS steps on every sample()
   SeedSource seeds = SeedSource::Model;

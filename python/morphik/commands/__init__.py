@@ -21,12 +21,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("morphik.commands.evaluate", "the paper's Tables III, II, V and Figure 5 (scripts/evaluate.py)"),
     "compare": ("morphik.commands.compare", "morphik vs TRAC-IK vs random-seed DLS (scripts/compare.py)"),
     "bench": ("morphik.commands.bench_core", "C++ core speed beside Pinocchio (scripts/bench_core.py)"),
+    "bench-cpp": ("morphik.commands.bench_cpp", "the C++ Solver beside the Python path and TRAC-IK (scripts/bench_cpp.py)"),
     "bench-train": ("morphik.commands.bench", "training throughput, learning curves (scripts/bench.py)"),
     "finetune": ("morphik.commands.finetune", "Table IV: fine-tuning vs training from scratch (scripts/finetune.py)"),
     "dataset-table": ("morphik.commands.dataset_table", "Table I: dataset metrics (scripts/dataset_table.py)"),
     "distill": ("morphik.distill", "distil the flow model into the one-step student (scripts/distill.py)"),
     "sampler-table": ("morphik.sampler_table", "seed sources side by side: uniform, flow, one-step (scripts/sampler_table.py)"),
     "robots-manifest": ("morphik.robots", "the catalogue's arms as a manifest for the acceptance checks"),
+    "seed-budget": ("morphik.commands.seed_budget", "seeds per target: model counts vs uniform seeds (scripts/seed_budget.py)"),
+    "precision": ("morphik.commands.precision", "exactness of solutions, cost of unreachable batches (scripts/precision.py)"),
     "real-vs-generated": ("morphik.evaluation.gap", "the prior on real arms vs held-out generated robots (scripts/real_vs_generated.py)"),
 }
 """Subcommand -> (module with `main(argv)`, one-line help)."""
