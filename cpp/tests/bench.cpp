@@ -34,12 +34,18 @@ struct Judge {
     pinocchio::framesForwardKinematics(model, data, q);
     return data.oMf[base].actInv(data.oMf[tip]);
   }
-  bool solves(const Eigen::VectorXd& q, const pinocchio::SE3& target) {
+  // within 1 mm / 1 degree, and the chain's bounded joints within their limits (joints off the chain stay at
+  // q_init or neutral, which may lie outside theirs: a gripper's fingers)
+  bool solves(const Eigen::VectorXd& q, const pinocchio::SE3& target, const morphik::JointMap& map) {
     const pinocchio::SE3 got = pose(q);
     const double ep = (got.translation() - target.translation()).norm();
     const double eo = pinocchio::log3(got.rotation().transpose() * target.rotation()).norm();
-    const bool inside = ((q - model.lowerPositionLimit).array() >= -1e-6).all() &&
-                        ((model.upperPositionLimit - q).array() >= -1e-6).all();
+    bool inside = true;
+    for (size_t i = 0; i < map.idx_q.size(); ++i) {
+      const int k = map.idx_q[i];
+      if (!map.continuous[i])
+        inside = inside && q[k] >= model.lowerPositionLimit[k] - 1e-6 && q[k] <= model.upperPositionLimit[k] + 1e-6;
+    }
     return ep < 1e-3 && eo < 0.017453292519943295 && inside;
   }
 };
@@ -97,7 +103,7 @@ int main(int argc, char** argv) {
       int solved = 0;
       for (size_t k = 0; k < targets.size(); ++k) {
         us.push_back(time_us([&] { r = solvers[s]->solve(targets[k]); }));
-        solved += judge.solves(r.q, targets[k]);
+        solved += judge.solves(r.q, targets[k], solvers[s]->chain().map);
       }
       res[s][0] = median(us);
       res[s][1] = solved;
@@ -119,7 +125,7 @@ int main(int argc, char** argv) {
       const pinocchio::SE3 target = judge.pose(q_target);
       const Eigen::VectorXd q_init = r.q;
       track_us.push_back(time_us([&] { model_solver.solve(target, q_init, r); }));
-      tracked += judge.solves(r.q, target);
+      tracked += judge.solves(r.q, target, map);
     }
     std::printf("result %s %d %.2f %d %.2f %d %d %.2f %d %d\n", name.c_str(), chain.n, res[0][0], (int)res[0][1],
                 res[1][0], (int)res[1][1], count, median(track_us), tracked, track_steps);

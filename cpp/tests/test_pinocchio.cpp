@@ -110,9 +110,13 @@ TEST_CASE("Panda, UR5 and xArm7 solve FK targets (default options, model seeds),
       const pinocchio::SE3 got = tip_pose(model, data, res.q, r);
       const double ep = (got.translation() - target.translation()).norm();
       const double eo = pinocchio::log3(got.rotation().transpose() * target.rotation()).norm();
-      bool inside = true;
-      for (int i = 0; i < model.nq; ++i)
-        inside = inside && res.q[i] >= model.lowerPositionLimit[i] - 1e-9 && res.q[i] <= model.upperPositionLimit[i] + 1e-9;
+      bool inside = true;  // the chain's bounded joints within their limits (off the chain: neutral)
+      const morphik::JointMap& map = solver.chain().map;
+      for (size_t i = 0; i < map.idx_q.size(); ++i) {
+        const int j = map.idx_q[i];
+        if (!map.continuous[i])
+          inside = inside && res.q[j] >= model.lowerPositionLimit[j] && res.q[j] <= model.upperPositionLimit[j];
+      }
       const bool ok = ep < 1e-3 && eo < 0.017453292519943295 && inside;
       solved += ok;
       claimed_wrongly += res.converged && !ok;
