@@ -29,6 +29,9 @@ set(MORPHIK_OPT -O3)
 if(MORPHIK_SANITIZE)  # -O1 keeps the instrumented Eigen code quick to build and still fast enough to test
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
+  # Eigen switches to its own aligned allocator under ASan; the uninstrumented Pinocchio library does not, and a
+  # matrix it allocates would be freed the other way. malloc is 16-byte aligned either way: keep Eigen's choice.
+  add_compile_definitions(EIGEN_MALLOC_ALREADY_ALIGNED=1)
   set(MORPHIK_OPT -O1 -g)
 endif()
 
@@ -89,6 +92,9 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$" AND CMAKE_CXX_COMPILE
   list(APPEND _morphik_isas avx2 avx512)
 endif()
 set(MORPHIK_ONESTEP_ISAS "${_morphik_isas}" CACHE STRING "instruction sets of the forward pass's kernels (generic first)")
+if(MORPHIK_SANITIZE)  # the generic kernels only: EIGEN_MALLOC_ALREADY_ALIGNED holds for 16-byte alignment
+  set(MORPHIK_ONESTEP_ISAS generic)
+endif()
 set(MORPHIK_ISA_FLAGS_avx2 -mavx2 -mfma)
 set(MORPHIK_ISA_FLAGS_avx512 -mavx2 -mfma -mavx512f -mavx512dq -mavx512vl -mavx512bw)
 foreach(isa IN LISTS MORPHIK_ONESTEP_ISAS)
