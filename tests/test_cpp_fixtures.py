@@ -59,7 +59,7 @@ def robot_entries(name: str, net: torch.nn.Module) -> dict:
     r = robots.get(name)
     solver = Solver(r.urdf, r.tip, base=r.base, checkpoint=net)
     ch, m, can = solver.chain, solver.chain.pinocchio_map, solver.canonical
-    e: dict = dict(urdf=str(r.urdf), tip=r.tip, base=r.base or "", name=ch.name,
+    e: dict = dict(urdf=str(r.urdf), tip=r.tip, base=r.base or "", name=ch.name, isa=solver._cpp.isa,
                    w=ch.w, p=ch.p, lower=ch.lower, upper=ch.upper, M=ch.M, nq=m.nq, idx_q=m.idx_q,
                    continuous=m.continuous, q_ref=m.q_ref,
                    can_w=can.chain.w, can_p=can.chain.p, can_lower=can.chain.lower, can_upper=can.chain.upper,

@@ -3,6 +3,7 @@
 // threads = 1 starting no thread.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cstddef>
 #include <cmath>
@@ -14,6 +15,7 @@
 #include "fixtures.hpp"
 #include "morphik/chain_solver.hpp"
 #include "morphik/kinematics.hpp"
+#include "morphik/onestep.hpp"
 #include "morphik/weights.hpp"
 
 using namespace morphik;
@@ -294,10 +296,15 @@ TEST_CASE("the Python pipeline, reproduced exactly from its noise and restart st
       MESSAGE("parity fixtures not written (MORPHIK_CPP_FIXTURES); skipped");
       return;
     }
-    CAPTURE(robot);
+    CAPTURE(std::string(robot));
     const fixtures::Fixture f = fixtures::load(robot);
     SolverOptions o;
     o.threads = 0;
+    // the forward pass's instruction set of the Python run: the same kernels give the same bits; a build without
+    // them (the sanitizer build compiles the generic ones only) is held to rounding instead
+    const auto isas = OneStepForward::available_isas();
+    const bool exact = std::find(isas.begin(), isas.end(), f.s("isa")) != isas.end();
+    if (exact) o.isa = f.s("isa");
     Solver s(fixtures::chain_of(f), o, load_weights(f.s("weights")));
     const int nq = s.nq();
     const auto& T = f.a("targets");
@@ -316,11 +323,19 @@ TEST_CASE("the Python pipeline, reproduced exactly from its noise and restart st
       BatchResult out;
       s.solve_batch(r, out);
       const auto& q = f.a(key + "_q").v;
-      bool same = true;
-      for (int i = 0; i < nq; ++i) same = same && out.q[i] == q[i];
-      CHECK(same);
-      CHECK(out.position_error[0] == f.a(key + "_ep").v[0]);
-      CHECK(out.orientation_error[0] == f.a(key + "_eo").v[0]);
+      double diff = 0.0;
+      for (int i = 0; i < nq; ++i) diff = std::max(diff, std::abs(out.q[i] - q[i]));
+      const double dep = std::abs(out.position_error[0] - f.a(key + "_ep").v[0]);
+      const double deo = std::abs(out.orientation_error[0] - f.a(key + "_eo").v[0]);
+      if (exact) {
+        CHECK(diff == 0.0);
+        CHECK(dep == 0.0);
+        CHECK(deo == 0.0);
+      } else {  // seeds 1e-7 apart: the same solution, slid along a redundant arm's self-motion by ~1e-6
+        CHECK(diff < 1e-4);
+        CHECK(dep < 1e-9);
+        CHECK(deo < 1e-9);
+      }
       return out;
     };
     for (long k = 0; k < T.shape[0]; ++k) {
