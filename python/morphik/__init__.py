@@ -29,6 +29,16 @@ except _metadata.PackageNotFoundError:  # a source tree on sys.path, not install
     __version__ = "0+unknown"
 
 
+def get_cmake_dir() -> str:
+    """The folder of `morphikConfig.cmake` in the installed package (pybind11's convention): put it on
+    `CMAKE_PREFIX_PATH` (or pass it as `morphik_DIR`) to `find_package(morphik)` from C++."""
+    from pathlib import Path
+
+    from . import _core
+
+    return str(Path(_core.__file__).resolve().parent / "lib" / "cmake" / "morphik")
+
+
 def load_checkpoint(path: Optional[str] = None, device: Any = "cpu") -> "torch.nn.Module":
     """The network of a checkpoint (default: the shipped prior), in eval mode on `device`
     (`morphik.checkpoint.load_checkpoint`; imports torch)."""
@@ -64,6 +74,6 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
-    "Solver", "SolverOptions", "IKResult", "SampleSet", "Chain", "load_checkpoint", "view",
+    "Solver", "SolverOptions", "IKResult", "SampleSet", "Chain", "load_checkpoint", "view", "get_cmake_dir",
     "MorphikError", "UnsupportedJoint", "UnknownFrame", "InvalidChain", "InvalidTarget", "URDFNotFound",
 ]

@@ -16,6 +16,10 @@ is one line that names the culprit (a joint, a frame, a path, the offending targ
     ├── RobotDataNotFound  (FileNotFoundError)  example-robot-data's robot folder is missing
     └── CheckpointError    (RuntimeError)       a checkpoint that is missing, unreadable or of another version
 
+The C++ library throws the same names (`morphik::Error` and its subclasses, cpp/include/morphik/errors.hpp);
+the bindings raise these classes with the C++ fields set as attributes (`UnsupportedJoint.joint`, `.kind`;
+`UnknownFrame.frame`, `.role`; `CheckpointError.path`).
+
 `morphik`'s command line prints a `MorphikError` as one line and exits with status 2.
 """
 
@@ -65,7 +69,7 @@ class InvalidTarget(MorphikError, ValueError):
 
 class InvalidArgument(MorphikError, ValueError):
     """A bad argument value that no more specific error covers: a count below its minimum, an unknown mode, an
-    array of the wrong shape or with NaN. `argument` names the parameter when the raiser knows it."""
+    array of the wrong shape or with NaN (`morphik::InvalidArgument` in C++, e.g. a q_init of the wrong size). `argument` names the parameter when the raiser knows it."""
 
     def __init__(self, message: str, argument: str | None = None):
         super().__init__(message)

@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("morphik.commands.evaluate", "the paper's Tables III, II, V and Figure 5 (scripts/evaluate.py)"),
     "compare": ("morphik.commands.compare", "morphik vs TRAC-IK vs random-seed DLS (scripts/compare.py)"),
     "bench": ("morphik.commands.bench_core", "C++ core speed beside Pinocchio (scripts/bench_core.py)"),
+    "bench-cpp": ("morphik.commands.bench_cpp", "the C++ Solver beside the Python path and TRAC-IK (scripts/bench_cpp.py)"),
     "bench-train": ("morphik.commands.bench", "training throughput, learning curves (scripts/bench.py)"),
     "finetune": ("morphik.commands.finetune", "Table IV: fine-tuning vs training from scratch (scripts/finetune.py)"),
     "dataset-table": ("morphik.commands.dataset_table", "Table I: dataset metrics (scripts/dataset_table.py)"),
