@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sampler-table": ("morphik.sampler_table", "seed sources side by side: uniform, flow, one-step (scripts/sampler_table.py)"),
     "robots-manifest": ("morphik.robots", "the catalogue's arms as a manifest for the acceptance checks"),
     "seed-budget": ("morphik.commands.seed_budget", "seeds per target: model counts vs uniform seeds (scripts/seed_budget.py)"),
+    "orientation-diagnosis": ("morphik.evaluation.orientation.cli", "the orientation gap, part by part (scripts/orientation_diagnosis.py, results/orientation.md)"),
     "precision": ("morphik.commands.precision", "exactness of solutions, cost of unreachable batches (scripts/precision.py)"),
     "real-vs-generated": ("morphik.evaluation.gap", "the prior on real arms vs held-out generated robots (scripts/real_vs_generated.py)"),
 }

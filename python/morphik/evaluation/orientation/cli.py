@@ -215,9 +215,9 @@ def cmd_capacity(a) -> dict:
     return r
 
 
-def main(argv: Optional[list] = None) -> None:
+def main(argv: Optional[list] = None, prog: str = "morphik orientation-diagnosis") -> None:
     """Parse the subcommand and run it (one thread for torch and the C++ core)."""
-    ap = argparse.ArgumentParser(prog="orientation_diagnosis", description=__doc__)
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__)
     ap.add_argument("--out", default=os.path.join("runs", "orientation"), help="where the JSON numbers go")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--checkpoint", default=None, help="the prior (default: the shipped one)")
