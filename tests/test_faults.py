@@ -127,55 +127,96 @@ STALLER = textwrap.dedent('''
 ''')
 
 
+ZYGOTE = textwrap.dedent('''
+    """Imports torch once (the optimiser's lazy torch._dynamo import included: seconds), then forks one process
+    per job {kind: [script, *argv]}, prints {kind: pid}, and reports each one's end {kind, signal, exit}
+    (fault tests' parent of the killed runs: their start-ups cost one import, not three)."""
+    import json, os, runpy, sys
+    import torch
+    torch.set_num_threads(1)
+    torch.optim.AdamW(torch.nn.Linear(1, 1).parameters())
+    import morphik.checkpoint, morphik.distill, morphik.training  # noqa: F401
+
+    jobs, pids = json.loads(sys.argv[1]), {}
+    for kind, argv in jobs.items():
+        pid = os.fork()
+        if pid == 0:
+            code = 0
+            try:
+                sys.argv = argv
+                runpy.run_path(argv[0], run_name="__main__")
+            except BaseException as e:  # noqa: BLE001
+                print(f"{kind}: {e!r}", file=sys.stderr, flush=True)
+                code = 3
+            os._exit(code)
+        pids[pid] = kind
+    print(json.dumps({kind: pid for pid, kind in pids.items()}), flush=True)
+    for _ in range(len(pids)):
+        pid, status = os.wait()
+        print(json.dumps({"kind": pids[pid], "signal": os.WTERMSIG(status) if os.WIFSIGNALED(status) else None,
+                          "exit": os.WEXITSTATUS(status) if os.WIFEXITED(status) else None}), flush=True)
+''')
+
+
 @pytest.fixture(scope="module")
 def killed(tmp_path_factory):
-    """The three killed children, run at once (their start-ups overlap): a training run and a distillation run
-    SIGKILLed at a random moment 0 to 2.5 intervals after their first checkpoint is on disk, and a checkpoint
+    """The three killed runs, forked from one warm parent and run at once: a training run and a distillation
+    run SIGKILLed at a random moment 0 to 2.5 intervals after their first checkpoint is on disk, and a checkpoint
     writer SIGKILLed inside torch.save. Returns {kind: (folder, logged checkpoints [(step, digest)], last step
     the run logged)} ("stall": (folder, None, None))."""
     base = tmp_path_factory.mktemp("killed")
-    (base / "child.py").write_text(CHILD)
-    (base / "staller.py").write_text(STALLER)
+    for name, text in (("child.py", CHILD), ("staller.py", STALLER), ("zygote.py", ZYGOTE)):
+        (base / name).write_text(text)
     rng = np.random.default_rng(int(time.time()))
-    cmds = {"train": [str(base / "child.py"), "train", str(base / "train"), str(base / "train.jsonl"), str(INTERVAL_S)],
+    jobs = {"train": [str(base / "child.py"), "train", str(base / "train"), str(base / "train.jsonl"), str(INTERVAL_S)],
             "stall": [str(base / "staller.py"), str(base / "stall" / "last.pt"), str(base / "stall" / "marker")],
             "distill": [str(base / "child.py"), "distill", str(base / "distill"), str(base / "distill.jsonl"),
                         str(INTERVAL_S), str(TEACHER)]}  # the shipped teacher: missing, the test fails
     (base / "stall").mkdir()
-    procs = {k: subprocess.Popen([sys.executable, *c], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                                 env=_env()) for k, c in cmds.items()}
     ready = {"train": lambda: (base / "train" / "last.pt").exists() and (base / "train.jsonl").exists(),
              "distill": lambda: (base / "distill" / "last.pt").exists() and (base / "distill.jsonl").exists(),
              "stall": lambda: (base / "stall" / "marker").exists()}
-    kill_at: dict = {}
-    t0 = time.time()
-    try:
-        while len(kill_at) < len(procs) or any(p.poll() is None for p in procs.values()):
-            now = time.time()
-            for k, p in procs.items():
-                if p.poll() is not None and k not in kill_at:
-                    raise AssertionError(f"the {k} child exited ({p.returncode}) early:\n{p.stderr.read()}")
-                if k not in kill_at and ready[k]():
-                    kill_at[k] = now + (0.0 if k == "stall" else rng.uniform(0, 2.5 * INTERVAL_S))
-                if k in kill_at and now >= kill_at[k] and p.poll() is None:
-                    p.kill()
-            assert now - t0 < 180, f"no checkpoint within 180 s (ready: {sorted(kill_at)})"
-            time.sleep(0.01)
-    finally:
-        for p in procs.values():
-            p.kill()
-            p.communicate()
-    out = {}
-    for k, p in procs.items():
-        assert p.returncode == -signal.SIGKILL, (k, p.returncode)
+    ends: dict = {}
+    with subprocess.Popen([sys.executable, str(base / "zygote.py"), json.dumps(jobs)], stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True, env=_env()) as proc:
+        try:
+            pids = json.loads(proc.stdout.readline() or "{}")
+            assert set(pids) == set(jobs), proc.stderr.read()
+            kill_at: dict = {}
+            t0 = time.time()
+            while len(kill_at) < len(jobs):
+                now = time.time()
+                for k in jobs:
+                    if k not in kill_at and ready[k]():
+                        kill_at[k] = now + (0.0 if k == "stall" else rng.uniform(0, 2.5 * INTERVAL_S))
+                assert proc.poll() is None, f"a run ended early: {proc.stderr.read()}"
+                assert now - t0 < 180, f"no checkpoint within 180 s (ready: {sorted(kill_at)})"
+                time.sleep(0.01)
+            for k, when in sorted(kill_at.items(), key=lambda kv: kv[1]):
+                time.sleep(max(0.0, when - time.time()))
+                os.kill(pids[k], signal.SIGKILL)
+            out, err = proc.communicate(timeout=60)
+        finally:
+            for pid in locals().get("pids", {}).values():
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+            proc.kill()
+    for line in out.splitlines():
+        rec = json.loads(line)
+        ends[rec["kind"]] = rec
+    result = {}
+    for k in jobs:
+        assert ends.get(k, {}).get("signal") == signal.SIGKILL, (k, ends.get(k), err)
         if k == "stall":
-            out[k] = (base / "stall", None, None)
+            result[k] = (base / "stall", None, None)
             continue
         logged = [json.loads(line) for line in (base / f"{k}.jsonl").read_text().splitlines()]
         steps = [json.loads(line)["step"] for line in (base / k / "metrics.jsonl").read_text().splitlines()
                  if json.loads(line).get("kind") == "train"]
-        out[k] = (base / k, [(r["step"], r["digest"]) for r in logged], max(steps))
-    return out
+        result[k] = (base / k, [(r["step"], r["digest"]) for r in logged], max(steps))
+    return result
 
 
 def check_on_disk(run, logged, last_step):
