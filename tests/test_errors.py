@@ -56,3 +56,14 @@ def test_cpp_errors_arrive_as_these_classes_with_their_fields():
     lo[2] = c.upper[2] + 1
     with pytest.raises(errors.InvalidChain, match="lower limit above upper limit"):
         _core.Solver(c.w, c.p, lo, c.upper, *args[4:], seeds="uniform")
+
+
+def test_no_bare_value_error_is_raised():
+    """Bad input raises a named error of `morphik.errors` (which may derive from ValueError), never a bare one."""
+    import re
+    from pathlib import Path
+
+    root = Path(errors.__file__).parent
+    bare = [f"{p.relative_to(root)}:{i + 1}" for p in root.rglob("*.py")
+            for i, line in enumerate(p.read_text().splitlines()) if re.match(r"^\s*raise ValueError\b", line)]
+    assert bare == []

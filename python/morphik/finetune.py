@@ -24,7 +24,7 @@ import torch
 
 from ._files import atomic_torch_save, cache_dir
 from .checkpoint import build_checkpoint
-from .errors import CheckpointError
+from .errors import CheckpointError, InvalidArgument
 from .training import LossConfig, OnlineData, TrainStep, ema_copy
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -150,7 +150,7 @@ class FineTuner:
                  lr: float = ADAPT_LR, draws: int = FINETUNE_DRAWS, ema_decay: float = FINETUNE_EMA_DECAY,
                  seed: int = 0, loss: Optional[LossConfig] = None, name: str = "robot"):
         if batch_size < 1:
-            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+            raise InvalidArgument(f"batch_size must be >= 1, got {batch_size}")
         device = next(net.parameters()).device
         model = copy.deepcopy(net).float().train().requires_grad_(True)  # `net` may be a frozen EMA
         self.step = TrainStep(model, loss=loss, draws=draws, grad_clip=1.0, ema_decay=ema_decay,
@@ -222,9 +222,9 @@ def finetune_network(net: torch.nn.Module, packed: "PackedChains", steps: Option
     """
     steps = adapt_steps(net) if steps is None else int(steps)
     if steps < 0:
-        raise ValueError(f"steps must be >= 0, got {steps}")
+        raise InvalidArgument(f"steps must be >= 0, got {steps}")
     if len(packed) != 1:
-        raise ValueError(f"fine-tuning takes one packed chain, got {len(packed)}")
+        raise InvalidArgument(f"fine-tuning takes one packed chain, got {len(packed)}")
     batch_size = adapt_batch_size(net) if batch_size is None else int(batch_size)
     tuner = FineTuner(net, packed, batch_size=batch_size, lr=lr, draws=draws, ema_decay=ema_decay, seed=seed,
                       loss=loss, name=name)

@@ -21,7 +21,7 @@ from typing import Any, Union
 import numpy as np
 
 from ._files import atomic_write
-from .errors import CheckpointError
+from .errors import CheckpointError, InvalidArgument
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "weights_bytes", "save_weights", "read_weights", "export_checkpoint",
            "weights_path_of"]
@@ -34,7 +34,7 @@ _DTYPES = {"F16": np.dtype("<f2"), "F32": np.dtype("<f4")}
 def weights_bytes(state: dict, config: dict, dtype: str = "F32") -> bytes:
     """The file's bytes for a one-step network's state dict `state` (torch tensors or arrays) and its config dict."""
     if dtype not in _DTYPES:
-        raise ValueError(f"dtype must be one of {sorted(_DTYPES)}, got {dtype!r}")
+        raise InvalidArgument(f"dtype must be one of {sorted(_DTYPES)}, got {dtype!r}")
     if config.get("kind", "onestep") != "onestep":
         raise CheckpointError(f"C++ runs one-step networks only; this network is of kind {config.get('kind')!r}")
     header: dict[str, Any] = {"__metadata__": {"format": FORMAT, "format_version": FORMAT_VERSION,
@@ -66,7 +66,7 @@ def read_weights(path: Union[str, os.PathLike]) -> tuple[dict, dict[str, np.ndar
         header = json.loads(raw[8:8 + n])
         meta = header.pop("__metadata__")
         if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
-            raise ValueError(f"format {meta.get('format')!r} version {meta.get('format_version')!r}")
+            raise CheckpointError(f"format {meta.get('format')!r} version {meta.get('format_version')!r}")
         config = json.loads(meta["model_config"])
         body = memoryview(raw)[8 + n:]
         tensors = {}

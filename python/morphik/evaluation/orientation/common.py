@@ -13,6 +13,7 @@ from typing import Optional
 import numpy as np
 
 from ...chain import N_MAX, PackedChains
+from ...errors import InvalidArgument
 from ..pipeline import packed_errors, random_targets
 
 __all__ = ["RobotGroup", "robot_group", "Draws", "prior_draws", "uniform_draws", "select", "SELECTIONS",
@@ -50,7 +51,7 @@ def robot_group(which: str, per_class: int = 50) -> RobotGroup:
         rs = heldout_set(per_class)
         return RobotGroup("held-out generated", rs.chains, rs.names, np.ones(len(rs)))
     if which not in ("erd", "dev"):
-        raise ValueError(f"group must be 'erd', 'dev' or 'heldout', got {which!r}")
+        raise InvalidArgument(f"group must be 'erd', 'dev' or 'heldout', got {which!r}")
     entries = (robots.catalogue(sources=["example-robot-data"], distinct=True) if which == "erd"
                else robots.catalogue(sources=["manifest"]))
     chains = [e.chain() for e in entries]
@@ -106,7 +107,7 @@ def uniform_draws(group: RobotGroup, per_robot: int, rng: np.random.Generator, s
     elif kind == "gauss-x":
         theta = 0.5 * (lo + hi) + 0.5 * (hi - lo) * np.clip(rng.standard_normal(shape), -1.0, 1.0)
     else:
-        raise ValueError(f"kind must be 'uniform' or 'gauss-x', got {kind!r}")
+        raise InvalidArgument(f"kind must be 'uniform' or 'gauss-x', got {kind!r}")
     theta *= (np.arange(N_MAX)[None, None, :] < C.dof[:, None, None])
     return _errors(group, idx, q, T, theta)
 
@@ -125,7 +126,7 @@ def select(d: Draws, rule: str, reach_m: Optional[np.ndarray] = None) -> np.ndar
     elif rule == "none":
         return np.zeros(len(d.idx), dtype=np.int64)
     else:
-        raise ValueError(f"rule must be one of {SELECTIONS}, got {rule!r}")
+        raise InvalidArgument(f"rule must be one of {SELECTIONS}, got {rule!r}")
     return np.argmin(score, axis=1)
 
 
