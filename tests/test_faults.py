@@ -1,14 +1,14 @@
 """Faults on purpose during training and fine-tuning: SIGKILL at random moments, a kill inside the checkpoint
 write itself, and Ctrl-C (SIGINT) during fine-tuning.
 
-- A short training run and a short distillation run, each checkpointing every second, are killed (SIGKILL) at
+- A short training run and a short distillation run, each checkpointing every half second, are killed (SIGKILL) at
   a random moment after their first checkpoint. What is on disk must be exactly a state the run meant to write
   (its weights' digest, logged by the child just before each write) and the newest or the one before it (at
   most one interval lost); the run resumes from it.
 - A writer killed inside `torch.save` leaves the previous checkpoint whole (the atomic write), and a writer
   killed at random moments of back-to-back writes never leaves a torn file.
 - Ctrl-C during fine-tuning keeps the weights of the last finished step, bit for bit, even when it lands inside
-  the EMA update; `Solver.finetune` in a subprocess interrupted by SIGINT saves exactly those weights.
+  the EMA update; `Solver.finetune` hit by a real SIGINT at a random moment saves exactly those weights.
 """
 import hashlib
 import json
