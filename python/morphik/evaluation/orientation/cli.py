@@ -83,6 +83,13 @@ def cmd_evaluate(a) -> dict:
         for g in groups:
             rows += prior_rows(net, g, a.heldout_targets if g.name.startswith("held-out") else a.targets, seed=a.seed)
         out[label] = rows
+        if a.distinct:
+            from .metric import distinct_shapes
+
+            out[label + ":distinct"] = distinct_shapes(net)
+            print(f"{label}: sample(n=128) distinct solutions, mean over "
+                  f"{out[label + ':distinct']['arms_poses']} poses of the 6/7-DoF example-robot-data arms: "
+                  f"{out[label + ':distinct']['distinct_mean']:.1f}\n")
         print(f"### {label}: raw best-of-16 (means; medians in brackets)\n")
         print(markdown_table(["group", "selected by", "pos % reach", "full angle deg", "half-angle deg"],
                              [[r["group"], r["select"], f"{r['pos_mean']:.2f} [{r['pos_median']:.2f}]",
@@ -232,6 +239,7 @@ def main(argv: Optional[list] = None, prog: str = "morphik orientation-diagnosis
     e.add_argument("--targets", type=int, default=32, help="targets per real robot")
     e.add_argument("--heldout-targets", type=int, default=8)
     e.add_argument("--per-class", type=int, default=50)
+    e.add_argument("--distinct", action="store_true", help="also sample(n=128)'s distinct solutions (6/7-DoF arms)")
     for name, hlp in (("wrist", "where the error lives"), ("ratio", "orientation per position of joint-space noise")):
         w = sub.add_parser(name, help=hlp)
         w.add_argument("--groups", nargs="+", default=["erd", "dev", "heldout"])

@@ -92,13 +92,35 @@ def dls_rows(group: RobotGroup, per_robot: int, rule: str, seed: int = 0, kind: 
 
 def prior_rows(net, group: RobotGroup, per_robot: int, seed: int = 0, rules=("rule", "position", "pose")) -> list[dict]:
     """The prior's raw best-of-16 (drawn as `Solver.solve` draws) on `group` under each selection rule, both
-    angles; plus "best orientation" (each target's lowest orientation error among its 16 draws) and "all draws"
-    (every draw, unselected)."""
+    angles; plus the rule's pick after 3 DLS steps (`DEFAULT_DAMPING`), "best orientation" (each target's lowest
+    orientation error among its 16 draws) and "all draws" (every draw, unselected)."""
     from .common import prior_draws
 
     d = prior_draws(net, group, per_robot, np.random.default_rng(seed))
     out = [{"group": group.name, "select": r, **_row(d, select(d, r, group.reach_m))} for r in rules]
+    k = select(d, "rule", group.reach_m)
+    _, ep, eo = dls_curve(group.chains, d.idx, d.theta[np.arange(len(k)), k], d.T, steps=3)
+    after = Draws(d.idx, None, None, None, ep[:, -1:], eo[:, -1:])
+    out.append({"group": group.name, "select": "rule, then 3 DLS steps",
+                **_row(after, np.zeros(len(k), dtype=np.int64))})
     out.append({"group": group.name, "select": "best orientation", **_row(d, select(d, "orientation"))})
     flat = Draws(np.repeat(d.idx, d.ep.shape[1]), None, None, None, d.ep.reshape(-1, 1), d.eo.reshape(-1, 1))
     out.append({"group": group.name, "select": "all draws", **_row(flat, np.zeros(flat.ep.shape[0], dtype=np.int64))})
     return out
+
+
+def distinct_shapes(net, per_robot: int = 2, seed: int = 1, dofs=(6, 7)) -> dict:
+    """Diversity, as the model card counts it: one `Solver.sample(T, n=128, seed=seed)` per pose (the default
+    options), the in-spec samples that differ by >= 0.25 rad in some joint (`SampleSet.distinct`), mean over
+    `per_robot` poses of each distinct example-robot-data arm with `dofs` joints."""
+    from ... import robots
+    from ...solver import Solver
+
+    rng = np.random.default_rng(seed)
+    counts = []
+    for e in robots.catalogue(dofs=dofs, sources=["example-robot-data"], distinct=True):
+        solver = Solver(e.urdf, tip=e.tip, base=e.base, checkpoint=net)
+        T = solver.chain.fk(solver.chain.random_q(per_robot, rng))
+        for t in T:
+            counts.append(len(solver.sample(t, n=128, seed=seed).distinct()))
+    return {"arms_poses": len(counts), "distinct_mean": float(np.mean(counts))}
