@@ -99,6 +99,12 @@ struct Target {
     if (opt.restarts > 0 && !any_ok()) restart(stream);
   }
 
+  // A fresh seed uniform within the limits into q (n), polished `restart_steps` steps.
+  void uniform_start(double* q, std::uint64_t& stream, double& e_p, double& e_o) {
+    for (int i = 0; i < c.n; ++i) q[i] = lower[i] + (upper[i] - lower[i]) * uniform01(stream);
+    polish(q, T, opt.dls, opt.restart_steps, e_p, e_o);
+  }
+
   // Up to `restart_rounds` rounds of `restarts` uniform restarts (as many as asked, whatever S): the starts,
   // best first, replace the worst candidates where they score better (the best S of both are kept).
   void restart(std::uint64_t stream) {
@@ -106,10 +112,8 @@ struct Target {
     std::vector<int> order(k);
     std::vector<double> start_ep(k), start_eo(k), start_score(k), starts(k * n);
     for (int round = 0; k > 0 && round < opt.restart_rounds && !any_ok(); ++round) {
-      for (int j = 0; j < k; ++j) {  // fresh uniform seeds, polished
-        double* q = starts.data() + j * n;
-        for (int i = 0; i < n; ++i) q[i] = lower[i] + (upper[i] - lower[i]) * uniform01(stream);
-        polish(q, T, opt.dls, opt.restart_steps, start_ep[j], start_eo[j]);
+      for (int j = 0; j < k; ++j) {
+        uniform_start(starts.data() + j * n, stream, start_ep[j], start_eo[j]);
         start_score[j] = spec_score(opt, start_ep[j], start_eo[j]);
       }
       std::iota(order.begin(), order.end(), 0);
@@ -140,6 +144,17 @@ struct Target {
     }
   }
 
+  // The final polish of q (n, in place): up to `final_steps` steps towards kPrecision, active set at the limits,
+  // damping fading as the error squared; from below kPrecision, the last step.
+  void polish_to_precision(double* q, double& e_p, double& e_o) {
+    DLSOptions full = opt.dls;
+    full.pos_tol = full.rot_tol = kPrecision;
+    full.active_set = true;     // solutions with joints at their limits converge too
+    full.adaptive_power = 2.0;  // and near-singular ones in a few steps
+    polish(q, T, full, opt.final_steps, e_p, e_o);
+    if (exact(e_p, e_o)) last_step(q, e_p, e_o);
+  }
+
   bool exact(double e_p, double e_o) const {
     return (opt.dls.pos_weight == 0.0 || e_p < kPrecision) && (opt.dls.rot_weight == 0.0 || e_o < kPrecision);
   }
@@ -161,18 +176,13 @@ struct Target {
     out.ok = ok[out.pick];
     std::copy(theta + out.pick * n, theta + (out.pick + 1) * n, selected);
     if (opt.polish_steps == 0 || opt.final_steps == 0) return out;
-    DLSOptions full = opt.dls;
-    full.pos_tol = full.rot_tol = kPrecision;
-    full.active_set = true;     // solutions with joints at their limits converge too
-    full.adaptive_power = 2.0;  // and near-singular ones in a few steps
     std::vector<double> start(n);
     const int tries = out.ok ? std::max(1, std::min(opt.final_candidates, S)) : 1;
     for (int j = 0; j < tries && (j == 0 || ok[order[j]]) && !exact(out.ep, out.eo); ++j) {
       const int s = order[j];
       std::copy(theta + s * n, theta + (s + 1) * n, start.begin());
       double e_p, e_o;
-      polish(start.data(), T, full, opt.final_steps, e_p, e_o);
-      if (exact(e_p, e_o)) last_step(start.data(), e_p, e_o);
+      polish_to_precision(start.data(), e_p, e_o);
       const bool spec = in_spec(opt, e_p, e_o);
       if (spec_score(opt, e_p, e_o) < spec_score(opt, out.ep, out.eo) && (spec || !out.ok)) {
         std::copy(start.begin(), start.end(), selected);
@@ -187,9 +197,7 @@ struct Target {
     std::vector<double> starts(k * n), s_ep(k), s_eo(k);
     std::vector<int> found;
     for (int j = 0; j < k; ++j) {
-      double* q = starts.data() + j * n;
-      for (int i = 0; i < n; ++i) q[i] = lower[i] + (upper[i] - lower[i]) * uniform01(stream);
-      polish(q, T, opt.dls, opt.restart_steps, s_ep[j], s_eo[j]);
+      uniform_start(starts.data() + j * n, stream, s_ep[j], s_eo[j]);
       if (in_spec(opt, s_ep[j], s_eo[j])) found.push_back(j);
     }
     std::stable_sort(found.begin(), found.end(),
@@ -197,8 +205,7 @@ struct Target {
     for (int m = 0; m < (int)found.size() && m < std::max(1, opt.final_candidates) && !exact(out.ep, out.eo); ++m) {
       double* q = starts.data() + found[m] * n;
       double e_p, e_o;
-      polish(q, T, full, opt.final_steps, e_p, e_o);
-      if (exact(e_p, e_o)) last_step(q, e_p, e_o);
+      polish_to_precision(q, e_p, e_o);
       if (in_spec(opt, e_p, e_o) && spec_score(opt, e_p, e_o) < spec_score(opt, out.ep, out.eo)) {
         std::copy(q, q + n, selected);
         out.pick = -1;  // a restart of the final stage, not one of the candidates
