@@ -1,7 +1,7 @@
 """Every entry point a user starts from, `Solver(path)`, `Solver(pinocchio.Model)` and `morphik solve`, raises the
 import layer's errors: mimic joints tied to the chain, a missing URDF, swapped limits, unknown frames,
 unsupported joints and a DoF outside 6-9. These hold once `Solver.__init__` builds its model and chain with
-`morphik.pinocchio_import.import_chain` and `morphik solve` hands the URDF path to `Solver`."""
+`morphik.importers.import_chain` and `morphik solve` hands the URDF path to `Solver`."""
 import pinocchio as pin
 import pytest
 import torch

@@ -7,7 +7,8 @@ import pytest
 
 from morphik import Chain, InvalidChain, MorphikError, UnknownFrame, UnsupportedJoint, robots
 from morphik.errors import InvalidURDF, URDFNotFound
-from morphik.pinocchio_import import chain_from_pinocchio, import_chain, load_urdf
+from morphik.importers import chain_from_pinocchio, import_chain
+from morphik.pinocchio_import import load_urdf
 from urdf_samples import serial_urdf
 
 

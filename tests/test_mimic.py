@@ -12,7 +12,8 @@ import pinocchio as pin
 import pytest
 
 from morphik import Chain, UnsupportedJoint, robots
-from morphik.pinocchio_import import chain_from_pinocchio, import_chain, model_mimic_joints, urdf_mimic_joints
+from morphik.importers import chain_from_pinocchio, import_chain
+from morphik.pinocchio_import import model_mimic_joints, urdf_mimic_joints
 from urdf_samples import FINE, LEADER_ON_CHAIN, ON_CHAIN, mimic_arm_urdf
 
 

@@ -13,7 +13,7 @@ import pinocchio as pin
 import pytest
 
 from morphik import Chain, robots
-from morphik.pinocchio_import import chain_from_pinocchio
+from morphik.importers import chain_from_pinocchio
 
 TOL = 1e-10
 N_CONFIGS = 100

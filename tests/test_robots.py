@@ -9,7 +9,7 @@ import pinocchio as pin
 import pytest
 
 from morphik import MorphikError, robots
-from morphik.pinocchio_import import chain_from_urdf
+from morphik.importers import chain_from_urdf
 
 CATALOGUE = robots.catalogue()
 NAMES = [e.name for e in CATALOGUE]

@@ -14,7 +14,8 @@ import numpy as np
 
 from . import _core
 from .errors import InvalidArgument, InvalidChain
-from .poses import as_poses
+from .pinocchio_import import MimicJoints, chain_parts_from_pinocchio, chain_parts_from_urdf
+from .poses import as_batch, as_poses
 
 if TYPE_CHECKING:  # pragma: no cover
     import pinocchio
@@ -31,17 +32,6 @@ FINGERPRINT_DECIMALS = 6
 DEFAULT_DAMPING = 0.05
 """DLS damping lambda (in the chain's length unit): dq = J^T (J J^T + lambda^2 I)^-1 e. The one default of the
 package: `Chain.polish` uses it, and other code that polishes imports it instead of writing the number."""
-
-
-def _as_batch(q: Any, n: int, name: str = "q") -> np.ndarray:
-    q = np.asarray(q, dtype=np.float64)
-    if q.ndim == 1:
-        q = q[None, :]
-    if q.ndim != 2 or q.shape[1] != n:
-        raise InvalidArgument(f"{name} must have shape (B, {n}) or ({n},), got {q.shape}")
-    if not np.all(np.isfinite(q)):
-        raise InvalidArgument(f"{name} contains NaN or inf")
-    return np.ascontiguousarray(q)
 
 
 @dataclass
@@ -127,19 +117,19 @@ class Chain:
     # kinematics ----------------------------------------------------------------------------------
     def fk(self, q: Any) -> np.ndarray:
         """Tool poses `(B,4,4)` in the base frame for configurations `q (B,n)` [rad]."""
-        return _core.fk(self.w, self.p, self.M, _as_batch(q, self.n))
+        return _core.fk(self.w, self.p, self.M, as_batch(q, self.n))
 
     def jacobian(self, q: Any) -> np.ndarray:
         """Jacobians `(B,6,n)`: rows [v; omega] of the tool point, both in the base frame (LOCAL_WORLD_ALIGNED)."""
-        return _core.fk_jacobian(self.w, self.p, self.M, _as_batch(q, self.n))[1]
+        return _core.fk_jacobian(self.w, self.p, self.M, as_batch(q, self.n))[1]
 
     def fk_jacobian(self, q: Any) -> tuple[np.ndarray, np.ndarray]:
         """FK and Jacobian in one pass: `(T (B,4,4), J (B,6,n))`."""
-        return _core.fk_jacobian(self.w, self.p, self.M, _as_batch(q, self.n))
+        return _core.fk_jacobian(self.w, self.p, self.M, as_batch(q, self.n))
 
     def link_points(self, q: Any) -> np.ndarray:
         """`(B, n+1, 3)`: each axis point moved by the joints before it, then the tool position."""
-        return _core.link_points(self.w, self.p, self.M, _as_batch(q, self.n))
+        return _core.link_points(self.w, self.p, self.M, as_batch(q, self.n))
 
     def random_q(self, count: int, rng: Optional[np.random.Generator] = None) -> np.ndarray:
         """`count` configurations uniform within the limits."""
@@ -148,7 +138,7 @@ class Chain:
 
     def within_limits(self, q: Any, tol: float = 1e-9) -> np.ndarray:
         """`(B,)` whether each configuration lies within the joint limits."""
-        q = _as_batch(q, self.n)
+        q = as_batch(q, self.n)
         return np.all((q >= self.lower - tol) & (q <= self.upper + tol), axis=1)
 
     def pose_error(self, q: Any, targets: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -169,7 +159,7 @@ class Chain:
         Early stop: a sample stops once its position error is below `pos_tol` and its orientation error below
         `rot_tol` (a part with weight 0 counts as met; a tolerance of 0 is never met, so both 0 means all steps).
         """
-        q0 = _as_batch(q0, self.n, "q0")
+        q0 = as_batch(q0, self.n, "q0")
         T = as_poses(targets, allow_empty=True)
         if T.shape[0] != q0.shape[0]:
             raise InvalidArgument(f"q0 has {q0.shape[0]} rows but targets has {T.shape[0]}")
@@ -183,7 +173,7 @@ class Chain:
     def self_collision(self, q: Any, radii: Optional[np.ndarray] = None, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Capsule self-collision: `(collides (B,) bool, min_distance (B,))` over non-adjacent link pairs."""
         r = self.radii if radii is None else np.ascontiguousarray(np.asarray(radii, dtype=np.float64).reshape(self.n))
-        return _core.self_collision(self.w, self.p, self.M, _as_batch(q, self.n), r, float(margin))
+        return _core.self_collision(self.w, self.p, self.M, as_batch(q, self.n), r, float(margin))
 
     # canonical form --------------------------------------------------------------------------------
     def canonical(self) -> "CanonicalChain":
@@ -204,17 +194,18 @@ class Chain:
     # Pinocchio ------------------------------------------------------------------------------------
     @classmethod
     def from_pinocchio(cls, model: "pinocchio.Model", tip: str, base: Optional[str] = None,
-                       q_ref: Optional[np.ndarray] = None, *, mimic_joints: Any = ()) -> "Chain":
+                       q_ref: Optional[np.ndarray] = None, *, name: Optional[str] = None,
+                       mimic_joints: MimicJoints = ()) -> "Chain":
         """The chain of every joint on the path base->tip of a Pinocchio model (others held at `q_ref`).
 
         A mimic joint on the chain, or mimicking a chain joint, raises `UnsupportedJoint`. The model itself
         carries mimic joints only when built with `mimic=True`; one built by `buildModelFromUrdf(path)` (mimic
         False, Pinocchio's default) cannot, so use `Chain.from_urdf(path, ...)` or pass
-        `mimic_joints=morphik.pinocchio_import.urdf_mimic_joints(path)`. See `chain_from_pinocchio`.
+        `mimic_joints=morphik.pinocchio_import.urdf_mimic_joints(path)`. Arguments and errors: those of
+        `pinocchio_import.chain_parts_from_pinocchio`.
         """
-        from .pinocchio_import import chain_from_pinocchio
-
-        return chain_from_pinocchio(model, tip, base=base, q_ref=q_ref, mimic_joints=mimic_joints)
+        return cls(**chain_parts_from_pinocchio(model, tip, base=base, q_ref=q_ref, name=name,
+                                                mimic_joints=mimic_joints))
 
     @classmethod
     def from_urdf(cls, path: str, tip: str, base: Optional[str] = None) -> "Chain":
@@ -222,13 +213,11 @@ class Chain:
 
         Raises `URDFNotFound` (a FileNotFoundError) for a missing file and `InvalidURDF` for an unreadable one,
         besides the errors of `from_pinocchio`."""
-        from .pinocchio_import import chain_from_urdf
-
-        return chain_from_urdf(path, tip, base=base)
+        return cls(**chain_parts_from_urdf(path, tip, base=base))
 
     def to_pinocchio_q(self, q: Any) -> np.ndarray:
         """Chain angles `(B,n)` -> Pinocchio configurations `(B, model.nq)` of the source model."""
-        return self._require_map().to_pinocchio_q(_as_batch(q, self.n))
+        return self._require_map().to_pinocchio_q(as_batch(q, self.n))
 
     def from_pinocchio_q(self, q: Any) -> np.ndarray:
         """Pinocchio configurations `(B, model.nq)` -> chain angles `(B,n)`."""

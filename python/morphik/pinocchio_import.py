@@ -14,7 +14,7 @@ solves every chain angle as free, so the real robot would miss the target). Mimi
 fingers) are fine. A `pinocchio.Model` carries mimic information only when it was built with `mimic=True`
 (`JointModelMimic`, `model.mimicking_joints`); `buildModelFromUrdf(path)` with Pinocchio's default `mimic=False`
 turns them into ordinary joints, and nothing in that model says they were mimic joints. Pass the URDF path
-(`chain_from_urdf`, `import_chain`), or `mimic_joints=urdf_mimic_joints(path)`, to have them found.
+(`Chain.from_urdf`, `importers.import_chain`), or `mimic_joints=urdf_mimic_joints(path)`, to have them found.
 """
 from __future__ import annotations
 
@@ -27,15 +27,13 @@ from typing import TYPE_CHECKING, Any, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from .chain import _as_batch
 from .errors import InvalidArgument, InvalidChain, InvalidURDF, URDFNotFound, UnknownFrame, UnsupportedJoint
+from .poses import as_batch
 
 if TYPE_CHECKING:  # pragma: no cover
     import pinocchio
 
-    from .chain import Chain
-
-__all__ = ["PinocchioMap", "chain_from_pinocchio", "chain_from_urdf", "import_chain", "load_urdf", "chain_joint_ids",
+__all__ = ["PinocchioMap", "chain_parts_from_pinocchio", "chain_parts_from_urdf", "load_urdf", "chain_joint_ids",
            "frame_id", "urdf_mimic_joints", "model_mimic_joints", "mimic_joint_names", "REVOLUTE_JOINTS",
            "CONTINUOUS_JOINTS", "SUPPORTED_JOINT_TYPES", "NO_LIMIT"]
 
@@ -93,7 +91,7 @@ class PinocchioMap:
     def to_pinocchio_q(self, q: Any) -> np.ndarray:
         """Chain angles `(B,n)` or `(n,)` [rad] -> Pinocchio configurations `(B,nq)`: `q_ref` with the chain
         joints written in (cos/sin for continuous joints)."""
-        q = _as_batch(q, self.n, "chain angles")
+        q = as_batch(q, self.n, "chain angles")
         out = np.repeat(self.q_ref[None, :], q.shape[0], axis=0)
         rev, con, iq_rev, iq_con = self._split
         out[:, iq_rev] = q[:, rev]
@@ -111,7 +109,7 @@ class PinocchioMap:
     def from_pinocchio_q(self, q: Any) -> np.ndarray:
         """Pinocchio configurations `(B,nq)` or `(nq,)` -> chain angles `(B,n)` [rad] (atan2 for continuous
         joints, so they come back in (-pi, pi])."""
-        q = _as_batch(q, self.nq, "Pinocchio configurations")
+        q = as_batch(q, self.nq, "Pinocchio configurations")
         out = np.empty((q.shape[0], self.n))
         rev, con, iq_rev, iq_con = self._split
         out[:, rev] = q[:, iq_rev]
@@ -224,7 +222,7 @@ def model_mimic_joints(model: "pinocchio.Model") -> dict[str, Optional[str]]:
     return out
 
 
-def _as_mimic_map(mimic_joints: MimicJoints) -> dict[str, Optional[str]]:
+def as_mimic_map(mimic_joints: MimicJoints) -> dict[str, Optional[str]]:
     if isinstance(mimic_joints, Mapping):
         return {str(k): (None if v is None else str(v)) for k, v in mimic_joints.items()}
     return {str(k): None for k in mimic_joints}
@@ -266,10 +264,13 @@ def _limits(model, j: int, base_name: str, tip: str) -> tuple[float, float]:
     return lo, hi
 
 
-def chain_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str] = None,
-                         q_ref: Optional[np.ndarray] = None, *, name: Optional[str] = None,
-                         mimic_joints: MimicJoints = ()) -> "Chain":
-    """The chain of every joint on the path base -> tip of a Pinocchio model.
+def chain_parts_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str] = None,
+                               q_ref: Optional[np.ndarray] = None, *, name: Optional[str] = None,
+                               mimic_joints: MimicJoints = ()) -> dict[str, Any]:
+    """The chain of every joint on the path base -> tip of a Pinocchio model, as `Chain`'s arguments.
+
+    Plain arrays, not a `Chain`, so this module stays below `chain` (`Chain.from_pinocchio` builds the chain
+    from them; `importers.chain_from_pinocchio` is the free function).
 
     Mimic joints are found from the model itself only when it was built with `mimic=True`; a model built with
     Pinocchio's default `mimic=False` cannot carry that information, so pass `mimic_joints` (e.g.
@@ -287,7 +288,8 @@ def chain_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str]
             them from the file). Joined with `model_mimic_joints(model)`.
 
     Returns:
-        A `Chain` with `joint_names` and a `PinocchioMap` (`chain.to_pinocchio_q` / `from_pinocchio_q`).
+        `Chain`'s keyword arguments: `w, p, lower, upper, M, name, joint_names` and a `PinocchioMap`
+        (`pinocchio_map`, behind `chain.to_pinocchio_q` / `from_pinocchio_q`).
 
     Raises:
         UnknownFrame: tip or base is not a frame of the model.
@@ -297,8 +299,6 @@ def chain_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str]
             mimic joint, or is the leader of a mimic joint.
     """
     import pinocchio as pin
-
-    from .chain import Chain
 
     tip_id = frame_id(model, tip, "tip")
     base_id = 0 if base is None else frame_id(model, base, "base")
@@ -311,7 +311,7 @@ def chain_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str]
         raise InvalidChain(f"no joint between base frame '{base_name}' and tip frame '{tip}' in model '{model.name}' "
                            f"(both move with joint '{model.names[int(model.frames[tip_id].parentJoint)]}'); "
                            + _further_up(model, tip_id))
-    mimic = {**model_mimic_joints(model), **_as_mimic_map(mimic_joints)}
+    mimic = {**model_mimic_joints(model), **as_mimic_map(mimic_joints)}
     _check_mimic(model, ids, mimic, base_name, tip)
     for j in ids:
         sn = model.joints[j].shortname()
@@ -367,7 +367,7 @@ def chain_from_pinocchio(model: "pinocchio.Model", tip: str, base: Optional[str]
     pmap = PinocchioMap(nq=int(model.nq), idx_q=idx_q, idx_v=idx_v, continuous=continuous, q_ref=q_ref,
                         joint_ids=np.array(ids, dtype=np.int64), joint_names=names)
     label = name if name is not None else f"{model.name}:{base_name}->{tip}"
-    return Chain(w, p, lower, upper, M, name=label, joint_names=names, pinocchio_map=pmap)
+    return dict(w=w, p=p, lower=lower, upper=upper, M=M, name=label, joint_names=names, pinocchio_map=pmap)
 
 
 def urdf_mimic_joints(path: str) -> dict[str, Optional[str]]:
@@ -405,59 +405,20 @@ def load_urdf(path: Any, mimic: bool = False) -> "pinocchio.Model":
         raise InvalidURDF(f"Pinocchio cannot read the URDF file '{path}': {msg}") from None
 
 
-def _label(path: str, base: Optional[str], tip: str) -> str:
+def label(path: str, base: Optional[str], tip: str) -> str:
+    """The name of a chain read from a URDF file: "<file stem>:<base>-><tip>"."""
     return f"{os.path.splitext(os.path.basename(path))[0]}:{base or 'universe'}->{tip}"
 
 
-def chain_from_urdf(path: str, tip: str, base: Optional[str] = None) -> "Chain":
-    """The chain base -> tip of a URDF file, read with `pinocchio.buildModelFromUrdf` (fixed base, mimic joints
-    as ordinary joints, so `to_pinocchio_q` matches that model's q). Joints off the chain stay at neutral.
+def chain_parts_from_urdf(path: str, tip: str, base: Optional[str] = None) -> dict[str, Any]:
+    """The chain base -> tip of a URDF file as `Chain`'s arguments, read with `pinocchio.buildModelFromUrdf`
+    (fixed base, mimic joints as ordinary joints, so `to_pinocchio_q` matches that model's q). Joints off the
+    chain stay at neutral.
 
-    Raises the errors of `load_urdf` and `chain_from_pinocchio`; a chain joint with a `<mimic>` tag, or whose
-    `<mimic>` tag names a chain joint, is `UnsupportedJoint`.
+    Raises the errors of `load_urdf` and `chain_parts_from_pinocchio`; a chain joint with a `<mimic>` tag, or
+    whose `<mimic>` tag names a chain joint, is `UnsupportedJoint`.
     """
     path = os.fspath(path)
     model = load_urdf(path)
-    return chain_from_pinocchio(model, tip, base=base, name=_label(path, base, tip),
-                                mimic_joints=urdf_mimic_joints(path))
-
-
-def import_chain(source: Any, tip: str, base: Optional[str] = None, q_ref: Optional[np.ndarray] = None, *,
-                 name: Optional[str] = None, dof: Optional[tuple[int, int]] = None,
-                 mimic_joints: MimicJoints = ()) -> tuple["pinocchio.Model", "Chain"]:
-    """The Pinocchio model and the base -> tip chain of `source`, with every check of every entry point.
-
-    This is what `Solver(model_or_path, tip, base)` runs: a URDF path and a `pinocchio.Model` go through the
-    same checks, so neither skips one.
-
-    Args:
-        source: a URDF path (str or os.PathLike; read by `load_urdf`, its `<mimic>` tags applied), or a
-            `pinocchio.Model` (mimic joints known only if it was built with `mimic=True`, or via `mimic_joints`).
-        tip, base, q_ref, name, mimic_joints: as for `chain_from_pinocchio`.
-        dof: (lowest, highest) joint count allowed; default `(MIN_DOF, MAX_DOF)`, what the model handles.
-
-    Returns:
-        `(model, chain)`: the model (read from the file for a path; `source` itself otherwise) and its chain.
-
-    Raises:
-        URDFNotFound, InvalidURDF: the path is missing or unreadable.
-        UnknownFrame, InvalidChain, UnsupportedJoint: as for `chain_from_pinocchio`; also `InvalidChain` for a
-            chain with a joint count outside `dof`.
-    """
-    from .chain import MAX_DOF, MIN_DOF
-
-    lo, hi = (MIN_DOF, MAX_DOF) if dof is None else dof
-    mimic = _as_mimic_map(mimic_joints)
-    if isinstance(source, (str, os.PathLike)):
-        path = os.fspath(source)
-        model = load_urdf(path)
-        mimic = {**urdf_mimic_joints(path), **mimic}
-        name = _label(path, base, tip) if name is None else name
-    else:
-        model = source
-    chain = chain_from_pinocchio(model, tip, base=base, q_ref=q_ref, name=name, mimic_joints=mimic)
-    if not lo <= chain.n <= hi:
-        raise InvalidChain(f"the chain {base or 'universe'} -> {tip} has {chain.n} joints "
-                           f"({', '.join(chain.joint_names or [])}); morphik's model handles {lo} to {hi}. "
-                           f"Pick a base or tip that gives {lo}-{hi} joints")
-    return model, chain
+    return chain_parts_from_pinocchio(model, tip, base=base, name=label(path, base, tip),
+                                      mimic_joints=urdf_mimic_joints(path))

@@ -1,4 +1,4 @@
-"""`as_poses`: the one check of target and pose batches, used by `Chain` and `Solver` alike.
+"""`as_poses` and `as_batch`: the one check of pose and of configuration batches, used by `Chain` and `Solver` alike.
 
 A pose is a rigid transform: a finite 4x4 matrix whose upper-left 3x3 block is a rotation (R R^T = I,
 det R = +1, to `ROTATION_TOLERANCE`) and whose bottom row is `[0, 0, 0, 1]` (to `BOTTOM_ROW_TOLERANCE`).
@@ -12,9 +12,9 @@ from typing import Any
 import numpy as np
 
 from . import _core
-from .errors import InvalidTarget
+from .errors import InvalidArgument, InvalidTarget
 
-__all__ = ["as_poses", "ROTATION_TOLERANCE", "BOTTOM_ROW_TOLERANCE"]
+__all__ = ["as_poses", "as_batch", "ROTATION_TOLERANCE", "BOTTOM_ROW_TOLERANCE"]
 
 ROTATION_TOLERANCE = 1e-6
 """Largest accepted entry of |R R^T - I| and of |det R - 1|."""
@@ -28,6 +28,19 @@ _FAST_CHECK = hasattr(_core, "pose_defects")
 raise with the message."""
 _EYE3 = np.eye(3)
 _BOTTOM = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def as_batch(q: Any, n: int, name: str = "q") -> np.ndarray:
+    """`q` as a contiguous float64 batch `(B, n)` (a single `(n,)` row becomes `(1, n)`); `InvalidArgument` for
+    another shape or a NaN/inf entry. The one check of configuration batches, as `as_poses` is of poses."""
+    q = np.asarray(q, dtype=np.float64)
+    if q.ndim == 1:
+        q = q[None, :]
+    if q.ndim != 2 or q.shape[1] != n:
+        raise InvalidArgument(f"{name} must have shape (B, {n}) or ({n},), got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise InvalidArgument(f"{name} contains NaN or inf")
+    return np.ascontiguousarray(q)
 
 
 def _is_se3(x: Any) -> bool:

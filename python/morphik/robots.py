@@ -37,12 +37,11 @@ from typing import TYPE_CHECKING, Any, Iterable, Optional, Union
 import numpy as np
 
 from ._files import CACHE_ENV, atomic_write_text, cache_dir  # noqa: F401  (CACHE_ENV: re-exported)
+from .chain import Chain
 from .errors import InvalidChain, MorphikError, RobotDataNotFound, UnknownRobot, UnknownRobotOrFile, URDFNotFound
 
 if TYPE_CHECKING:  # pragma: no cover
     import pinocchio
-
-    from .chain import Chain
 
 __all__ = ["RobotEntry", "catalogue", "get", "names", "example_robot_data_dir", "manifest_path",
            "RobotDataNotFound", "UnknownRobot", "WRIST2", "wrist2_urdf", "outward_last_axis", "write_manifest",
@@ -197,9 +196,9 @@ class RobotEntry:
     def chain(self) -> "Chain":
         """The `Chain` base -> tip (cached; the same object on every call)."""
         if self._chain is None:
-            from .pinocchio_import import chain_from_pinocchio, urdf_mimic_joints
+            from .pinocchio_import import urdf_mimic_joints
 
-            c = chain_from_pinocchio(self.pinocchio_model(), self.tip, base=self.base, name=self.name,
+            c = Chain.from_pinocchio(self.pinocchio_model(), self.tip, base=self.base, name=self.name,
                                      mimic_joints=urdf_mimic_joints(self.urdf))
             if c.n != self.dof:
                 raise InvalidChain(f"robot '{self.name}': chain {self.base} -> {self.tip} has {c.n} joints, "

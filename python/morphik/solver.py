@@ -2,7 +2,7 @@
 
 A thin stateful wrapper over public stages, batched end to end:
 
-1. **import** (`pinocchio_import.import_chain`): the base->tip chain, checked (joint types, mimic joints, DoF);
+1. **import** (`importers.import_chain`): the base->tip chain, checked (joint types, mimic joints, DoF);
 2. **canonical form** (C++): computed once; targets are mapped into the canonical frame;
 3. **seeds** (`morphik.seeds`): `samples` starting configurations per target from the model, uniform within
    the limits, or any `SeedSource`;
@@ -248,7 +248,7 @@ class Solver:
                  device: Union[str, torch.device] = "cpu", options: Optional[SolverOptions] = None,
                  geometry_model: Any = None, q_ref: Optional[np.ndarray] = None, adapt: bool = False,
                  seeds: Union[str, SeedSource] = "model"):
-        from .pinocchio_import import import_chain
+        from .importers import import_chain
 
         if isinstance(seeds, str) and seeds not in ("model", "uniform"):
             raise InvalidArgument(f"seeds must be 'model', 'uniform' or a seed source, got {seeds!r}")
