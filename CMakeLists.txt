@@ -95,8 +95,8 @@ set(MORPHIK_ONESTEP_ISAS "${_morphik_isas}" CACHE STRING "instruction sets of th
 if(MORPHIK_SANITIZE)  # the generic kernels only: EIGEN_MALLOC_ALREADY_ALIGNED holds for 16-byte alignment
   set(MORPHIK_ONESTEP_ISAS generic)
 endif()
-set(MORPHIK_ISA_FLAGS_avx2 -mavx2 -mfma)
-set(MORPHIK_ISA_FLAGS_avx512 -mavx2 -mfma -mavx512f -mavx512dq -mavx512vl -mavx512bw)
+set(MORPHIK_ISA_FLAGS_avx2 -mavx2 -mfma -mf16c)
+set(MORPHIK_ISA_FLAGS_avx512 -mavx2 -mfma -mf16c -mavx512f -mavx512dq -mavx512vl -mavx512bw)
 foreach(isa IN LISTS MORPHIK_ONESTEP_ISAS)
   add_library(onestep_${isa} OBJECT cpp/src/onestep_kernels.cpp)
   set_target_properties(onestep_${isa} PROPERTIES POSITION_INDEPENDENT_CODE ON CXX_VISIBILITY_PRESET hidden)

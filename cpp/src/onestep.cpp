@@ -1,10 +1,15 @@
 #include "morphik/onestep.hpp"
 
 #include <algorithm>
+#include <cstring>
 #include <stdexcept>
 #include <utility>
 
 #include "morphik/parallel.hpp"
+
+#if defined(MORPHIK_ONESTEP_HAS_avx2) || defined(MORPHIK_ONESTEP_HAS_avx512)
+#include <cpuid.h>
+#endif
 
 namespace morphik {
 
@@ -15,18 +20,65 @@ constexpr long kRowsPerChunk = 32;      // head: samples per task (its scratch s
 constexpr long kMinTargetsPerThread = 64;
 constexpr long kMinRowsPerThread = 32;
 
+// `f` as IEEE half bits in `h`, where it is exactly a half (a normal or subnormal one, or zero); false otherwise.
+bool exact_half(float f, std::uint16_t& h) {
+  std::uint32_t bits;
+  std::memcpy(&bits, &f, sizeof bits);
+  const std::uint16_t sign = (std::uint16_t)((bits >> 16) & 0x8000u);
+  const int e = (int)((bits >> 23) & 0xffu) - 127;
+  const std::uint32_t m = bits & 0x7fffffu;
+  if ((bits & 0x7fffffffu) == 0) {
+    h = sign;
+    return true;
+  }
+  if (e == 128) return false;                // inf, nan
+  if (e >= -14 && e <= 15) {                 // normal half: the 13 low mantissa bits must be 0
+    if (m & 0x1fffu) return false;
+    h = (std::uint16_t)(sign | ((e + 15) << 10) | (m >> 13));
+    return true;
+  }
+  if (e >= -24 && e < -14) {                 // subnormal half: value = k 2^-24
+    const std::uint32_t full = m | 0x800000u;  // 1.m as an integer, times 2^(e - 23)
+    const int shift = -1 - e;                  // k = full >> (23 - (e + 24))
+    if (full & ((1u << shift) - 1u)) return false;
+    h = (std::uint16_t)(sign | (full >> shift));
+    return true;
+  }
+  return false;
+}
+
+// Half copies of `a` appended to `out` where every entry is exactly a half; the offset into `out`, or -1.
+long append_halves(const std::vector<float>& a, std::vector<std::uint16_t>& out) {
+  const size_t start = out.size();
+  out.resize(start + a.size());
+  for (size_t i = 0; i < a.size(); ++i)
+    if (!exact_half(a[i], out[start + i])) {
+      out.resize(start);
+      return -1;
+    }
+  return (long)start;
+}
+
 void check_size(const std::vector<float>& a, long n, const char* name) {
   if ((long)a.size() != n)
     throw std::invalid_argument(std::string("OneStepForward: ") + name + " has " + std::to_string(a.size()) +
                                 " entries, expected " + std::to_string(n));
 }
 
+#if defined(MORPHIK_ONESTEP_HAS_avx2) || defined(MORPHIK_ONESTEP_HAS_avx512)
+// F16C (half <-> float conversion), which every AVX2 CPU has but __builtin_cpu_supports does not name: CPUID 1, ECX 29.
+bool cpu_has_f16c() {
+  unsigned a = 0, b = 0, c = 0, d = 0;
+  return __get_cpuid(1, &a, &b, &c, &d) && (c & bit_F16C);
+}
+#endif
+
 // Whether `isa`'s kernels are compiled in and this CPU (and OS) runs them.
 bool cpu_runs(const std::string& isa) {
   if (isa == "generic") return true;
 #if defined(MORPHIK_ONESTEP_HAS_avx2) || defined(MORPHIK_ONESTEP_HAS_avx512)
   __builtin_cpu_init();
-  const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && cpu_has_f16c();
 #endif
 #if defined(MORPHIK_ONESTEP_HAS_avx2)
   if (isa == "avx2") return avx2;
@@ -122,6 +174,15 @@ OneStepForward::OneStepForward(OneStepWeights w, const std::string& isa) : w_(st
                             w_.cond_part.data(), w_.ada_w.data(), w_.ada_b.data(), w_.x_w.data(), w_.x_b.data(),
                             w_.mlp1_w.data(), w_.mlp1_b.data(), w_.mlp2_w.data(), w_.mlp2_b.data(),
                             w_.out_w.data(), w_.out_b.data(), w_.mask.data()};
+  if (chosen != "generic") {  // the AVX2 and AVX-512 kernels convert halves in hardware (F16C)
+    const std::vector<float>* mats[] = {&w_.in_proj_w, &w_.out_proj_w, &w_.linear1_w, &w_.linear2_w,
+                                        &w_.cond_w,    &w_.ada_w,      &w_.mlp1_w,    &w_.mlp2_w};
+    long at[8];
+    for (int i = 0; i < 8; ++i) at[i] = append_halves(*mats[i], half_);
+    auto view = [&](int i) { return at[i] < 0 ? nullptr : half_.data() + at[i]; };  // after the last resize
+    v_.in_proj_h = view(0), v_.out_proj_h = view(1), v_.linear1_h = view(2), v_.linear2_h = view(3);
+    v_.cond_h = view(4), v_.ada_h = view(5), v_.mlp1_h = view(6), v_.mlp2_h = view(7);
+  }
 }
 
 void OneStepForward::modulation(const double* Tc, long B, float* ada, int threads) const {

@@ -8,6 +8,10 @@
 #include <unsupported/Eigen/SpecialFunctions>
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#if defined(__F16C__) && defined(__FMA__)
+#include <immintrin.h>
+#endif
 
 #include "morphik/onestep.hpp"
 
@@ -47,8 +51,45 @@ void layer_norm(MatF& x, const float* g, const float* b, float eps) {
   x.rowwise() += CRow(b, x.cols());
 }
 
-// out = x W + b, W (in, out) row-major at w
-void linear(const MatF& x, const float* w, const float* b, Eigen::Index n_out, MatF& out) {
+constexpr Eigen::Index kHalfRows = 8;  // at most this many rows read the half weights (a matrix-vector product)
+
+#if defined(__F16C__) && defined(__FMA__)
+// out = x W + b with W (in, out) row-major as halves; x has at most kHalfRows rows, in % 4 == 0, n_out % 8 == 0.
+// W streams through once, four of its rows at a time, each 8 columns converted once for every row of x.
+void linear_half(const MatF& x, const std::uint16_t* w, const float* b, Eigen::Index n_out, MatF& out) {
+  const Eigen::Index R = x.rows(), in = x.cols();
+  out.resize(R, n_out);
+  for (Eigen::Index r = 0; r < R; ++r) std::copy(b, b + n_out, out.data() + r * n_out);
+  for (Eigen::Index i = 0; i < in; i += 4) {
+    const std::uint16_t* w0 = w + i * n_out;
+    for (Eigen::Index j = 0; j < n_out; j += 8) {
+      const __m256 a0 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i*)(w0 + j)));
+      const __m256 a1 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i*)(w0 + n_out + j)));
+      const __m256 a2 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i*)(w0 + 2 * n_out + j)));
+      const __m256 a3 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i*)(w0 + 3 * n_out + j)));
+      for (Eigen::Index r = 0; r < R; ++r) {
+        const float* xr = x.data() + r * in + i;
+        float* o = out.data() + r * n_out + j;
+        __m256 acc = _mm256_loadu_ps(o);
+        acc = _mm256_fmadd_ps(_mm256_set1_ps(xr[0]), a0, acc);
+        acc = _mm256_fmadd_ps(_mm256_set1_ps(xr[1]), a1, acc);
+        acc = _mm256_fmadd_ps(_mm256_set1_ps(xr[2]), a2, acc);
+        acc = _mm256_fmadd_ps(_mm256_set1_ps(xr[3]), a3, acc);
+        _mm256_storeu_ps(o, acc);
+      }
+    }
+  }
+}
+#endif
+
+// out = x W + b, W (in, out) row-major at w; `wh`: the same W as halves, or null (see View)
+void linear(const MatF& x, const float* w, const float* b, Eigen::Index n_out, MatF& out,
+            const std::uint16_t* wh = nullptr) {
+#if defined(__F16C__) && defined(__FMA__)
+  if (wh && x.rows() <= kHalfRows && x.cols() % 4 == 0 && n_out % 8 == 0) return linear_half(x, wh, b, n_out, out);
+#else
+  (void)wh;
+#endif
   out.noalias() = x * CMap(w, x.cols(), n_out);
   out.rowwise() += CRow(b, n_out);
 }
@@ -81,7 +122,8 @@ void modulation(const View& w, const double* Tc, long nb, float* ada_out) {
   for (int l = 0; l < s.layers; ++l) {
     a = x;
     layer_norm(a, w.norm1_w + l * d, w.norm1_b + l * d, 1e-5f);
-    linear(a, w.in_proj_w + (long)l * d * 3 * d, w.in_proj_b + l * 3 * d, 3 * d, y);  // (nb, 3d): q | k | v
+    linear(a, w.in_proj_w + (long)l * d * 3 * d, w.in_proj_b + l * 3 * d, 3 * d, y,
+           w.in_proj_h ? w.in_proj_h + (long)l * d * 3 * d : nullptr);  // (nb, 3d): q | k | v
     for (long b = 0; b < nb; ++b) {
       for (int j = 0; j < h; ++j) {
         const long kv = ((long)l * h + j) * K * dh;
@@ -100,22 +142,24 @@ void modulation(const View& w, const double* Tc, long nb, float* ada_out) {
         o = (o + eq * v) / (sc.sum() + eq);
       }
     }
-    linear(att, w.out_proj_w + (long)l * d * d, w.out_proj_b + l * d, d, a);
+    linear(att, w.out_proj_w + (long)l * d * d, w.out_proj_b + l * d, d, a,
+           w.out_proj_h ? w.out_proj_h + (long)l * d * d : nullptr);
     x += a;
     a = x;
     layer_norm(a, w.norm2_w + l * d, w.norm2_b + l * d, 1e-5f);
-    linear(a, w.linear1_w + (long)l * d * ff, w.linear1_b + l * ff, ff, f);
+    linear(a, w.linear1_w + (long)l * d * ff, w.linear1_b + l * ff, ff, f,
+           w.linear1_h ? w.linear1_h + (long)l * d * ff : nullptr);
     gelu_exact(f);
-    linear(f, w.linear2_w + (long)l * ff * d, w.linear2_b + l * d, d, a);
+    linear(f, w.linear2_w + (long)l * ff * d, w.linear2_b + l * d, d, a,
+           w.linear2_h ? w.linear2_h + (long)l * ff * d : nullptr);
     x += a;
   }
   layer_norm(x, w.norm_w, w.norm_b, 1e-5f);
-  MatF pre = x * CMap(w.cond_w, d, s.cond);
-  pre.rowwise() += CRow(w.cond_part, s.cond);
+  MatF pre, ada_m;
+  linear(x, w.cond_w, w.cond_part, s.cond, pre, w.cond_h);
   pre.array() = pre.array() / (1.0f + (-pre.array()).exp());  // SiLU
-  Eigen::Map<MatF> ada(ada_out, nb, s.n_mod());
-  ada.noalias() = pre * CMap(w.ada_w, s.cond, s.n_mod());
-  ada.rowwise() += CRow(w.ada_b, s.n_mod());
+  linear(pre, w.ada_w, w.ada_b, s.n_mod(), ada_m, w.ada_h);
+  Eigen::Map<MatF>(ada_out, nb, s.n_mod()) = ada_m;
 }
 
 void head(const View& w, const float* ada_all, long S, long r0, long r1, const float* z, float* out_all) {
@@ -138,9 +182,11 @@ void head(const View& w, const float* ada_all, long S, long r0, long r1, const f
   for (int i = 0; i < s.blocks; ++i) {
     const long o = 3L * i * W;
     modulate(o);
-    linear(y, w.mlp1_w + (long)i * W * s.mlp, w.mlp1_b + (long)i * s.mlp, s.mlp, a);
+    linear(y, w.mlp1_w + (long)i * W * s.mlp, w.mlp1_b + (long)i * s.mlp, s.mlp, a,
+           w.mlp1_h ? w.mlp1_h + (long)i * W * s.mlp : nullptr);
     gelu_tanh(a);
-    linear(a, w.mlp2_w + (long)i * s.mlp * W, w.mlp2_b + (long)i * W, W, dlt);
+    linear(a, w.mlp2_w + (long)i * s.mlp * W, w.mlp2_b + (long)i * W, W, dlt,
+           w.mlp2_h ? w.mlp2_h + (long)i * s.mlp * W : nullptr);
     for (long r = 0; r < R; ++r) {  // hid += gate * mlp
       const float* gate = ada_all + ((r0 + r) / S) * n_mod + o + 2 * W;
       hid.row(r).array() += CRow(gate, W).array() * dlt.row(r).array();

@@ -2,10 +2,13 @@
 // pass of the shipped prior agree with torch (the parity fixtures) to 1e-5.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <random>
 #include <string>
+#include <vector>
 
 #include "fixtures.hpp"
 #include "morphik/errors.hpp"
@@ -136,5 +139,47 @@ TEST_CASE("robot encoding and forward pass agree with torch (fixtures, 1e-5)") {
     for (size_t i = 0; i < x.size(); ++i) worst_x = std::max(worst_x, std::abs(out[i] - x[i]) / std::max(1.0, std::abs(x[i])));
     CHECK(worst_x < 1e-5);
     MESSAGE(std::string(robot) << ": encoding " << worst << ", forward " << worst_x);
+  }
+}
+
+TEST_CASE("the half-weight kernels (one target, a few samples) give the float kernels' result") {
+  const auto isas = OneStepForward::available_isas();
+  if (isas.back() == "generic") {
+    MESSAGE("no AVX2 kernels on this build or CPU; skipped");
+    return;
+  }
+  const OneStepModel model = load_weights(default_weights_path());
+  Chain can;  // a 7-joint toy chain: alternating z and y axes along x, unit reach
+  can.n = 7;
+  for (int i = 0; i < 7; ++i) {
+    const double w[3] = {0.0, i % 2 ? 1.0 : 0.0, i % 2 ? 0.0 : 1.0};
+    for (int k = 0; k < 3; ++k) can.w.push_back(w[k]);
+    const double p[3] = {i / 8.0, 0.0, 0.0};
+    for (int k = 0; k < 3; ++k) can.p.push_back(p[k]);
+    can.lower.push_back(-2.0);
+    can.upper.push_back(2.0);
+  }
+  for (int i = 0; i < 16; ++i) can.M[i] = (i % 5 == 0) ? 1.0 : 0.0;
+  can.M[3] = 1.0;
+  const OneStepForward fast(encode_robot(model, can), isas.back());
+  const OneStepForward plain(encode_robot(model, can), "generic");
+  CHECK(fast.reads_halves());   // the shipped weights are stored as halves
+  CHECK(!plain.reads_halves());
+  std::mt19937 gen(3);
+  std::normal_distribution<float> normal;
+  for (long S : {1L, 6L, 16L, 40L}) {
+    CAPTURE(S);
+    double Tc[16] = {0, -1, 0, 0.3, 1, 0, 0, 0.2, 0, 0, 1, 0.4, 0, 0, 0, 1};
+    std::vector<float> z(9 * S), a(9 * S), b(9 * S);
+    for (auto& v : z) v = normal(gen);
+    fast.forward(Tc, z.data(), 1, S, a.data(), 1);
+    plain.forward(Tc, z.data(), 1, S, b.data(), 1);
+    double worst = 0.0, size = 0.0;
+    for (long i = 0; i < 9 * S; ++i) {
+      worst = std::max(worst, (double)std::abs(a[i] - b[i]));
+      size = std::max(size, (double)std::abs(b[i] - z[i]));
+    }
+    CHECK(size > 0.1);   // the network moves the noise: the comparison is not of the identity
+    CHECK(worst < 1e-5);
   }
 }

@@ -6,6 +6,7 @@
 // The kernels (onestep_kernels.cpp, Eigen) are compiled once per instruction set (generic; on x86-64 also
 // AVX2+FMA and AVX-512) and the best one the CPU runs is chosen at construction.
 #pragma once
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -57,6 +58,11 @@ struct View {
   const float *query_w, *query_b, *norm1_w, *norm1_b, *in_proj_w, *in_proj_b, *out_proj_w, *out_proj_b, *norm2_w,
       *norm2_b, *linear1_w, *linear1_b, *linear2_w, *linear2_b, *keys, *values, *key_bias, *norm_w, *norm_b,
       *cond_w, *cond_part, *ada_w, *ada_b, *x_w, *x_b, *mlp1_w, *mlp1_b, *mlp2_w, *mlp2_b, *out_w, *out_b, *mask;
+  // The same matrices as IEEE half floats, or null: set only where every entry is exactly a half (the shipped
+  // weights are stored as halves) and the kernels convert in hardware (F16C). A few rows at a time (one target's
+  // encoder pass) are memory-bound, and halves read half the bytes; the values, so the results, are unchanged.
+  const std::uint16_t *in_proj_h = nullptr, *out_proj_h = nullptr, *linear1_h = nullptr, *linear2_h = nullptr,
+                      *cond_h = nullptr, *ada_h = nullptr, *mlp1_h = nullptr, *mlp2_h = nullptr;
 };
 
 struct Kernels {
@@ -87,6 +93,8 @@ class OneStepForward {
 
   const OneStepSizes& size() const { return w_.size; }
   const char* isa() const { return k_.isa; }
+  // Whether small batches read the weights as halves (every encoder and head matrix exactly a half, F16C kernels).
+  bool reads_halves() const { return v_.ada_h != nullptr; }
 
   // AdaLN modulation ada (B, n_mod) of canonical targets Tc (B, row-major 4x4).
   void modulation(const double* Tc, long B, float* ada, int threads = 0) const;
@@ -100,6 +108,7 @@ class OneStepForward {
 
  private:
   OneStepWeights w_;
+  std::vector<std::uint16_t> half_;  // the View's half copies, one after another
   onestep_detail::View v_;
   onestep_detail::Kernels k_;
 };
