@@ -1,9 +1,9 @@
 """The sampler table (uniform seeds, the flow model at 1/2/4/10 steps, the one-step student): a thin entry
-point over `morphik.sampler_table.main`.
+point over `morphik.bench.sampler_table.main`.
 
     python scripts/sampler_table.py --manifest ../robots/manifest.json --student models/morphik-cpu-fast.pt
 """
-from morphik.sampler_table import main
+from morphik.bench.sampler_table import main
 
 if __name__ == "__main__":
     main()

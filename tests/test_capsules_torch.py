@@ -1,13 +1,15 @@
-"""The torch capsule filter (`morphik.capsules_torch`) against the C++ core's `self_collision_packed`, which
+"""The torch capsule filter (`morphik.learn.capsules`) against the C++ core's `self_collision_packed`, which
 tests/test_core.py checks against coal: identical verdicts and distances to rounding in float64 on thousands
 of random configurations of zoo robots, the same verdicts in float32, and the device data source built on it."""
 import numpy as np
 import pytest
 import torch
 
-from morphik import _core, kinematics, zoo
-from morphik.capsules_torch import link_points, segment_distance, self_collision
-from morphik.chain import Chain, PackedChains, pack
+from morphik import _core
+from morphik.learn import kinematics
+from morphik.robots import zoo
+from morphik.learn.capsules import link_points, segment_distance, self_collision
+from morphik.robot.chain import Chain, PackedChains, pack
 
 
 @pytest.fixture(autouse=True)
@@ -121,7 +123,7 @@ def test_dropped_and_touching_links_follow_the_core_rule():
 
 
 def test_device_data_is_collision_free_and_consistent(robots):
-    from morphik.distill import DeviceData
+    from morphik.learn.distill import DeviceData
 
     data = DeviceData(robots, "cpu")
     g = torch.Generator().manual_seed(0)
@@ -141,7 +143,7 @@ def test_device_data_is_collision_free_and_consistent(robots):
 
 def test_device_data_gives_up_on_a_robot_that_always_collides(caplog):
     """As OnlineData: after RESAMPLE_ROUNDS redraws the colliding samples are kept, counted and logged."""
-    from morphik.distill import RESAMPLE_ROUNDS, DeviceData
+    from morphik.learn.distill import RESAMPLE_ROUNDS, DeviceData
 
     tool = np.eye(4)
     tool[:3, 3] = [0.5, 0.02, 0.0]
@@ -149,7 +151,7 @@ def test_device_data_gives_up_on_a_robot_that_always_collides(caplog):
     chain = Chain(np.array([[0.0, 0.0, 1.0]] * 6), np.array(points, float), -1e-3 * np.ones(6), 1e-3 * np.ones(6),
                   tool, radii=np.full(6, 0.05))
     data = DeviceData(pack([chain]), "cpu")
-    with caplog.at_level("WARNING", logger="morphik.distill"):
+    with caplog.at_level("WARNING", logger="morphik.learn.distill"):
         theta = data.sample_q(torch.zeros(5, dtype=torch.long), torch.Generator().manual_seed(0))
     assert theta.shape == (5, 9) and data.kept_colliding == 5
     assert f"still collide after {RESAMPLE_ROUNDS} redraws" in caplog.text
@@ -159,8 +161,8 @@ def test_device_data_draws_as_the_cpu_rejection_sampler(robots):
     """The batched redraws (several candidates per round) give the distribution of plain rejection sampling:
     per-joint means and spreads equal OnlineData's (C++ filter) within sampling error, on a robot that rejects
     a large share of uniform draws."""
-    from morphik.distill import DeviceData
-    from morphik.training import OnlineData
+    from morphik.learn.distill import DeviceData
+    from morphik.learn.training import OnlineData
 
     # the robot that rejects most uniform draws, short of rejecting nearly all
     R = len(robots)

@@ -4,7 +4,8 @@ import json
 import numpy as np
 import pytest
 
-from morphik import cli, robots
+from morphik import cli
+from morphik.robots import real as robots
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 import morphik
 from morphik import Chain, _core
-from morphik.chain import pack, pose_error
+from morphik.robot.chain import pack, pose_error
 
 
 def random_chain(rng, n=7, scale=1.0):

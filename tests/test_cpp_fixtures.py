@@ -16,11 +16,12 @@ import numpy as np
 import pytest
 import torch
 
-from morphik import Solver, robots
-from morphik.checkpoint import default_checkpoint_path, load_checkpoint
-from morphik.chain import pack
-from morphik.model import chain_tensors
-from morphik.weights import weights_path_of
+from morphik import Solver
+from morphik.robots import real as robots
+from morphik.learn.checkpoint import default_checkpoint_path, load_checkpoint
+from morphik.robot.chain import pack
+from morphik.learn.model import chain_tensors
+from morphik.learn.weights import weights_path_of
 
 ROBOTS = ("panda", "ur5", "xarm7")
 
@@ -106,7 +107,7 @@ def test_write_cpp_fixtures(tmp_path):
     out = Path(os.environ.get("MORPHIK_CPP_FIXTURES") or tmp_path)
     out.mkdir(parents=True, exist_ok=True)
     weights = weights_path_of(default_checkpoint_path())
-    assert weights.exists(), f"{weights} missing: python -m morphik.weights"
+    assert weights.exists(), f"{weights} missing: python -m morphik.learn.weights"
     net = load_checkpoint()
     torch.set_num_threads(1)
     for name in ROBOTS:

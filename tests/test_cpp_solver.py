@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import morphik
-from morphik import Solver, _core, robots
+from morphik import Solver, _core
+from morphik.robots import real as robots
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Distillation of the flow model into the one-step student (`morphik.distill`): it learns on real data, it
+"""Distillation of the flow model into the one-step student (`morphik.learn.distill`): it learns on real data, it
 continues from a student export and from states written before the device options existed, the device data
 path resumes exactly, and the GPU script `scripts/train_gpu.sh` runs end to end on CPU with the tiny preset."""
 import json
@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 import torch
 
-from morphik import zoo
-from morphik.chain import PackedChains
-from morphik.checkpoint import load_checkpoint, load_state, save_state
-from morphik.distill import DistillConfig, distill, distillation_loss
-from morphik.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
+from morphik.robots import zoo
+from morphik.robot.chain import PackedChains
+from morphik.learn.checkpoint import load_checkpoint, load_state, save_state
+from morphik.learn.distill import DistillConfig, distill, distillation_loss
+from morphik.learn.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
 
 ROOT = Path(__file__).resolve().parents[1]
 TEACHER = ROOT / "models" / "morphik-cpu-xs.pt"
@@ -62,7 +62,7 @@ def _params(model):
 def test_distillation_lowers_the_students_loss(tmp_path):
     """On eight real zoo robots, 100 steps bring the EMA student's objective well below where it started
     (the student starts as x = z, the teacher's map is far from that)."""
-    from morphik.distill import DeviceData, _load_teacher
+    from morphik.learn.distill import DeviceData, _load_teacher
 
     train = _pool(2)
     cfg = _cfg(tmp_path, steps=100, targets_per_step=32, draws=4, lr=3e-3, warmup_steps=10, lambda_fk=0.25)
@@ -88,7 +88,7 @@ def test_distillation_lowers_the_students_loss(tmp_path):
 def test_winner_takes_all_term_is_each_targets_best_draw(tmp_path):
     """lambda_wta adds the FK loss of each target's most accurate draw only (draws grouped per target), so the
     other draws keep the teacher's branches."""
-    from morphik.distill import DeviceData, _load_teacher, fk_losses
+    from morphik.learn.distill import DeviceData, _load_teacher, fk_losses
 
     cfg = _cfg(tmp_path, draws=4, lambda_d=0.0, lambda_fk=0.0, lambda_wta=1.0)
     teacher, _ = _load_teacher(cfg.teacher)
@@ -107,7 +107,7 @@ def test_winner_takes_all_term_is_each_targets_best_draw(tmp_path):
 def test_polished_teacher_targets_are_closer_to_their_targets():
     """`teacher_polish`: the teacher's endpoints after C++ DLS steps reach their targets better (position and
     orientation, judged by torch FK), stay within the limits, and padded joint slots stay 0."""
-    from morphik.distill import DeviceData, _load_teacher, fk_losses, polish_targets, teacher_map
+    from morphik.learn.distill import DeviceData, _load_teacher, fk_losses, polish_targets, teacher_map
 
     teacher, _ = _load_teacher(str(TEACHER))
     ch, T, _ = DeviceData(_pool(2), "cpu").batch(48, torch.Generator().manual_seed(0))
@@ -172,7 +172,7 @@ def test_init_from_an_export_keeps_progress_with_a_fresh_optimiser(tmp_path, poo
 def test_cli_init_from_takes_the_exports_recipe(tmp_path, monkeypatch):
     """`--init-from` on the command line: the export's recipe (teacher steps, FK weight, model) carries on,
     where and how it ran (threads, intervals, paths) does not, and flags given override it."""
-    from morphik.distill import main
+    from morphik.learn.distill import main
 
     monkeypatch.setenv("MORPHIK_CACHE_DIR", str(tmp_path / "cache"))
     exp = tmp_path / "a.pt"
@@ -241,7 +241,7 @@ def test_train_gpu_script_rehearsal_on_cpu(tmp_path):
 def test_learning_rate_warms_up_holds_then_decays_linearly():
     """Warm-up from the run's first step, constant after it, and with a decay set, a straight line from the
     decay's start to lr * lr_final, which then holds."""
-    from morphik.distill import DistillConfig, learning_rate
+    from morphik.learn.distill import DistillConfig, learning_rate
 
     cfg = DistillConfig(lr=1e-3, warmup_steps=10)
     assert learning_rate(cfg, 0) == pytest.approx(1e-4) and learning_rate(cfg, 9) == pytest.approx(1e-3)

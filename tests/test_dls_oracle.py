@@ -12,7 +12,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from morphik import Solver, SolverOptions, robots
+from morphik import Solver, SolverOptions
+from morphik.robots import real as robots
 
 ADAPTIVE_REF = 0.1  # kAdaptiveRef: lambda^2 scaled by min(1, |W e| / 0.1)
 TOL = 1e-12

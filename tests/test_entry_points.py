@@ -1,19 +1,20 @@
 """Every entry point a user starts from, `Solver(path)`, `Solver(pinocchio.Model)` and `morphik solve`, raises the
 import layer's errors: mimic joints tied to the chain, a missing URDF, swapped limits, unknown frames,
 unsupported joints and a DoF outside 6-9. These hold once `Solver.__init__` builds its model and chain with
-`morphik.importers.import_chain` and `morphik solve` hands the URDF path to `Solver`."""
+`morphik.robot.importers.import_chain` and `morphik solve` hands the URDF path to `Solver`."""
 import pinocchio as pin
 import pytest
 import torch
 
-from morphik import InvalidChain, MorphikError, UnknownFrame, UnsupportedJoint, robots
+from morphik import InvalidChain, MorphikError, UnknownFrame, UnsupportedJoint
+from morphik.robots import real as robots
 from morphik.errors import URDFNotFound
 from urdf_samples import FINE, LEADER_ON_CHAIN, ON_CHAIN, mimic_arm_urdf, serial_urdf
 
 
 @pytest.fixture(scope="module")
 def net():
-    from morphik.model import ModelConfig, MorphIK
+    from morphik.learn.model import ModelConfig, MorphIK
 
     torch.manual_seed(0)
     return MorphIK(ModelConfig.tiny()).eval()
@@ -107,7 +108,7 @@ def test_cli_solve_swapped_limits(tmp_path, capsys):
 
 
 def test_solver_rejects_a_bad_bottom_row(net):
-    """Solver.solve and Solver.sample validate targets with morphik.poses.as_poses: a bottom row [0 0 0 2]
+    """Solver.solve and Solver.sample validate targets with morphik.robot.poses.as_poses: a bottom row [0 0 0 2]
     (once solved and reported converged 0.33 m off) is InvalidTarget."""
     from morphik import InvalidTarget
 

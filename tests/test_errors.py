@@ -2,7 +2,8 @@
 import pytest
 
 import morphik
-from morphik import errors, robots
+from morphik import errors
+from morphik.robots import real as robots
 
 BUILTIN = {
     "UnsupportedJoint": ValueError, "InvalidChain": ValueError, "InvalidTarget": ValueError,

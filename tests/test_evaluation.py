@@ -1,10 +1,10 @@
-"""The paper's evaluation (morphik.evaluation): Table III / II on packed robots, Table V by calling the stages."""
+"""The paper's evaluation (morphik.bench): Table III / II on packed robots, Table V by calling the stages."""
 import numpy as np
 import pytest
 import torch
 
-from morphik import evaluation as ev
-from morphik.model import ModelConfig, MorphIK
+from morphik import bench as ev
+from morphik.learn.model import ModelConfig, MorphIK
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +40,8 @@ def test_table2_counts_are_consistent(net):
 
 def test_timing_calls_the_stages_and_leaves_the_solver_alone(net):
     """Table V times `seed_source`, `polish_canonical` and `solve` as they are: nothing on the solver is replaced."""
-    from morphik import robots
-    from morphik.solver import Solver, SolverOptions
+    from morphik.robots import real as robots
+    from morphik.solve.solver import Solver, SolverOptions
 
     e = robots.get("ur5")
     s = Solver(e.pinocchio_model(), e.tip, base=e.base, checkpoint=net,

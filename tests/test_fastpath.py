@@ -1,16 +1,17 @@
-"""The one-step model's fast paths (morphik.fastpath): the C++ forward pass (`_core._OneStepForward`, every
+"""The one-step model's fast paths (morphik.solve.fastpath): the C++ forward pass (`_core._OneStepForward`, every
 instruction set this CPU runs) and the NumPy one agree with the torch model, through `encode` + `head` and
 through `robot_cache` + `encode_query` + `head`, to 1e-4; bad input raises ValueError."""
 import numpy as np
 import pytest
 import torch
 
-from morphik import _core, robots
-from morphik.chain import pack
-from morphik.fastpath import FastOneStep
-from morphik.model import chain_tensors
-from morphik.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
-from morphik.training import toy_chains
+from morphik import _core
+from morphik.robots import real as robots
+from morphik.robot.chain import pack
+from morphik.solve.fastpath import FastOneStep
+from morphik.learn.model import chain_tensors
+from morphik.learn.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
+from morphik.learn.training import toy_chains
 
 TOL = 1e-4
 ISAS = _core._OneStepForward.available_isas()
@@ -175,7 +176,7 @@ def test_wrong_weight_shapes_raise(default_net):
 
 def test_model_seeds_use_the_cpp_backend(default_net):
     """ModelSeeds' fast path (FastOneStep with its default backend) runs in C++ and draws what torch draws."""
-    from morphik.seeds import ModelSeeds
+    from morphik.solve.seeds import ModelSeeds
 
     chain = CHAINS[7]
     Tc, _ = inputs(chain, 3, 1, seed=5)
@@ -190,7 +191,7 @@ def test_model_seeds_use_the_cpp_backend(default_net):
 def test_compiled_angles_equal_forward_then_the_python_map(default_net):
     """`_OneStepForward.angles` (forward and the map to clamped joint angles in one call, what ModelSeeds runs)
     gives bit for bit what `forward` followed by ModelSeeds' NumPy map gives; bad limits raise ValueError."""
-    from morphik.seeds import ModelSeeds
+    from morphik.solve.seeds import ModelSeeds
 
     chain = CHAINS[7]
     Tc, z = inputs(chain, 4, 33, seed=8)

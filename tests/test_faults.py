@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 import torch
 
-from morphik.checkpoint import load_checkpoint, load_state
+from morphik.learn.checkpoint import load_checkpoint, load_state
 
 ROOT = Path(__file__).resolve().parents[1]
 TEACHER = ROOT / "models" / "morphik-cpu-xs.pt"
@@ -35,8 +35,8 @@ CHILD = textwrap.dedent('''
     import hashlib, json, sys
     import torch
     torch.set_num_threads(1)
-    import morphik.checkpoint as ck
-    from morphik.training import TrainConfig, toy_chains, train
+    import morphik.learn.checkpoint as ck
+    from morphik.learn.training import TrainConfig, toy_chains, train
 
     kind, run, log = sys.argv[1], sys.argv[2], sys.argv[3]
 
@@ -71,7 +71,7 @@ CHILD = textwrap.dedent('''
                           ckpt_every_minutes=every, export_every_minutes=1e9, progress=False, bf16=False, threads=1)
         train(cfg, train_pool=pool, eval_pool=pool)
     else:
-        from morphik.distill import DistillConfig, distill
+        from morphik.learn.distill import DistillConfig, distill
         cfg = DistillConfig(preset="tiny", teacher=sys.argv[5], teacher_steps=2, run_dir=run, export_path=None,
                             steps=10**6, targets_per_step=8, draws=2, warmup_steps=1, bf16=False,
                             eval_every_steps=10**9, eval_robots=2, eval_targets=2, log_every=1,
@@ -105,7 +105,7 @@ STALLER = textwrap.dedent('''
     import io, sys, time
     from pathlib import Path
     import torch
-    import morphik.checkpoint as ck
+    import morphik.learn.checkpoint as ck
 
     path, marker = sys.argv[1], Path(sys.argv[2])
     real_save = torch.save
@@ -135,7 +135,7 @@ ZYGOTE = textwrap.dedent('''
     import torch
     torch.set_num_threads(1)
     torch.optim.AdamW(torch.nn.Linear(1, 1).parameters())
-    import morphik.checkpoint, morphik.distill, morphik.training  # noqa: F401
+    import morphik.learn.checkpoint, morphik.learn.distill, morphik.learn.training  # noqa: F401
 
     jobs, pids = json.loads(sys.argv[1]), {}
     for kind, argv in jobs.items():
@@ -233,7 +233,7 @@ def check_on_disk(run, logged, last_step):
 def test_training_killed_at_a_random_moment_resumes_from_a_whole_checkpoint(killed):
     """SIGKILL a tiny training run at a random moment after its first checkpoint (one every half second):
     last.pt is whole and at most one interval old, and the run resumes from it and finishes."""
-    from morphik.training import TrainConfig, toy_chains, train
+    from morphik.learn.training import TrainConfig, toy_chains, train
 
     st = check_on_disk(*killed["train"])
     pool = lambda: toy_chains(6, seed=7)  # noqa: E731
@@ -244,8 +244,8 @@ def test_training_killed_at_a_random_moment_resumes_from_a_whole_checkpoint(kill
 
 def test_distillation_killed_at_a_random_moment_resumes_from_a_whole_checkpoint(killed):
     """The same for a tiny distillation run: last.pt is a whole state at most one interval old, and resumes."""
-    from morphik.distill import DistillConfig, distill
-    from morphik.training import toy_chains
+    from morphik.learn.distill import DistillConfig, distill
+    from morphik.learn.training import toy_chains
 
     st = check_on_disk(*killed["distill"])
     pool = lambda: toy_chains(6, seed=7)  # noqa: E731
@@ -306,7 +306,7 @@ def test_a_writer_killed_at_random_moments_never_leaves_a_torn_file(tmp_path):
 
 
 def _tiny_flow():
-    from morphik.model import ModelConfig, MorphIK
+    from morphik.learn.model import ModelConfig, MorphIK
 
     torch.manual_seed(0)
     return MorphIK(ModelConfig.tiny())
@@ -318,8 +318,8 @@ def _params(net):
 
 @pytest.fixture(scope="module")
 def ur5_packed():
-    from morphik import robots
-    from morphik.chain import pack
+    from morphik.robots import real as robots
+    from morphik.robot.chain import pack
 
     return pack([robots.get("ur5").chain().canonical().chain])
 
@@ -328,8 +328,8 @@ def test_ctrl_c_inside_the_ema_update_keeps_the_last_finished_step(ur5_packed, m
     """SIGINT arriving halfway through the EMA update of step 3: fine-tuning stops after that step, and its
     weights equal an uninterrupted run's after 3 steps bit for bit (not a mix of steps 2 and 3); the previous
     SIGINT handler is back afterwards."""
-    from morphik import finetune
-    from morphik.training import step as step_mod
+    from morphik.learn import finetune
+    from morphik.learn.training import step as step_mod
 
     real, calls = step_mod.update_ema, []
 
@@ -361,7 +361,9 @@ def test_sigint_at_a_random_moment_of_solver_finetune_keeps_the_last_finished_st
     as many steps, bit for bit; the solver runs on them."""
     import threading
 
-    from morphik import Solver, finetune, robots
+    from morphik import Solver
+    from morphik.learn import finetune
+    from morphik.robots import real as robots
 
     e = robots.get("ur5")
     s = Solver(e.pinocchio_model(), tip=e.tip, base=e.base, checkpoint=_tiny_flow())

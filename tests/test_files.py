@@ -22,13 +22,14 @@ def test_cache_dir_env_and_default(monkeypatch, tmp_path):
 
 def test_every_cache_user_shares_the_directory(monkeypatch, tmp_path):
     """The zoo, the robot catalogue and the fine-tune cache all live under the one cache directory."""
-    from morphik import finetune, robots, zoo
+    from morphik.learn import finetune
+    from morphik.robots import real as robots, zoo
 
     monkeypatch.setenv("MORPHIK_CACHE_DIR", str(tmp_path))
     assert os.path.dirname(zoo._class_path(6, 10, 0)) == str(tmp_path)
     assert robots.cache_dir() == tmp_path
     torch = pytest.importorskip("torch")
-    from morphik.model import ModelConfig, MorphIK
+    from morphik.learn.model import ModelConfig, MorphIK
 
     torch.manual_seed(0)
     assert finetune.cache_path("abc", MorphIK(ModelConfig.tiny())).parent == tmp_path / "finetuned"

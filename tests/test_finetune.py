@@ -5,10 +5,11 @@ import numpy as np
 import pytest
 import torch
 
-from morphik import finetune, robots
-from morphik.checkpoint import load_checkpoint
-from morphik.model import ModelConfig, MorphIK
-from morphik.solver import Solver, SolverOptions
+from morphik.learn import finetune
+from morphik.robots import real as robots
+from morphik.learn.checkpoint import load_checkpoint
+from morphik.learn.model import ModelConfig, MorphIK
+from morphik.solve.solver import Solver, SolverOptions
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +96,7 @@ def test_finetune_network_returns_a_new_network(ur5):
     net = tiny_net()
     before = _params(net).clone()
     packed = ur5.chain().canonical().chain
-    from morphik.chain import pack
+    from morphik.robot.chain import pack
 
     out, summary = finetune.finetune_network(net, pack([packed]), steps=4, batch_size=16, progress=False)
     assert torch.equal(_params(net), before) and out is not net and not out.training
@@ -108,7 +109,7 @@ def test_finetune_network_returns_a_new_network(ur5):
 def test_adapted_network_caches_by_fingerprint_and_base(ur5, tmp_path, monkeypatch):
     """adapted_network: a miss fine-tunes and writes <cache>/finetuned/<fingerprint>-<base tag>.pt, the next call
     loads it bit-identically; another base network misses; a damaged entry is fine-tuned again."""
-    from morphik.chain import pack
+    from morphik.robot.chain import pack
 
     monkeypatch.setenv("MORPHIK_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(finetune, "ADAPT_STEPS", 2)
@@ -131,7 +132,7 @@ def test_adapted_network_caches_by_fingerprint_and_base(ur5, tmp_path, monkeypat
 def test_solver_budget_is_one_constant(ur5, tmp_path, monkeypatch):
     """Solver.finetune() and adapt=True spend the same budget, read from one constant per network kind at call
     time (flow: ADAPT_STEPS x ADAPT_BATCH_SIZE; one-step: ADAPT_STEPS_ONE_STEP x ADAPT_BATCH_SIZE_ONE_STEP)."""
-    from morphik.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
+    from morphik.learn.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
 
     flow, one = tiny_net(), OneStepIK(OneStepConfig(**ONESTEP_PRESETS["tiny"]))
     assert finetune.adapt_steps(flow) == finetune.ADAPT_STEPS

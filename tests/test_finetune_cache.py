@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 import torch
 
-from morphik import Solver, finetune, robots
-from morphik.model import ModelConfig, MorphIK
+from morphik import Solver
+from morphik.learn import finetune
+from morphik.robots import real as robots
+from morphik.learn.model import ModelConfig, MorphIK
 
 ARM = [f"panda_joint{i}" for i in range(1, 8)]
 

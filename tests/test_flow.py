@@ -1,8 +1,8 @@
-"""The flow-matching path and the Euler integrator (morphik.flow), against closed forms."""
+"""The flow-matching path and the Euler integrator (morphik.learn.flow), against closed forms."""
 import pytest
 import torch
 
-from morphik.flow import euler, sample_path
+from morphik.learn.flow import euler, sample_path
 
 
 def test_path_interpolates_and_its_velocity_is_the_difference():

@@ -5,10 +5,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from morphik import Chain, InvalidChain, MorphikError, UnknownFrame, UnsupportedJoint, robots
+from morphik import Chain, InvalidChain, MorphikError, UnknownFrame, UnsupportedJoint
+from morphik.robots import real as robots
 from morphik.errors import InvalidURDF, URDFNotFound
-from morphik.importers import chain_from_pinocchio, import_chain
-from morphik.pinocchio_import import load_urdf
+from morphik.robot.importers import chain_from_pinocchio, import_chain
+from morphik.robot.pinocchio import load_urdf
 from urdf_samples import serial_urdf
 
 

@@ -1,12 +1,13 @@
-"""Torch FK and pose helpers (morphik.kinematics) against the C++ core."""
+"""Torch FK and pose helpers (morphik.learn.kinematics) against the C++ core."""
 import numpy as np
 import pytest
 import torch
 
-from morphik import _core, kinematics
-from morphik.chain import Chain
-from morphik.model import chain_tensors
-from morphik.training import toy_chains
+from morphik import _core
+from morphik.learn import kinematics
+from morphik.robot.chain import Chain
+from morphik.learn.model import chain_tensors
+from morphik.learn.training import toy_chains
 
 
 @pytest.fixture(scope="module")

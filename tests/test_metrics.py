@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from morphik import metrics, zoo
-from morphik.chain import Chain
+from morphik.robots import metrics, zoo
+from morphik.robot.chain import Chain
 
 X, Y, Z = np.eye(3)
 

@@ -11,9 +11,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from morphik import Chain, UnsupportedJoint, robots
-from morphik.importers import chain_from_pinocchio, import_chain
-from morphik.pinocchio_import import model_mimic_joints, urdf_mimic_joints
+from morphik import Chain, UnsupportedJoint
+from morphik.robots import real as robots
+from morphik.robot.importers import chain_from_pinocchio, import_chain
+from morphik.robot.pinocchio import model_mimic_joints, urdf_mimic_joints
 from urdf_samples import FINE, LEADER_ON_CHAIN, ON_CHAIN, mimic_arm_urdf
 
 

@@ -1,11 +1,11 @@
-"""The MorphIK network (morphik.model) and its checkpoints (morphik.checkpoint)."""
+"""The MorphIK network (morphik.learn.model) and its checkpoints (morphik.learn.checkpoint)."""
 import numpy as np
 import pytest
 import torch
 
-from morphik import checkpoint
-from morphik.model import MODEL_PRESETS, ModelConfig, MorphIK, chain_tensors
-from morphik.training import toy_chains
+from morphik.learn import checkpoint
+from morphik.learn.model import MODEL_PRESETS, ModelConfig, MorphIK, chain_tensors
+from morphik.learn.training import toy_chains
 
 
 def _perturbed(model):
@@ -23,7 +23,7 @@ def setup():
     model = _perturbed(MorphIK(ModelConfig.tiny()))
     ch = chain_tensors(P)
     q = torch.tensor(np.random.default_rng(0).uniform(P.lower, P.upper), dtype=torch.float32)
-    from morphik import kinematics
+    from morphik.learn import kinematics
     T = kinematics.fk(ch.w, ch.p, ch.M, q)
     return P, model, ch, T
 

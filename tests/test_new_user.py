@@ -13,9 +13,10 @@ import pinocchio as pin
 import pytest
 
 import morphik
-from morphik import cli, robots
+from morphik import cli
+from morphik.robots import real as robots
 from morphik.errors import UnknownRobotOrFile
-from morphik.seeds import ConfigurationSeeds
+from morphik.solve.seeds import ConfigurationSeeds
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -71,7 +72,7 @@ def test_import_and_a_uniform_solve_load_no_torch():
 def test_public_face_is_small():
     assert len(morphik.__all__) <= 15 and all(hasattr(morphik, n) for n in morphik.__all__)
     assert morphik.__version__ != "0+unknown"
-    assert morphik.Polisher is __import__("morphik.polish", fromlist=["Polisher"]).Polisher  # moved, still reachable
+    assert morphik.Polisher is __import__("morphik.solve.polish", fromlist=["Polisher"]).Polisher  # moved, still reachable
 
 
 def _ur5():
@@ -191,7 +192,7 @@ def test_chain_messages_say_what_is_wrong():
 
 
 def test_a_skewed_rotation_reports_its_orthogonality_error():
-    from morphik.poses import as_poses
+    from morphik.robot.poses import as_poses
 
     T = np.eye(4)
     T[0, 1] = 0.3  # det 1, not orthonormal

@@ -1,11 +1,11 @@
-"""The orientation diagnosis (morphik.evaluation.orientation): the facts its report rests on."""
+"""The orientation diagnosis (morphik.bench.orientation): the facts its report rests on."""
 import numpy as np
 import pytest
 import torch
 
-from morphik import kinematics
-from morphik.evaluation.orientation import Draws, half_angle_deg, robot_group, select, uniform_draws
-from morphik.evaluation.orientation.wrist import _split, wrist_resolve
+from morphik.learn import kinematics
+from morphik.bench.orientation import Draws, half_angle_deg, robot_group, select, uniform_draws
+from morphik.bench.orientation.wrist import _split, wrist_resolve
 
 
 def _random_rotations(n, rng):
@@ -58,7 +58,7 @@ def test_wrist_split_composes_to_the_chain():
 def test_wrist_resolve_reaches_orientation_when_the_draws_are_exact(monkeypatch):
     """A prior that returns the target's own configuration leaves nothing to re-solve: orientation stays ~0 and
     the tool does not move, though restarts find other wrist solutions of the same orientation."""
-    import morphik.evaluation.orientation.wrist as wrist
+    import morphik.bench.orientation.wrist as wrist
 
     g = robot_group("heldout", per_class=1)
     d = uniform_draws(g, 4, np.random.default_rng(2))

@@ -12,8 +12,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from morphik import Chain, robots
-from morphik.importers import chain_from_pinocchio
+from morphik import Chain
+from morphik.robots import real as robots
+from morphik.robot.importers import chain_from_pinocchio
 
 TOL = 1e-10
 N_CONFIGS = 100

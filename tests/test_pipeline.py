@@ -4,9 +4,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from morphik import Solver, SolverOptions, _core, robots
-from morphik.polish import Polisher
-from morphik.seeds import UniformSeeds
+from morphik import Solver, SolverOptions, _core
+from morphik.robots import real as robots
+from morphik.solve.polish import Polisher
+from morphik.solve.seeds import UniformSeeds
 
 
 @pytest.fixture(scope="module")

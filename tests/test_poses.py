@@ -1,10 +1,10 @@
-"""`morphik.poses.as_poses`, the one target validator: every accepted form, every rejected one, and Chain using it."""
+"""`morphik.robot.poses.as_poses`, the one target validator: every accepted form, every rejected one, and Chain using it."""
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from morphik import Chain, InvalidTarget, MorphikError
-from morphik.poses import as_poses
+from morphik.robot.poses import as_poses
 
 
 def rigid(k=3, seed=0):
@@ -76,7 +76,8 @@ def test_rotation_block_must_be_a_rotation():
 def test_compiled_check_flags_everything_the_numpy_check_rejects(monkeypatch):
     """`_core.pose_defects` (the fast path) flags every pose the NumPy checks reject, with the same category,
     on poses perturbed around both tolerances; valid ones pass both."""
-    from morphik import _core, poses
+    from morphik import _core
+    from morphik.robot import poses
 
     rng = np.random.default_rng(3)
     T = np.repeat(rigid(1), 400, axis=0)
@@ -132,16 +133,16 @@ def test_chain_uses_the_validator():
         with pytest.raises(InvalidTarget, match="bottom row"):
             call(bad)
     assert chain.polish(np.zeros((0, 6)), np.zeros((0, 4, 4))).q.shape == (0, 6)  # an empty batch is a batch
-    import morphik.chain
+    import morphik.robot.chain
 
-    assert not hasattr(morphik.chain, "_as_poses")  # one validator
+    assert not hasattr(morphik.robot.chain, "_as_poses")  # one validator
 
 
 def test_quaternion_matrix_matches_pinocchio_in_both_orders():
     """The one quaternion -> matrix map agrees with Pinocchio's (Eigen) for (w,x,y,z) and (x,y,z,w) input."""
     import pinocchio as pin
 
-    from morphik.poses import quaternion_matrix
+    from morphik.robot.poses import quaternion_matrix
 
     rng = np.random.default_rng(0)
     for _ in range(20):

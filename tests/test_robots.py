@@ -8,8 +8,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from morphik import MorphikError, robots
-from morphik.importers import chain_from_urdf
+from morphik import MorphikError
+from morphik.robots import real as robots
+from morphik.robot.importers import chain_from_urdf
 
 CATALOGUE = robots.catalogue()
 NAMES = [e.name for e in CATALOGUE]
@@ -188,7 +189,7 @@ def test_robot_descriptions_offline_is_skipped_with_a_notice(monkeypatch, tmp_pa
         monkeypatch.delitem(sys.modules, mod)
     importlib.invalidate_caches()
     try:
-        with caplog.at_level(logging.INFO, logger="morphik.robots"):
+        with caplog.at_level(logging.INFO, logger="morphik.robots.real"):
             assert robots._rd_entries() == []
     finally:  # forget the fake package
         for mod in [m for m in sys.modules if m.startswith("robot_descriptions")]:

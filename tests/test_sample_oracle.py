@@ -1,7 +1,7 @@
 """`sample()` and `solve()` outputs judged by Pinocchio over the whole catalogue, at the symmetry maps' edges.
 
 Seeds are placed at and next to (one ulp to 0.02 rad either side) every boundary of every map of a chain
-(`morphik.symmetry`): each joint's own limits, the limits a whole turn away, and the angles whose flipped
+(`morphik.robot.symmetry`): each joint's own limits, the limits a whole turn away, and the angles whose flipped
 values land on a limit after whole turns. Targets are Pinocchio's FK of the seeds, so every sample starts as an
 exact solution that the maps may move. Each returned configuration is judged by Pinocchio alone:
 
@@ -16,9 +16,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from morphik import Solver, SolverOptions, robots
-from morphik.seeds import ConfigurationSeeds
-from morphik.symmetry import ChainSymmetries
+from morphik import Solver, SolverOptions
+from morphik.robots import real as robots
+from morphik.solve.seeds import ConfigurationSeeds
+from morphik.robot.symmetry import ChainSymmetries
 
 TWO_PI = 2 * np.pi
 # how far from a boundary the seeds sit, either side (0: on it; the ulp step is added separately)
@@ -223,7 +224,7 @@ def test_polished_samples_near_the_limits_are_judged_by_pinocchio(name):
 
 @pytest.fixture(scope="module")
 def net():
-    from morphik.checkpoint import load_checkpoint
+    from morphik.learn.checkpoint import load_checkpoint
 
     return load_checkpoint()  # the shipped prior; a CheckpointError fails the tests that need it
 

@@ -1,8 +1,8 @@
 """`morphik sampler-table --sweep bound`: the distinct-solution ceiling of a pose, on real arms."""
 import numpy as np
 
-from morphik import robots
-from morphik.sampler_table import distinct_bound
+from morphik.robots import real as robots
+from morphik.bench.sampler_table import distinct_bound
 
 
 def test_distinct_bound_covers_6_and_7_dof_arms_and_is_a_ceiling(tmp_path):
@@ -28,7 +28,7 @@ def test_symmetry_sweep_keeps_in_spec_and_spreads_panda(tmp_path):
     in-spec count unchanged (exact maps) and do not lower the distinct count of model seeds."""
     import json
 
-    from morphik.sampler_table import symmetry_sweep
+    from morphik.bench.sampler_table import symmetry_sweep
 
     path = tmp_path / "m.json"
     robots.write_manifest(path, dofs=(7, 7), distinct=True)

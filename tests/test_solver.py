@@ -9,15 +9,16 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from morphik import InvalidChain, InvalidTarget, Solver, SolverOptions, UnknownFrame, UnsupportedJoint, robots
-from morphik.seeds import ConfigurationSeeds
+from morphik import InvalidChain, InvalidTarget, Solver, SolverOptions, UnknownFrame, UnsupportedJoint
+from morphik.robots import real as robots
+from morphik.solve.seeds import ConfigurationSeeds
 
 ROBOTS = [("panda", 7), ("ur5", 6), ("talos_torso_left_arm", 9)]
 
 
 def shipped_net():
     """The shipped checkpoint, loaded; a CheckpointError or an untrained network fails the caller."""
-    from morphik.checkpoint import load_checkpoint
+    from morphik.learn.checkpoint import load_checkpoint
 
     net = load_checkpoint()
     assert (net.metadata.get("progress") or {}).get("step", 0) > 0, "the shipped checkpoint holds no training"
@@ -110,7 +111,7 @@ def test_closest_to_returns_nearest_converged_candidate(solvers):
 
 def test_closest_to_wraps_continuous_joints():
     """Continuous joints are compared modulo 2 pi: -3.1 rad is 0.08 rad from +3.1 rad, not 6.2."""
-    from morphik.select import nearest
+    from morphik.solve.select import nearest
 
     angles = np.array([[[3.1, 0.0], [0.5, 0.0]]])
     ref = np.array([[-3.1, 0.0]])
@@ -317,8 +318,8 @@ def test_unreachable_target_comes_back_unconverged(solvers):
 
 def test_vectorised_distinct_count_matches_sample_set_rule():
     """evaluation.distinct_counts (batched over poses) counts exactly what SampleSet.distinct keeps."""
-    from morphik.evaluation import distinct_counts
-    from morphik.solver import distinct_solutions
+    from morphik.bench import distinct_counts
+    from morphik.solve.solver import distinct_solutions
 
     rng = np.random.default_rng(5)
     A = rng.normal(scale=0.3, size=(20, 32, 7))

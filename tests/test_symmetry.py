@@ -1,11 +1,12 @@
-"""Exact symmetries of revolute chains (`morphik.symmetry`), judged with Pinocchio's FK: whole turns and the
+"""Exact symmetries of revolute chains (`morphik.robot.symmetry`), judged with Pinocchio's FK: whole turns and the
 flips of spherical wrists and shoulders keep the tip pose to 1e-10 and the joints within their limits."""
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from morphik import Solver, robots
-from morphik.symmetry import ChainSymmetries, FlipTriple, flip_triples, turn_joints
+from morphik import Solver
+from morphik.robots import real as robots
+from morphik.robot.symmetry import ChainSymmetries, FlipTriple, flip_triples, turn_joints
 
 
 def _tip_poses(e, model, chain, angles):

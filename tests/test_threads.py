@@ -47,7 +47,8 @@ def test_core_thread_pool_gives_the_serial_answer_under_concurrent_callers():
 
     import numpy as np
 
-    from morphik import _core, zoo
+    from morphik import _core
+    from morphik.robots import zoo
 
     rng = np.random.default_rng(0)
     c = zoo.generate(7, 1)[0]
@@ -81,7 +82,8 @@ def test_core_thread_pool_gives_the_serial_answer_under_concurrent_callers():
 def _dls_in_child(queue):
     import numpy as np
 
-    from morphik import _core, zoo
+    from morphik import _core
+    from morphik.robots import zoo
 
     c = zoo.generate(6, 1)[0]
     rng = np.random.default_rng(1)
@@ -97,7 +99,8 @@ def test_core_thread_pool_works_in_a_forked_child():
 
     import numpy as np
 
-    from morphik import _core, zoo
+    from morphik import _core
+    from morphik.robots import zoo
 
     c = zoo.generate(6, 1)[0]
     rng = np.random.default_rng(1)

@@ -5,7 +5,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from morphik import Solver, robots
+from morphik import Solver
+from morphik.robots import real as robots
 
 NEAR_RAD = 0.02  # the start's offset from a solution: up to this much in every joint
 WITHIN_RAD = 0.1  # the stated bound: the solution lies this close to the start in every joint

@@ -1,4 +1,4 @@
-"""Loss, training loop, resume and DDP (morphik.training)."""
+"""Loss, training loop, resume and DDP (morphik.learn.training)."""
 import json
 import os
 import socket
@@ -8,9 +8,9 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
-from morphik import kinematics
-from morphik.model import ModelConfig, MorphIK
-from morphik.training import (LossConfig, OnlineData, TrainConfig, flow_matching_loss, time_gate, toy_chains,
+from morphik.learn import kinematics
+from morphik.learn.model import ModelConfig, MorphIK
+from morphik.learn.training import (LossConfig, OnlineData, TrainConfig, flow_matching_loss, time_gate, toy_chains,
                               train)
 
 
@@ -109,8 +109,8 @@ def test_collision_filter_leaves_no_collisions():
 def test_collision_filter_gives_up_on_a_robot_that_always_collides(caplog):
     """A robot folded onto itself collides in every configuration: the filter stops after RESAMPLE_ROUNDS redraws,
     keeps the samples, counts them and logs a warning (it used to loop, or pass them on silently)."""
-    from morphik.chain import Chain, pack
-    from morphik.training.data import RESAMPLE_ROUNDS
+    from morphik.robot.chain import Chain, pack
+    from morphik.learn.training.data import RESAMPLE_ROUNDS
 
     tool = np.eye(4)
     tool[:3, 3] = [0.5, 0.02, 0.0]
@@ -118,7 +118,7 @@ def test_collision_filter_gives_up_on_a_robot_that_always_collides(caplog):
     chain = Chain(np.array([[0.0, 0.0, 1.0]] * 6), np.array(points, float), -1e-3 * np.ones(6), 1e-3 * np.ones(6),
                   tool, radii=np.full(6, 0.05))
     data = OnlineData(pack([chain]))
-    with caplog.at_level("WARNING", logger="morphik.training"):
+    with caplog.at_level("WARNING", logger="morphik.learn.training"):
         theta = data.sample_q(torch.zeros(5, dtype=torch.long), torch.Generator().manual_seed(0))
     assert theta.shape == (5, 9) and data.kept_colliding == 5
     assert f"still collide after {RESAMPLE_ROUNDS} redraws" in caplog.text
@@ -176,7 +176,7 @@ def test_tiny_model_learns_one_robot(tmp_path):
 
 def test_init_from_export_fresh_optimiser(tmp_path):
     """--init-from starts from an export's EMA weights and progress with a fresh optimiser, and trains on."""
-    from morphik import checkpoint
+    from morphik.learn import checkpoint
     a = train(_cfg(tmp_path / "a", steps=4, export_path=str(tmp_path / "m.pt")), model_cfg=ModelConfig.tiny(),
               train_pool=_pool, eval_pool=_pool)
     exported = checkpoint.load_checkpoint(tmp_path / "m.pt")
@@ -187,7 +187,7 @@ def test_init_from_export_fresh_optimiser(tmp_path):
 
 def test_optimizer_groups_decay_matrices_only():
     """The model's AdamW decays weight matrices (dim >= 2) only; overrides reach the optimiser."""
-    from morphik.training import configure_optimizer
+    from morphik.learn.training import configure_optimizer
 
     model = MorphIK(ModelConfig.tiny())
     opt = configure_optimizer(model, lr=1e-3, weight_decay=0.05, betas=(0.8, 0.9))
@@ -200,8 +200,8 @@ def test_optimizer_groups_decay_matrices_only():
 
 def test_finetuning_runs_the_training_step(monkeypatch, tmp_path):
     """Fine-tuning calls the same TrainStep as training, with its own AdamW settings (no decay, betas 0.9/0.999)."""
-    from morphik import finetune
-    from morphik.training import step as step_mod
+    from morphik.learn import finetune
+    from morphik.learn.training import step as step_mod
 
     calls = []
     real = step_mod.TrainStep.__call__

@@ -13,7 +13,8 @@ import textwrap
 import numpy as np
 import pytest
 
-from morphik import cli, robots
+from morphik import cli
+from morphik.robots import real as robots
 from morphik.viewer import UnknownRobotOrFile, resolve_robot
 from morphik.viewer.geometry import RobotGeometry, capsule_mesh, cluster_decimate
 

@@ -1,18 +1,19 @@
-"""The C++ weights format (morphik.weights): the shipped export holds the shipped checkpoint's numbers, a network
+"""The C++ weights format (morphik.learn.weights): the shipped export holds the shipped checkpoint's numbers, a network
 round-trips exactly, and a C++ Solver built from the file gives the seeds of one built from the network."""
 import numpy as np
 import pytest
 import torch
 
-from morphik import Solver, errors, robots
-from morphik.checkpoint import default_checkpoint_path, load_checkpoint
-from morphik.onestep import OneStepConfig, OneStepIK
-from morphik.weights import export_checkpoint, read_weights, save_weights, weights_bytes, weights_path_of
+from morphik import Solver, errors
+from morphik.robots import real as robots
+from morphik.learn.checkpoint import default_checkpoint_path, load_checkpoint
+from morphik.learn.onestep import OneStepConfig, OneStepIK
+from morphik.learn.weights import export_checkpoint, read_weights, save_weights, weights_bytes, weights_path_of
 
 
 def test_shipped_export_agrees_with_the_checkpoint():
     """models/<default>.safetensors holds exactly the EMA weights of models/<default>.pt and its config (F16, the
-    checkpoint's precision): regenerate it with `python -m morphik.weights` when the prior changes."""
+    checkpoint's precision): regenerate it with `python -m morphik.learn.weights` when the prior changes."""
     pt = default_checkpoint_path()
     config, tensors = read_weights(weights_path_of(pt))
     ck = torch.load(pt, map_location="cpu", weights_only=False)

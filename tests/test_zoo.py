@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from morphik import zoo
-from morphik.chain import Chain
+from morphik.robots import zoo
+from morphik.robot.chain import Chain
 
 N = 5000  # robots per class for the distribution tests
 DOFS = (6, 7, 8, 9)

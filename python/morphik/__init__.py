@@ -5,7 +5,11 @@ checkpoint loader, the viewer and the errors users catch most (every other error
 The pipeline's stages and the networks live in their modules, for callers who run or replace one of them:
 
     Chain (import, canonical form, FK)  ->  seed source  ->  Polisher (C++ DLS)  ->  select  ->  Pinocchio q
-    morphik.chain      morphik.seeds (ModelSeeds, UniformSeeds, ConfigurationSeeds)  morphik.polish  morphik.select
+    morphik.robot.chain  morphik.solve.seeds (ModelSeeds, UniformSeeds, ConfigurationSeeds)  morphik.solve.polish
+                                                                                        morphik.solve.select
+
+The subpackages, in the order data flows: `robot` (one chain), `robots` (catalogue, zoo), `learn` (networks,
+training), `solve` (the pipeline and `Solver`), `bench` (the paper's tables), `viewer`, `commands` and `cli`.
 
 `Solver` wires them together for one robot. `import morphik` loads no torch: the network, and torch with it,
 loads with the first model-seeded `Solver` (or `load_checkpoint`).
@@ -16,9 +20,9 @@ from importlib import metadata as _metadata
 from typing import TYPE_CHECKING, Any, Optional
 
 from . import robots, zoo  # noqa: F401  (submodules: morphik.robots.get(...), morphik.zoo.generate(...))
-from .chain import Chain
+from .robot.chain import Chain
 from .errors import InvalidChain, InvalidTarget, MorphikError, UnknownFrame, UnsupportedJoint, URDFNotFound
-from .solver import IKResult, SampleSet, Solver, SolverOptions
+from .solve.solver import IKResult, SampleSet, Solver, SolverOptions
 
 if TYPE_CHECKING:
     import torch
@@ -41,8 +45,8 @@ def get_cmake_dir() -> str:
 
 def load_checkpoint(path: Optional[str] = None, device: Any = "cpu") -> "torch.nn.Module":
     """The network of a checkpoint (default: the shipped prior), in eval mode on `device`
-    (`morphik.checkpoint.load_checkpoint`; imports torch)."""
-    from .checkpoint import load_checkpoint as _load
+    (`morphik.learn.checkpoint.load_checkpoint`; imports torch)."""
+    from .learn.checkpoint import load_checkpoint as _load
 
     return _load(path, device=device)
 
@@ -55,10 +59,11 @@ def view(solver: Solver, *args: Any, **kwargs: Any) -> Any:
 
 
 _MOVED = {
-    "CanonicalChain": "chain", "DLSResult": "chain", "DEFAULT_DAMPING": "chain",
-    "ModelConfig": "model", "MorphIK": "model", "OneStepConfig": "onestep", "OneStepIK": "onestep",
-    "Polisher": "polish", "as_poses": "poses",
-    "SeedSource": "seeds", "ModelSeeds": "seeds", "UniformSeeds": "seeds", "ConfigurationSeeds": "seeds",
+    "CanonicalChain": "robot.chain", "DLSResult": "robot.chain", "DEFAULT_DAMPING": "robot.chain",
+    "ModelConfig": "learn.model", "MorphIK": "learn.model", "OneStepConfig": "learn.onestep", "OneStepIK": "learn.onestep",
+    "Polisher": "solve.polish", "as_poses": "robot.poses",
+    "SeedSource": "solve.seeds", "ModelSeeds": "solve.seeds", "UniformSeeds": "solve.seeds",
+    "ConfigurationSeeds": "solve.seeds",
     "UnknownRobot": "errors", "InvalidURDF": "errors", "CheckpointError": "errors",
 }
 """Names exported before 0.4, still reachable as `morphik.<name>` (imported on first use) but not public here:

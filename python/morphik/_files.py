@@ -1,4 +1,4 @@
-"""Files morphik writes: its one cache directory and the one atomic write.
+"""Files morphik writes and reads: its one cache directory, the one atomic write, and where the package is.
 
 `cache_dir()` is the only place that decides where cached data lives (the zoo's arrays, composite URDFs,
 fine-tuned weights): `$MORPHIK_CACHE_DIR` when set, else the user's cache directory from platformdirs
@@ -12,10 +12,13 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable, Union
 
-__all__ = ["CACHE_ENV", "cache_dir", "atomic_write", "atomic_torch_save", "atomic_write_text"]
+__all__ = ["CACHE_ENV", "PACKAGE_DIR", "cache_dir", "atomic_write", "atomic_torch_save", "atomic_write_text"]
 
 CACHE_ENV = "MORPHIK_CACHE_DIR"
 """Environment variable overriding morphik's cache directory."""
+PACKAGE_DIR = Path(__file__).resolve().parent
+"""The `morphik` package folder (in a checkout `python/morphik`, so the repository is `PACKAGE_DIR.parents[1]`):
+what files shipped beside the code are found from, whichever subpackage asks."""
 
 
 def cache_dir(*parts: str) -> Path:

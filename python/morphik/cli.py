@@ -22,7 +22,7 @@ import numpy as np
 from .commands import (COMMANDS, Parser, UsageError, nonnegative_int, positive_float, positive_int, report_error,
                        run_command)
 from .errors import InvalidTarget, MorphikError
-from .select import wrapped_distance
+from .solve.select import wrapped_distance
 
 DEMO_ROBOTS = ("panda", "ur5", "kinova_jaco2_j2s6s200", "talos_torso_left_arm")
 """Franka Panda (7), UR5 (6), Kinova Jaco2 with continuous joints (6), TALOS torso + left arm (9)."""
@@ -30,7 +30,7 @@ DEMO_ROBOTS = ("panda", "ur5", "kinova_jaco2_j2s6s200", "talos_torso_left_arm")
 
 def _model(checkpoint: Optional[str]):
     """The shipped model (or `checkpoint`); an untrained tiny model with a warning when none is shipped."""
-    from .checkpoint import load_model
+    from .learn.checkpoint import load_model
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -49,7 +49,7 @@ def pose_from_xyz_quat(xyz: Sequence[float], quat_xyzw: Sequence[float]) -> np.n
     nq = np.linalg.norm(q)
     if nq < 1e-9:
         raise InvalidTarget("--quat has zero norm")
-    from .poses import quaternion_matrix
+    from .robot.poses import quaternion_matrix
 
     R = quaternion_matrix(q, scalar_first=False)
     T = np.eye(4)
@@ -61,13 +61,13 @@ def pose_from_xyz_quat(xyz: Sequence[float], quat_xyzw: Sequence[float]) -> np.n
 def cmd_solve(args) -> int:
     import torch
 
-    from .solver import Solver
+    from .solve.solver import Solver
 
     T = pose_from_xyz_quat(args.xyz, args.quat)
     from ._threads import threads
-    from .solver import SolverOptions
+    from .solve.solver import SolverOptions
 
-    from .robots import resolve
+    from .robots.real import resolve
 
     robot = args.robot or args.urdf
     if not robot:
@@ -156,9 +156,9 @@ def cmd_demo(args) -> int:
     import torch
     from tqdm import tqdm
 
-    from . import robots
+    from .robots import catalogue
     from ._threads import set_threads, threads
-    from .solver import Solver
+    from .solve.solver import Solver
 
     net, label = _model(args.checkpoint)
     names = args.robots.split(",") if args.robots else list(DEMO_ROBOTS)
@@ -224,12 +224,12 @@ def cmd_demo(args) -> int:
 # view ------------------------------------------------------------------------------------------
 def cmd_view(args) -> int:
     from . import viewer  # numpy only; viser and playwright load when the viewer starts
-    from .robots import resolve
+    from .robots.real import resolve
 
     urdf, tip, base = resolve(args.robot, args.tip, args.base)  # an unknown robot is reported with or without viser
     viewer.require(screenshot=bool(args.screenshot))
     target = pose_from_xyz_quat(args.target[:3], args.target[3:]) if args.target else None
-    from .solver import Solver
+    from .solve.solver import Solver
 
     net, label = _model(args.checkpoint)
     solver = Solver(urdf, tip=tip, base=base, checkpoint=net)

@@ -81,7 +81,7 @@ class UnknownFrame(_KeyErrorMessage, MorphikError, KeyError):
 
 
 class UnknownRobot(_KeyErrorMessage, MorphikError, KeyError):
-    """A robot name that the real-robot catalogue (`morphik.robots`) does not have."""
+    """A robot name that the real-robot catalogue (`morphik.robots.real`) does not have."""
 
 
 class UnknownRobotOrFile(UnknownRobot):

@@ -25,13 +25,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench-train": ("morphik.commands.bench", "training throughput, learning curves (scripts/bench.py)"),
     "finetune": ("morphik.commands.finetune", "Table IV: fine-tuning vs training from scratch (scripts/finetune.py)"),
     "dataset-table": ("morphik.commands.dataset_table", "Table I: dataset metrics (scripts/dataset_table.py)"),
-    "distill": ("morphik.distill", "distil the flow model into the one-step student (scripts/distill.py)"),
-    "sampler-table": ("morphik.sampler_table", "seed sources side by side: uniform, flow, one-step (scripts/sampler_table.py)"),
-    "robots-manifest": ("morphik.robots", "the catalogue's arms as a manifest for the acceptance checks"),
+    "distill": ("morphik.learn.distill", "distil the flow model into the one-step student (scripts/distill.py)"),
+    "sampler-table": ("morphik.bench.sampler_table", "seed sources side by side: uniform, flow, one-step (scripts/sampler_table.py)"),
+    "robots-manifest": ("morphik.robots.real", "the catalogue's arms as a manifest for the acceptance checks"),
     "seed-budget": ("morphik.commands.seed_budget", "seeds per target: model counts vs uniform seeds (scripts/seed_budget.py)"),
-    "orientation-diagnosis": ("morphik.evaluation.orientation.cli", "the orientation gap, part by part (scripts/orientation_diagnosis.py, results/orientation.md)"),
+    "orientation-diagnosis": ("morphik.bench.orientation.cli", "the orientation gap, part by part (scripts/orientation_diagnosis.py, results/orientation.md)"),
     "precision": ("morphik.commands.precision", "exactness of solutions, cost of unreachable batches (scripts/precision.py)"),
-    "real-vs-generated": ("morphik.evaluation.gap", "the prior on real arms vs held-out generated robots (scripts/real_vs_generated.py)"),
+    "real-vs-generated": ("morphik.bench.gap", "the prior on real arms vs held-out generated robots (scripts/real_vs_generated.py)"),
 }
 """Subcommand -> (module with `main(argv)`, one-line help)."""
 

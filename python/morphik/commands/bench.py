@@ -5,7 +5,7 @@
     morphik bench-train curve runs/<name>/metrics.jsonl models/<name>.png   # learning curve
 
 (or `python scripts/bench.py train|curve ...`). A training step = online batch (uniform q, capsule filter,
-torch FK) + forward + FM/FK loss + backward + AdamW + EMA: `morphik.training.TrainStep`, the step training
+torch FK) + forward + FM/FK loss + backward + AdamW + EMA: `morphik.learn.training.TrainStep`, the step training
 runs. "Flow samples" counts (noise, t) draws: targets_per_step * draws per step.
 """
 from __future__ import annotations
@@ -24,12 +24,12 @@ def bench_train(a: argparse.Namespace) -> int:
     import torch
 
     from .._threads import set_threads
-    from ..model import MODEL_PRESETS, ModelConfig, MorphIK
-    from ..training import LossConfig, OnlineData, TrainStep, toy_chains
+    from ..learn.model import MODEL_PRESETS, ModelConfig, MorphIK
+    from ..learn.training import LossConfig, OnlineData, TrainStep, toy_chains
 
     set_threads(a.threads, core=False)
     if a.zoo:
-        from ..zoo import load_zoo
+        from ..robots.zoo import load_zoo
         pool = load_zoo("train").subset(slice(0, a.zoo))
     else:
         pool = toy_chains(512, seed=0)
@@ -104,7 +104,7 @@ def plot_curve(a: argparse.Namespace) -> int:
 
 
 def build_parser(prog: str = "morphik bench-train") -> argparse.ArgumentParser:
-    from ..model import MODEL_PRESETS
+    from ..learn.model import MODEL_PRESETS
 
     ap = Parser(prog=prog, description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)

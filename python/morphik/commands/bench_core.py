@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     import pinocchio as pin
 
     from .. import _core, robots
-    from ..chain import DEFAULT_DAMPING
+    from ..robot.chain import DEFAULT_DAMPING
     from . import UsageError
 
     try:

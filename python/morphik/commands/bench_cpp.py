@@ -1,6 +1,6 @@
 """The C++ benchmark on the dev set, side by side with the Python path and TRAC-IK (results/cpp.md).
 
-Per robot of the manifest (default: the development manifest, `morphik.robots.manifest_path()`), the same FK
+Per robot of the manifest (default: the development manifest, `morphik.robots.real.manifest_path()`), the same FK
 targets (configurations uniform within the limits) are solved one per call by:
 - C++ `morphik::Solver` with model seeds and with uniform seeds (`cpp/tests/bench.cpp`, built with
   `-DMORPHIK_BUILD_BENCHMARK=ON`; pass its path with `--bench`);
@@ -42,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from .. import Solver, _core, robots
+    from .. import _core, robots
+    from ..solve.solver import Solver
     from .compare import Judge, tracik_urdf, wrap_into_limits
 
     _core.set_num_threads(1)

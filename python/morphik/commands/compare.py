@@ -117,10 +117,10 @@ def run(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
     import torch
     from tqdm import tqdm
 
-    from .. import evaluation as ev
-    from .. import robots
+    from .. import bench as ev
+    from ..robots import catalogue
     from .._threads import set_threads, threads
-    from ..solver import Solver, distinct_solutions
+    from ..solve.solver import Solver, distinct_solutions
 
     set_threads(args.threads)
     try:

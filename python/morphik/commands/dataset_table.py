@@ -5,7 +5,7 @@ with the paper's values beside ours and the capsule model's rejection rate of un
     morphik dataset-table --sample 0         # all 99,800 training robots per class (~5 CPU-minutes)
     morphik dataset-table --no-real          # synthetic classes only
 
-Definitions (longest link, reach, manipulability, Pieper triples) are those of `morphik.metrics`.
+Definitions (longest link, reach, manipulability, Pieper triples) are those of `morphik.robots.metrics`.
 `python scripts/dataset_table.py` is the same command.
 """
 from __future__ import annotations
@@ -20,8 +20,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .. import metrics, zoo
-from ..evaluation.report import paper_tables_path
+from ..robots import metrics, zoo
+from ..bench.report import paper_tables_path
 from . import Parser, main_of, nonnegative_int, positive_int
 
 GAP = 0.20
@@ -107,7 +107,7 @@ def synthetic_metrics(dof: int, sample: int, seed: int, n_configs: int, collisio
 def real_classes() -> dict:
     """{dof: [Chain]} of the real-robot catalogue, or {} (with a notice) when it is not available."""
     try:
-        from .. import robots
+        from ..robots import catalogue
         entries = robots.catalogue()
     except Exception as exc:  # noqa: BLE001 -- the catalogue is optional here
         print(f"(real robots skipped: {type(exc).__name__}: {exc})", file=sys.stderr)

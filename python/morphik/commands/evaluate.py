@@ -76,7 +76,7 @@ def run(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
     import numpy as np
     import torch
 
-    from .. import evaluation as ev
+    from .. import bench as ev
     from .._threads import set_threads
     from . import UsageError
 
@@ -142,8 +142,8 @@ def run(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
         write(args.out, "table2.md", header, ev.table2_markdown(r2))
 
     if "5" in tables:
-        from .. import robots
-        from ..solver import Solver, SolverOptions
+        from ..robots import catalogue
+        from ..solve.solver import Solver, SolverOptions
 
         e = robots.get(args.t5_robot)
         solver = Solver(e.pinocchio_model(), tip=e.tip, base=e.base, checkpoint=net, device=args.device,

@@ -26,7 +26,7 @@ GENERALIST = (4.0, 3.2)  # the paper's raw mean on real robots: % of reach, degr
 
 def pick_robots(count: int, seed: int) -> list:
     """`count` catalogue robots, an equal share per DoF class, chosen with a fixed seed."""
-    from .. import robots
+    from ..robots import catalogue
 
     rng = np.random.default_rng(seed)
     per = max(1, count // 4)
@@ -39,7 +39,7 @@ def pick_robots(count: int, seed: int) -> list:
 
 def raw_errors(entry, model, net, T: np.ndarray) -> tuple[float, float]:
     """Mean raw best-of-16 position (% of reach) and orientation (deg) errors of `net` on targets T."""
-    from ..solver import Solver, SolverOptions
+    from ..solve.solver import Solver, SolverOptions
 
     solver = Solver(model, entry.tip, base=entry.base, checkpoint=net, options=SolverOptions(seed=1))
     r = solver.solve(T, samples=16, polish_steps=0)
@@ -48,14 +48,14 @@ def raw_errors(entry, model, net, T: np.ndarray) -> tuple[float, float]:
 
 def paper_rows() -> dict:
     """The paper's Table IV rows keyed by step count ({} when the tables are not available)."""
-    from ..evaluation import paper_tables
+    from ..bench import paper_tables
 
     rows = paper_tables().get("table4_finetune_8_real_robots", [])
     return {int(r["steps"]): r for r in rows}
 
 
 def build_parser(prog: str = "morphik finetune") -> argparse.ArgumentParser:
-    from ..finetune import ADAPT_BATCH_SIZE, ADAPT_LR
+    from ..learn.finetune import ADAPT_BATCH_SIZE, ADAPT_LR
 
     ap = Parser(prog=prog, description=__doc__)
     ap.add_argument("--checkpoint", default=None, help="pretrained checkpoint (default: the shipped one)")
@@ -73,11 +73,11 @@ def build_parser(prog: str = "morphik finetune") -> argparse.ArgumentParser:
 def run(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
     import torch
 
-    from ..checkpoint import load_checkpoint
-    from ..evaluation import display_command
-    from ..finetune import FineTuner
-    from ..model import MorphIK
-    from ..solver import Solver
+    from ..learn.checkpoint import load_checkpoint
+    from ..bench import display_command
+    from ..learn.finetune import FineTuner
+    from ..learn.model import MorphIK
+    from ..solve.solver import Solver
 
     steps = sorted(set(args.steps + ([20000] if args.long else [])))
     pretrained = load_checkpoint(args.checkpoint)

@@ -21,13 +21,13 @@ import numpy as np
 from . import Parser, main_of, positive_int
 
 if TYPE_CHECKING:
-    import morphik
+    from ..solve.solver import IKResult, Solver, SolverOptions
 
 ERD_ARMS = ("panda", "ur5", "kuka_kr6r900sixx", "kinova_jaco2_j2s6s200", "tiago_arm", "baxter_left_arm", "xarm7",
             "talos_torso_left_arm", "unitree_z1", "pr2_left_arm")
 
 
-def pinocchio_errors(solver: "morphik.Solver", q: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pinocchio_errors(solver: "Solver", q: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Position [m] and orientation [rad] errors of Pinocchio configurations `q (B,nq)`, by Pinocchio alone."""
     import pinocchio as pin
 
@@ -44,20 +44,20 @@ def pinocchio_errors(solver: "morphik.Solver", q: np.ndarray, T: np.ndarray) -> 
     return ep, eo
 
 
-def unreachable(solver: "morphik.Solver", T: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def unreachable(solver: "Solver", T: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Targets beyond reach (positions pushed to 1.5-3x the reach) and targets at a reachable position with the tool
     turned by a random rotation that the arm cannot take there: turned targets that an exhaustive uniform search
     (256 seeds, 60 DLS steps each, with restarts) does not solve, as many as `T` (fewer where the arm takes
     almost every orientation)."""
     import pinocchio as pin
 
-    import morphik
+    from ..solve.solver import IKResult, Solver, SolverOptions
 
     far = T.copy()
     d = rng.normal(size=(len(T), 3))
     far[:, :3, 3] = d / np.linalg.norm(d, axis=1, keepdims=True) * solver.chain.reach * rng.uniform(1.5, 3, (len(T), 1))
-    search = morphik.Solver(solver.pin_model, tip=solver.tip, base=solver.base, seeds="uniform",
-                            options=morphik.SolverOptions(restart_share=1.0))
+    search = Solver(solver.pin_model, tip=solver.tip, base=solver.base, seeds="uniform",
+                            options=SolverOptions(restart_share=1.0))
     kept = []
     for _ in range(4):
         turned = np.repeat(T, 2, axis=0)
@@ -70,7 +70,7 @@ def unreachable(solver: "morphik.Solver", T: np.ndarray, rng: np.random.Generato
     return far, np.array(kept[:len(T)])
 
 
-def timed(solver: "morphik.Solver", T: np.ndarray) -> tuple[float, "morphik.IKResult"]:
+def timed(solver: "Solver", T: np.ndarray) -> tuple[float, "IKResult"]:
     """Seconds of one `solve` of `T` after a warm-up, and its result."""
     solver.solve(T[:8], seed=0)  # warm-up
     t0 = time.perf_counter()
@@ -89,7 +89,7 @@ def build_parser(prog: str = "morphik precision") -> Parser:
 
 
 def run(a) -> int:
-    import morphik
+    from ..solve.solver import IKResult, Solver, SolverOptions
     from morphik import robots
 
     arms = []
@@ -104,7 +104,7 @@ def run(a) -> int:
           f"{'reach ms':>8s} {'far ms':>8s} {'turn ms':>8s} {'far/r':>6s} {'turn/r':>6s} {'turns':>5s}")
     rows = []
     for name, urdf, tip, base in arms:
-        solver = morphik.Solver(urdf, tip=tip, base=base, seeds=a.seeds)
+        solver = Solver(urdf, tip=tip, base=base, seeds=a.seeds)
         rng = np.random.default_rng(0)
         T = solver.chain.fk(solver.chain.random_q(a.targets, rng))
         r = solver.solve(T, seed=0)

@@ -29,7 +29,7 @@ def build_parser(prog: str = "morphik seed-budget") -> Parser:
 
 
 def run(a) -> int:
-    import morphik
+    from ..solve.solver import Solver
 
     root = os.path.dirname(a.manifest)
     arms = json.load(open(a.manifest))
@@ -40,7 +40,7 @@ def run(a) -> int:
     okb = {c: [] for c in configs}
     n = 0
     for i, e in enumerate(arms):
-        sv = {k: morphik.Solver(os.path.join(root, e["urdf"]), tip=e["tip"], base=e["base"], seeds=k)
+        sv = {k: Solver(os.path.join(root, e["urdf"]), tip=e["tip"], base=e["base"], seeds=k)
               for k in ("model", "uniform")}
         chain = sv["model"].chain
         T = chain.fk(chain.random_q(a.targets, np.random.default_rng(i)))

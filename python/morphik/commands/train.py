@@ -20,7 +20,7 @@ from . import Parser, main_of, nonnegative_int, positive_int
 
 
 def build_parser(prog: str = "morphik train") -> argparse.ArgumentParser:
-    from ..model import MODEL_PRESETS
+    from ..learn.model import MODEL_PRESETS
 
     ap = Parser(prog=prog, description=__doc__)
     # defaults live in TrainConfig; flags given here override them (and the stored config on --resume)
@@ -47,8 +47,8 @@ def build_parser(prog: str = "morphik train") -> argparse.ArgumentParser:
 
 
 def run(a: argparse.Namespace) -> int:
-    from ..checkpoint import load_state
-    from ..training import TrainConfig, train
+    from ..learn.checkpoint import load_state
+    from ..learn.training import TrainConfig, train
     from . import UsageError
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")

@@ -49,8 +49,8 @@ def require(screenshot: bool = False) -> None:
 
 
 def resolve_robot(robot: str, tip: Optional[str] = None, base: Optional[str] = None) -> tuple[str, str, Optional[str]]:
-    """`morphik.robots.resolve`, kept here for callers of the viewer (no viewer dependency involved)."""
-    from ..robots import resolve
+    """`morphik.robots.real.resolve`, kept here for callers of the viewer (no viewer dependency involved)."""
+    from ..robots.real import resolve
 
     return resolve(robot, tip, base)
 

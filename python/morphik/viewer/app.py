@@ -23,8 +23,8 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
-from ..select import wrapped_distance
-from ..solver import distinct_solutions
+from ..solve.select import wrapped_distance
+from ..solve.solver import distinct_solutions
 from .geometry import RobotGeometry
 
 SOLID = (128, 134, 148)

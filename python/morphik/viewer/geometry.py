@@ -123,7 +123,7 @@ def package_dirs_for(urdf_path: Optional[str]) -> list[str]:
     (its URDFs say `package://example-robot-data/robots/...`), the URDF's ancestors, and $ROS_PACKAGE_PATH."""
     dirs = []
     try:
-        from ..robots import example_robot_data_dir
+        from ..robots.real import example_robot_data_dir
 
         erd = example_robot_data_dir()
         dirs += [str(erd.parent.parent), str(erd)]

@@ -1,0 +1,111 @@
+"""Exact symmetries of a revolute chain's forward kinematics, used to spread samples over equivalent solutions.
+
+Two kinds, both exact (the same tip pose to rounding) and both free of any model:
+- whole turns: a revolute joint has period 2 pi, so on a joint with more than a turn of range (a UR arm's +-2 pi)
+  theta and theta + 2 pi k are distinct configurations of one pose;
+- wrist (and shoulder) flips: three consecutive axes through one point, the middle one perpendicular to the other
+  two, turn the chain beyond them by a rotation that has two decompositions into the three angles (the "wrist
+  flip" of a spherical wrist): (a + pi, -b, c + pi) when the outer axes are parallel, (a + pi, pi - b, c + pi)
+  when all three are perpendicular.
+
+A learned prior puts its samples into the solution branches unevenly; `sample()` applies these maps at random,
+as a prior that had learned the symmetry would (seeds uniform within the limits have it already).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from .. import _core
+
+__all__ = ["ChainSymmetries", "FlipTriple", "flip_triples", "turn_joints"]
+
+
+def turn_joints(lower: np.ndarray, upper: np.ndarray, skip: Optional[np.ndarray] = None) -> np.ndarray:
+    """Indices of the joints whose range spans more than one whole turn (2 pi, plus 1e-6 rad: a +-pi joint has
+    no second turn but at its very ends), less those flagged in `skip`."""
+    lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    wide = np.isfinite(lo) & np.isfinite(hi) & (hi - lo > 2 * np.pi + 1e-6)
+    if skip is not None:
+        wide &= ~np.asarray(skip, dtype=bool)
+    return np.flatnonzero(wide)
+
+
+@dataclass(frozen=True)
+class FlipTriple:
+    """Joints `first, first + 1, first + 2` meet in one point with the middle axis perpendicular to the others;
+    `parallel`: the outer two are parallel (the middle angle negates) rather than perpendicular (pi - middle)."""
+
+    first: int
+    parallel: bool
+
+    def apply(self, theta: np.ndarray) -> np.ndarray:
+        """The other decomposition, for every row of `theta (..., n)` (a new array)."""
+        out = np.array(theta, dtype=np.float64, copy=True)
+        out[..., self.first:self.first + 3] = self.flip(out[..., self.first:self.first + 3])
+        return out
+
+    def flip(self, abc: np.ndarray) -> np.ndarray:
+        """The three angles `abc (..., 3)` of the triple, flipped (a new array)."""
+        a, b, c = abc[..., 0] + np.pi, (-abc[..., 1] if self.parallel else np.pi - abc[..., 1]), abc[..., 2] + np.pi
+        return np.stack([a, b, c], axis=-1)
+
+
+def flip_triples(w: np.ndarray, p: np.ndarray, length: float = 1.0, tol: float = 1e-9) -> list[FlipTriple]:
+    """The flip triples of a chain given by unit axes `w (n,3)` and a point on each `p (n,3)` at its zero
+    configuration (a product-of-exponentials chain); `tol` in units of `length` and in radians. Triples do not
+    overlap (scanned from the base)."""
+    w, p = np.asarray(w, dtype=np.float64), np.asarray(p, dtype=np.float64)
+    out: list[FlipTriple] = []
+    i = 0
+    while i + 2 < len(w):
+        a, b, c = w[i], w[i + 1], w[i + 2]
+        perp = abs(a @ b) < tol and abs(b @ c) < tol
+        parallel = np.linalg.norm(np.cross(a, c)) < tol
+        if perp and (parallel or abs(a @ c) < tol) and _meet(w[i:i + 3], p[i:i + 3], tol * length):
+            out.append(FlipTriple(i, bool(parallel)))
+            i += 3
+        else:
+            i += 1
+    return out
+
+
+def _meet(w: np.ndarray, p: np.ndarray, tol: float) -> bool:
+    """Whether lines `p_k + t w_k` pass through one point (within `tol`): the least-squares point's distance to each."""
+    P = np.eye(3)[None] - w[:, :, None] * w[:, None, :]  # projectors orthogonal to each axis
+    A, rhs = P.sum(axis=0), np.einsum("kij,kj->i", P, p)
+    x = np.linalg.lstsq(A, rhs, rcond=None)[0]
+    return bool(np.all(np.linalg.norm(np.einsum("kij,kj->ki", P, x[None] - p), axis=1) < tol))
+
+
+class ChainSymmetries:
+    """Whole turns of the joints `turn_cols` and the flips of `triples` within `[lower, upper]`, applied by
+    `spread(theta, rng)`; false when there are none. `of_chain` finds them on a chain (once per `Solver`)."""
+
+    def __init__(self, lower: np.ndarray, upper: np.ndarray, turn_cols: np.ndarray, triples: list[FlipTriple]):
+        self.lower = np.ascontiguousarray(lower, dtype=np.float64)
+        self.upper = np.ascontiguousarray(upper, dtype=np.float64)
+        self.turn_cols = np.asarray(turn_cols, dtype=np.int64)
+        self.triples = list(triples)
+        self._first = np.array([t.first for t in self.triples], dtype=np.int64)
+        self._parallel = np.array([t.parallel for t in self.triples], dtype=bool)
+
+    @classmethod
+    def of_chain(cls, w: np.ndarray, p: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                 skip: Optional[np.ndarray] = None) -> "ChainSymmetries":
+        """`turn_joints` (less `skip`) and `flip_triples` of a unit-length chain at its zero configuration."""
+        return cls(lower, upper, turn_joints(lower, upper, skip), flip_triples(w, p))
+
+    def __bool__(self) -> bool:
+        return bool(len(self.turn_cols) or self.triples)
+
+    def spread(self, theta: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """`theta (..., n)` mapped at random (a new array): each triple flipped with probability 1/2 where its
+        flipped angles fit the limits after whole turns, then each joint of `turn_cols` moved to a turn drawn
+        uniformly among those within its limits. One C++ call; one integer drawn from `rng`."""
+        theta = np.asarray(theta, dtype=np.float64)
+        flat = theta.reshape(-1, theta.shape[-1])
+        return _core.spread_symmetries(flat, self.lower, self.upper, self.turn_cols, self._first, self._parallel,
+                                       int(rng.integers(1 << 63))).reshape(theta.shape)

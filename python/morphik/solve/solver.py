@@ -1,0 +1,695 @@
+"""`Solver`: Pinocchio model in, accurate and diverse Pinocchio configurations out.
+
+A thin stateful wrapper over public stages, batched end to end:
+
+1. **import** (`importers.import_chain`): the base->tip chain, checked (joint types, mimic joints, DoF);
+2. **canonical form** (C++): computed once; targets are mapped into the canonical frame;
+3. **seeds** (`morphik.solve.seeds`): `samples` starting configurations per target from the model, uniform within
+   the limits, or any `SeedSource`;
+4. **polish** (`morphik.solve.polish.Polisher`): C++ DLS on every seed; targets no seed reached get
+   `refine_steps` more on their best `refine_candidates`, then `restarts` uniform restarts (the same for
+   every seed source, so comparisons are fair);
+5. **select** (`morphik.solve.select`): the most accurate in-spec sample, or the in-spec sample nearest a
+   reference configuration (`closest_to`), then `final_steps` DLS steps on the selected ones;
+6. **map back** to the robot's joint convention and Pinocchio's q.
+
+`q_init` is the tracking path: it is checked first and returned unchanged when it already solves the target,
+polished when it nearly does, and otherwise joins the candidates.
+
+Without a geometry model, `solve` is one call of the C++ `morphik::Solver` (`_core.Solver`, the same class C++
+programs use): Python draws the noise (or the seeds) and the restart stream from the call's generator, and C++
+runs the canonical map, the q_init shortcut, the forward pass, the candidate pipeline, the selection and the map
+back to Pinocchio's q.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Callable, Optional, Union
+
+import numpy as np
+
+from .. import _core
+from ..robot.chain import DEFAULT_DAMPING, PackedChains, pack
+from ..robot.poses import as_poses
+from .polish import Polisher
+from .seeds import MODEL_CHUNK, ConfigurationSeeds, ModelSeeds, SeedSource, UniformSeeds
+from .select import most_accurate, nearest, wrapped_distance
+from ..robot.symmetry import ChainSymmetries
+from ..errors import InvalidArgument
+
+if TYPE_CHECKING:  # torch loads with the first network (model seeds), not with `import morphik`
+    import torch
+
+__all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutions", "SAMPLE_POLISH_STEPS",
+           "MODEL_SAMPLES", "UNIFORM_SAMPLES"]
+
+MODEL_SAMPLES = 6
+"""Default seeds per target of a model-seeded `solve()`: the same solve rate as 16 on the dev arms at 0.84x the
+uniform-seeded pipeline's single-target time and 1.67x its batch-512 throughput (results/seed_budget.md)."""
+UNIFORM_SAMPLES = 16
+"""Default seeds per target of a `solve()` with uniform or custom seeds (the baseline's own default)."""
+
+SAMPLE_POLISH_STEPS = 10
+"""Default DLS steps of `Solver.sample` (results/polish_budget.md: 3 steps leave many 6-DoF targets without a
+solution; 10 cost little more)."""
+
+
+@dataclass
+class SolverOptions:
+    """Tolerances and knobs of `Solver` (lengths in the robot's unit, usually metres).
+
+    Attributes:
+        samples: seeds per target of `solve()` when the call does not say; None: `MODEL_SAMPLES` (6) with model
+            seeds, whose seeds land near a solution, and `UNIFORM_SAMPLES` (16) with uniform or custom seeds
+            (the measured table: results/seed_budget.md).
+        position_tolerance: a solution converges within this position error [m].
+        orientation_tolerance: ... and this orientation error [rad] (default 1 degree).
+        position_weight, orientation_weight: weights of the two error components in the DLS step, the
+            convergence test and the selection score; 0 ignores a component (orientation_weight=0: a
+            position-only target).
+        flow_steps: Euler steps of a flow model per sample (a one-step model ignores it).
+        damping: DLS damping lambda, in units of the robot's reach (the polish runs on the unit-length
+            canonical chain, so one value suits every robot size).
+        refine_steps: extra DLS steps for targets that no seed reached after `polish_steps` (0 disables).
+        refine_candidates: how many of a failing target's best seeds get those extra steps.
+        restarts: targets still failing after the refinement get this many fresh seeds, uniform within the
+            limits, polished `restart_steps` steps; they replace the target's worst samples (0 disables).
+            A last resort, as TRAC-IK's random restarts: it costs time only on hard targets. Up to
+            `restart_rounds` rounds, each on the targets the previous ones left unsolved (0.3-0.4% of the dev
+            arms' targets after one round, with either seed source).
+        final_steps: DLS steps on each selected solution (B of them, cheap), taking converged solutions from
+            the tolerance down to machine precision (adaptive damping converges quadratically there; a solution
+            stops stepping once its errors are below 1e-11 of the reach and 1e-11 rad).
+        final_candidates: where the selected solution stops short of machine precision (a slow basin, a joint
+            limit in the way), the next in-spec candidates, best first, get the same final polish, up to this
+            many in all; the most accurate result is returned.
+        restart_targets, restart_share, restart_yield: the rescue's bound per `solve` call. The targets that no
+            seed reached get the refinement and the restarts in chunks of `max(restart_targets, ceil(restart_share
+            * B))`, those nearest to spec first; the next chunk starts only while at least `restart_yield` of the
+            last one got solved. A batch of unreachable targets then costs a bounded multiple of a reachable
+            batch (one chunk), a batch the seeds serve badly still gets every rescue, and the bound is a count,
+            not a time: a given seed reproduces the same result.
+        early_stop: each sample stops iterating once it is within the tolerances.
+        seed: default seed of a call's random draws (None: a fresh draw every call); `seed=` of a call wins.
+        threads: torch threads for the model (None: leave torch's setting alone; switching per call costs).
+        noise_scale: the one-step prior's temperature: its noise draws are `noise_scale * N(0, I)` (a flow
+            model's ODE always starts from N(0, I)). Above 1 spreads the samples over more solution branches
+            at fewer samples in spec; 1.25 measured best on the dev arms (results/noise_scale.md).
+        sample_noise_scale: the same temperature for `sample()`, which explores rather than solves: a hotter
+            prior spreads its samples over more solution branches (None: `noise_scale`; measured in
+            results/noise_scale.md).
+        sample_symmetries: `sample()` maps each sample through the chain's exact symmetries at random
+            (`symmetry.ChainSymmetries`): the flip of each spherical wrist or shoulder (three axes through one
+            point) and, with `sample(turns=True)`, whole turns (2 pi k, uniformly among those within the limits).
+            The same pose exactly, another configuration; for either seed source.
+        bf16: run the model in torch with bfloat16 (GPUs); on the CPU the compiled float32 forward pass is faster.
+    """
+
+    samples: Optional[int] = None
+    position_tolerance: float = 1e-3
+    orientation_tolerance: float = float(np.radians(1.0))
+    position_weight: float = 1.0
+    orientation_weight: float = 1.0
+    flow_steps: int = 10
+    damping: float = DEFAULT_DAMPING
+    refine_steps: int = 30
+    refine_candidates: int = 4
+    restarts: int = 16
+    restart_steps: int = 60
+    restart_rounds: int = 3
+    final_steps: int = 20
+    final_candidates: int = 4
+    restart_targets: int = 8
+    restart_share: float = 0.05
+    restart_yield: float = 0.25
+    early_stop: bool = True
+    seed: Optional[int] = None
+    threads: Optional[int] = None
+    noise_scale: float = 1.25
+    sample_noise_scale: Optional[float] = 3.0
+    sample_symmetries: bool = True
+    bf16: bool = False
+
+
+class SampleSet:
+    """Polished samples: `q (..., S, nq)`, `joint_angles (..., S, n)`, errors and `converged (..., S)`.
+
+    One target gives arrays `(S, ...)`; B targets give `(B, S, ...)`. Configurations are mapped to the
+    robot's convention on first access (a solve keeps all its samples at no cost until then).
+    """
+
+    def __init__(self, theta: np.ndarray, position_error: np.ndarray, orientation_error: np.ndarray,
+                 converged: np.ndarray, to_user: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                 continuous: Optional[np.ndarray] = None):
+        self._theta, self._to_user = theta, to_user
+        self.position_error, self.orientation_error, self.converged = position_error, orientation_error, converged
+        self.continuous = continuous
+        self._angles: Optional[np.ndarray] = None
+        self._q: Optional[np.ndarray] = None
+
+    def _mapped(self) -> None:
+        if self._q is None:
+            shape = self._theta.shape
+            a, q = self._to_user(self._theta.reshape(-1, shape[-1]))
+            self._angles, self._q = a.reshape(shape), q.reshape(*shape[:-1], -1)
+
+    @property
+    def q(self) -> np.ndarray:
+        """Pinocchio configurations `(..., S, nq)`."""
+        self._mapped()
+        return self._q
+
+    @property
+    def joint_angles(self) -> np.ndarray:
+        """The chain's joint angles `(..., S, n)` [rad] in the robot's own convention."""
+        self._mapped()
+        return self._angles
+
+    @property
+    def in_spec(self) -> np.ndarray:
+        """Alias of `converged` (the name before 0.2)."""
+        return self.converged
+
+    def __len__(self) -> int:
+        return int(self.converged.shape[-1])
+
+    def distinct(self, threshold: float = 0.25, turns: bool = False) -> Union[np.ndarray, list]:
+        """Indices of converged samples that differ from every other kept one by >= `threshold` rad in some
+        joint; a list of index arrays for B targets.
+
+        By default the count is of distinct **arm shapes**: every joint is compared modulo 2 pi, since a
+        configuration a whole turn away draws the same arm. `turns=True` counts in joint space, as the paper
+        does: only continuous joints are compared modulo 2 pi, so a +-2 pi joint's whole turns count apart
+        (what cable routing or a motion planner may care about)."""
+        if self.converged.ndim == 2:
+            return [self._distinct(a, c, threshold, turns) for a, c in zip(self.joint_angles, self.converged)]
+        return self._distinct(self.joint_angles, self.converged, threshold, turns)
+
+    def _distinct(self, angles: np.ndarray, ok: np.ndarray, threshold: float, turns: bool) -> np.ndarray:
+        idx = np.flatnonzero(ok)
+        periodic = self.continuous if turns else np.ones(angles.shape[-1], dtype=bool)
+        return idx[distinct_solutions(angles[idx], threshold, periodic)]
+
+
+@dataclass
+class IKResult:
+    """One solution per target.
+
+    Attributes:
+        q: (B, model.nq) Pinocchio configurations (continuous joints as cos/sin, joints off the chain at q_ref).
+        joint_angles: (B, n) the chain's joint angles [rad] in the robot's own convention.
+        position_error: (B,) [m]; orientation_error: (B,) [rad].
+        converged: (B,) within `SolverOptions` tolerances (and collision-free when a geometry model is given).
+        samples: every candidate of the solve (`SampleSet`, `(B, K, ...)`; None on the `q_init` fast path).
+    """
+
+    q: np.ndarray
+    joint_angles: np.ndarray
+    position_error: np.ndarray
+    orientation_error: np.ndarray
+    converged: np.ndarray
+    samples: Optional[SampleSet] = None
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+
+def distinct_solutions(q: np.ndarray, threshold: float = 0.25, continuous: Optional[np.ndarray] = None) -> np.ndarray:
+    """Greedy selection of rows of `q (S,n)` that differ from all selected ones by >= threshold in one joint
+    (columns flagged in `continuous` compared modulo 2 pi; all of them for arm shapes)."""
+    kept: list[int] = []
+    for i in range(q.shape[0]):
+        if not kept or np.all(wrapped_distance(q[kept], q[i], continuous).max(axis=1) >= threshold):
+            kept.append(i)
+    return np.asarray(kept, dtype=np.int64)
+
+
+class Solver:
+    """Neural IK seeds + C++ DLS polishing for one base->tip chain of a Pinocchio model.
+
+    Args:
+        model: a `pinocchio.Model`, or a URDF path (its `<mimic>` tags are checked; a `pinocchio.Model`
+            carries mimic joints only when it was built with `mimic=True`).
+        tip: the tool frame; base: the base frame (default: the model root).
+        checkpoint: a checkpoint path, or a loaded network (default: the shipped checkpoint).
+        device: torch device of the network.
+        options: `SolverOptions`.
+        geometry_model: optional `pinocchio.GeometryModel` with collision pairs: solutions in self-collision
+            (`pinocchio.computeCollisions`) are never selected and count as not converged.
+        q_ref: configuration of the joints off the chain (default: neutral).
+        adapt: use this robot's fine-tuned weights from the cache (keyed by the canonical fingerprint and the
+            base weights), or fine-tune for the default budget first and cache them.
+        seeds: where the `samples` seeds come from: "model" (the network), "uniform" (uniform within the
+            limits: the baseline), or any `SeedSource` callable `(Tc, samples, rng) -> theta`.
+    """
+
+    def __init__(self, model: Any, tip: str, base: Optional[str] = None, checkpoint: Any = None,
+                 device: Union[str, torch.device] = "cpu", options: Optional[SolverOptions] = None,
+                 geometry_model: Any = None, q_ref: Optional[np.ndarray] = None, adapt: bool = False,
+                 seeds: Union[str, SeedSource] = "model"):
+        from ..robot.importers import import_chain
+
+        if isinstance(seeds, str) and seeds not in ("model", "uniform"):
+            raise InvalidArgument(f"seeds must be 'model', 'uniform' or a seed source, got {seeds!r}")
+        self.urdf_path = os.fspath(model) if isinstance(model, (str, os.PathLike)) else None
+        self.pin_model, self.chain = import_chain(model, tip, base=base, q_ref=q_ref)
+        self.tip, self.base = tip, base
+        self.options = options or SolverOptions()
+        self.device = device  # a torch device or its name; used when the network loads
+        self.canonical = self.chain.canonical()
+        self._base_inv = np.linalg.inv(self.canonical.base)
+        self._packed = pack([self.canonical.chain])
+        o = self.options
+        self.polisher = Polisher(self.canonical, damping=o.damping, position_tolerance=o.position_tolerance,
+                                 orientation_tolerance=o.orientation_tolerance, position_weight=o.position_weight,
+                                 orientation_weight=o.orientation_weight, early_stop=o.early_stop)
+        self.uniform = UniformSeeds(self.canonical.chain)
+        self.geometry_model = geometry_model
+        self._geometry_data = geometry_model.createData() if geometry_model is not None else None
+        self._pin_data = self.pin_model.createData()
+        self._continuous = np.asarray(getattr(self.chain.pinocchio_map, "continuous", np.zeros(self.chain.n, bool)))
+        self._lower, self._upper = self.chain.lower, self.chain.upper
+        cc = self.canonical.chain
+        self.symmetries = ChainSymmetries.of_chain(cc.w, cc.p, cc.lower, cc.upper, self._continuous)
+        self._flips = ChainSymmetries(cc.lower, cc.upper, np.zeros(0, np.int64), self.symmetries.triples)
+        self.checkpoint = checkpoint
+        self._cpp: Any = None  # the C++ Solver that runs solve(); `_cpp_noise`: it takes the prior's noise
+        self._cpp_noise = False
+        self._fresh = np.random.default_rng()
+        self._seed_kind = seeds if isinstance(seeds, str) else "custom"
+        self._custom_seeds = None if isinstance(seeds, str) else seeds
+        self._net = None
+        self._model_seeds: Optional[ModelSeeds] = None
+        self._sample_seeds: Optional[ModelSeeds] = None
+        if seeds == "model" or adapt:
+            self._install(self._load_net(checkpoint))
+        if self._cpp is None:  # uniform or custom seeds, or a network C++ does not run: seeds handed over
+            self._cpp = self._cpp_solver("uniform")
+        self.adapt_cache_hit: Optional[bool] = None  # set by adapt=True: whether cached weights were found
+        if adapt:
+            from ..learn.finetune import adapted_network
+
+            net, self.adapt_cache_hit = adapted_network(self._net, self._packed, self.canonical.fingerprint())
+            self._install(net)
+
+    # the network ----------------------------------------------------------------------------------
+    @property
+    def net(self) -> Optional[torch.nn.Module]:
+        """The network behind `seeds="model"` (loaded lazily for other seed sources)."""
+        if self._net is None:
+            self._install(self._load_net(self.checkpoint))
+        return self._net
+
+    @property
+    def default_samples(self) -> int:
+        """Seeds per target of a `solve()` that does not say: `SolverOptions.samples`, else by seed source."""
+        if self.options.samples is not None:
+            return _count(self.options.samples, "SolverOptions.samples")
+        return MODEL_SAMPLES if self._seed_kind == "model" else UNIFORM_SAMPLES
+
+    @property
+    def packed(self) -> PackedChains:
+        """The canonical chain, packed as the network and the training code take it."""
+        return self._packed
+
+    @property
+    def sample_seed_source(self) -> SeedSource:
+        """The seeds of `sample()`: the seed source, with model seeds at `SolverOptions.sample_noise_scale`."""
+        if self._seed_kind == "model":
+            _ = self.seed_source
+            return self._sample_seeds
+        return self.seed_source
+
+    @property
+    def seed_source(self) -> SeedSource:
+        """The stage that draws the `samples` seeds of every solve and sample call."""
+        if self._seed_kind == "uniform":
+            return self.uniform
+        if self._seed_kind == "custom":
+            return self._custom_seeds
+        if self._model_seeds is None:
+            _ = self.net
+        return self._model_seeds
+
+    def _load_net(self, checkpoint: Any) -> torch.nn.Module:
+        import torch
+
+        from ..learn.checkpoint import load_checkpoint
+
+        if isinstance(checkpoint, torch.nn.Module):
+            return checkpoint.to(self.device).eval()
+        return load_checkpoint(checkpoint, device=self.device)
+
+    def _cpp_solver(self, kind: str, weights: Optional[bytes] = None) -> Any:
+        """The C++ Solver of this chain with these options: kind "model" (the network's weights in the C++
+        format) or "uniform" (no network: the seeds come from Python)."""
+        o, c, m = self.options, self.chain, self.chain.pinocchio_map
+        options = dict(position_tolerance=o.position_tolerance, orientation_tolerance=o.orientation_tolerance,
+                       position_weight=o.position_weight, orientation_weight=o.orientation_weight, damping=o.damping,
+                       refine_steps=o.refine_steps, refine_candidates=o.refine_candidates, restarts=o.restarts,
+                       restart_steps=o.restart_steps, restart_rounds=o.restart_rounds, final_steps=o.final_steps,
+                       final_candidates=o.final_candidates, restart_targets=o.restart_targets,
+                       restart_share=o.restart_share, restart_yield=o.restart_yield, early_stop=o.early_stop, threads=0)
+        return _core.Solver(c.w, c.p, c.lower, c.upper, c.M, m.nq, m.idx_q, m.continuous, m.q_ref,
+                            list(c.joint_names or [f"joint{i}" for i in range(c.n)]), c.name, self.base or "",
+                            self.tip, weights=weights, seeds=kind, options=options)
+
+    def _install(self, net: torch.nn.Module) -> None:
+        from ..learn.onestep import OneStepIK
+
+        self._net = net.eval()
+        cpp = None
+        import torch
+
+        if isinstance(net, OneStepIK) and torch.device(self.device).type == "cpu" and not self.options.bf16:
+            from ..learn.weights import weights_bytes
+
+            cpp = self._cpp_solver("model", weights_bytes(net.state_dict(), net.config_dict(), "F32"))
+            self._cpp, self._cpp_noise = cpp, True
+        elif self._cpp_noise:  # a network C++ does not run replaces one it did
+            self._cpp, self._cpp_noise = self._cpp_solver("uniform"), False
+        self._model_seeds = ModelSeeds(net, self.canonical.chain, flow_steps=self.options.flow_steps,
+                                       threads=self.options.threads, bf16=self.options.bf16,
+                                       noise_scale=self.options.noise_scale, cpp=cpp)
+        hot = self.options.sample_noise_scale
+        self._sample_seeds = self._model_seeds if hot is None else self._model_seeds.with_noise_scale(hot)
+
+    # stages -----------------------------------------------------------------------------------------
+    def rng(self, seed: Optional[int] = None) -> np.random.Generator:
+        """The generator of one call: `seed`, else `SolverOptions.seed`, else fresh entropy."""
+        if seed is None and self.options.seed is None:
+            return self._fresh  # one stream for the solver's life: every call a fresh draw, no entropy read per call
+        return np.random.default_rng(self.options.seed if seed is None else seed)
+
+    def to_canonical(self, targets: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Validated targets `(B,4,4)` in the base frame and the same poses in the canonical frame."""
+        T = as_poses(targets)
+        Tc = self._base_inv @ T
+        Tc[:, :3, 3] *= self.canonical.scale
+        return T, Tc
+
+    def polish_canonical(self, theta: np.ndarray, Tc: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The polish stage on canonical angles `theta (K,n)` towards `Tc (K,4,4)`: (theta, pos_err [m], ori_err [rad])."""
+        return self.polisher(theta, Tc, steps)
+
+    def to_user(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Canonical angles `(K,n)` -> (the robot's joint angles `(K,n)`, Pinocchio q `(K,nq)`), inside the limits."""
+        angles = np.clip(self.canonical.to_original_q(theta), self._lower, self._upper)
+        return angles, self.chain.pinocchio_map.to_pinocchio_q(angles)
+
+    def from_user(self, q: Any, batch: int) -> np.ndarray:
+        """Pinocchio configurations `(nq,)` or `(B,nq)` -> canonical angles `(batch, n)`."""
+        angles = self.chain.from_pinocchio_q(np.asarray(q, dtype=np.float64))
+        if angles.shape[0] not in (1, batch):
+            raise InvalidArgument(f"{angles.shape[0]} configurations for {batch} targets")
+        return np.array(np.broadcast_to(self.canonical.to_canonical_q(angles), (batch, self.chain.n)))
+
+    def refine(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, rng: np.random.Generator) -> None:
+        """The rescue of targets that no seed reached yet (in place, on `(B,S,...)` arrays): more DLS on their best
+        few seeds, then uniform random restarts for those still failing; in chunks, nearest to spec first, the
+        next chunk only while the last one paid (`SolverOptions.restart_targets`, as the fused C++ stages)."""
+        opt, pol = self.options, self.polisher
+        failing = np.flatnonzero(~pol.in_spec(ep, eo).any(axis=1))
+        if not failing.size:
+            return
+        best = pol.score(ep[failing], eo[failing]).min(axis=1)
+        order = failing[np.argsort(best, kind="stable")]
+        cap = max(1, opt.restart_targets, int(np.ceil(opt.restart_share * theta.shape[0])))
+        for lo in range(0, order.size, cap):
+            chunk = np.sort(order[lo:lo + cap])
+            self._refine(theta, ep, eo, Tc, chunk)
+            still = chunk[~pol.in_spec(ep[chunk], eo[chunk]).any(axis=1)]
+            if opt.restarts > 0 and still.size:
+                self._restart(theta, ep, eo, Tc, rng, still)
+            if pol.in_spec(ep[chunk], eo[chunk]).any(axis=1).sum() < opt.restart_yield * chunk.size:
+                break
+
+    def _refine(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, failing: np.ndarray) -> None:
+        """`refine_steps` more DLS steps on the best `refine_candidates` seeds of the targets `failing` (in place)."""
+        opt, pol = self.options, self.polisher
+        if opt.refine_steps <= 0 or not failing.size:
+            return
+        k = min(opt.refine_candidates, theta.shape[1])
+        rows = np.repeat(failing, k)
+        cols = np.argsort(pol.score(ep[failing], eo[failing]), axis=1)[:, :k].ravel()
+        th, e_p, e_o = pol(theta[rows, cols], Tc[rows], opt.refine_steps)
+        theta[rows, cols], ep[rows, cols], eo[rows, cols] = th, e_p, e_o
+
+    def _restart(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, rng: np.random.Generator,
+                 failing: np.ndarray) -> None:
+        """Up to `restart_rounds` rounds of uniform restarts on the targets `failing` (in place)."""
+        opt, pol = self.options, self.polisher
+        for _ in range(opt.restart_rounds if opt.restarts > 0 else 0):
+            if not failing.size:
+                break
+            k, S = opt.restarts, theta.shape[1]
+            starts = self.uniform(Tc[failing], k, rng).reshape(-1, self.chain.n)
+            rows = np.repeat(failing, k)
+            th, e_p, e_o = pol(starts, Tc[rows], opt.restart_steps)
+            th, e_p, e_o = th.reshape(failing.size, k, -1), e_p.reshape(failing.size, k), e_o.reshape(failing.size, k)
+            # the best S of the candidates and the starts (as the C++ stages: starts best first replace the worst)
+            pool_th = np.concatenate([theta[failing], th], axis=1)
+            pool_ep, pool_eo = np.concatenate([ep[failing], e_p], axis=1), np.concatenate([eo[failing], e_o], axis=1)
+            keep = np.sort(np.argsort(pol.score(pool_ep, pool_eo), axis=1, kind="stable")[:, :S], axis=1)
+            r = np.arange(failing.size)[:, None]
+            theta[failing], ep[failing], eo[failing] = pool_th[r, keep], pool_ep[r, keep], pool_eo[r, keep]
+            failing = failing[~pol.in_spec(ep[failing], eo[failing]).any(axis=1)]
+
+    def _collision_free(self, q_pin: np.ndarray) -> np.ndarray:
+        import pinocchio as pin
+
+        free = np.ones(len(q_pin), dtype=bool)
+        for i, q in enumerate(q_pin):
+            free[i] = not pin.computeCollisions(self.pin_model, self._pin_data, self.geometry_model,
+                                                self._geometry_data, q, True)
+        return free
+
+    def _converged(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray) -> np.ndarray:
+        """In spec, and collision-free when a geometry model is given; any leading shape."""
+        ok = self.polisher.in_spec(ep, eo)
+        if self.geometry_model is not None and ok.any():
+            flat = ok.reshape(-1)
+            th = theta.reshape(-1, theta.shape[-1])
+            flat[flat] = self._collision_free(self.to_user(th[flat])[1])
+            ok = flat.reshape(ok.shape)
+        return ok
+
+    # public calls ----------------------------------------------------------------------------------
+    def solve(self, targets: Any, samples: Optional[int] = None, polish_steps: int = 3, closest_to: Optional[Any] = None,
+              q_init: Optional[Any] = None, seed: Optional[int] = None) -> IKResult:
+        """One configuration per target (a `pinocchio.SE3`, a list of them, (4,4) or (B,4,4) in the base frame).
+
+        Args:
+            samples: seeds per target from the seed source (None: `SolverOptions.samples`, whose default depends
+                on the seed source: 6 model seeds, 16 uniform ones).
+            polish_steps: DLS steps on every seed; 0 returns the raw best-of-`samples` seeds (no DLS, no
+                refinement, no restarts, no final polish).
+            closest_to: a Pinocchio q `(nq,)` or `(B,nq)`: pick the converged candidate nearest to it in joint
+                space (continuous joints modulo 2 pi) instead of the most accurate one; the configuration
+                itself, polished, is one of the candidates.
+            q_init: Pinocchio q `(nq,)` or `(B,nq)` to track from: returned unchanged where it already solves
+                the target, returned polished where `polish_steps` bring it in spec, a candidate otherwise.
+            seed: seed of this call's random draws (None: `SolverOptions.seed`, else fresh).
+
+        Unreachable targets come back with `converged=False` and the best effort.
+        """
+        samples = self.default_samples if samples is None else _count(samples, "samples")
+        polish_steps = _count(polish_steps, "polish_steps", 0)
+        if self.geometry_model is None:  # every stage in one C++ call (collision checks need pinocchio)
+            return self._solve_cpp(targets, samples, polish_steps, closest_to, q_init, seed)
+        T, Tc = self.to_canonical(targets)
+        B, n = T.shape[0], self.chain.n
+        rng = self.rng(seed)
+        pol = self.polisher
+        extra: list[np.ndarray] = []
+        if q_init is not None:
+            th0 = self.from_user(q_init, B)
+            ep0, eo0 = pol.errors(th0, Tc)
+            ok0 = self._converged(th0, ep0, eo0)
+            untouched = ok0.copy()
+            if polish_steps > 0 and not ok0.all():
+                bad = np.flatnonzero(~ok0)
+                th0[bad], ep0[bad], eo0[bad] = pol(th0[bad], Tc[bad], polish_steps)
+                ok0[bad] = self._converged(th0[bad], ep0[bad], eo0[bad])
+            if ok0.all():
+                angles, q = self.to_user(th0)
+                if untouched.any():  # in spec as given: returned bit for bit
+                    q_user = np.broadcast_to(np.asarray(q_init, dtype=np.float64).reshape(-1, q.shape[1]), q.shape)
+                    q[untouched] = q_user[untouched]
+                    angles[untouched] = self.chain.from_pinocchio_q(q_user[untouched])
+                return IKResult(q=q, joint_angles=angles, position_error=ep0, orientation_error=eo0, converged=ok0)
+            extra.append(th0)
+        ref = None
+        if closest_to is not None:
+            ref = self.from_user(closest_to, B)
+            extra.append(ref.copy())
+        theta = self.seed_source(Tc, samples, rng).reshape(B, samples, n)
+        if extra:
+            theta = np.concatenate([theta] + [e[:, None, :] for e in extra], axis=1)
+        S = theta.shape[1]
+        Tk = np.repeat(Tc, S, axis=0)
+        if polish_steps > 0:
+            th, ep, eo = pol(theta.reshape(B * S, n), Tk, polish_steps)
+        else:
+            th = theta.reshape(B * S, n)
+            ep, eo = pol.errors(th, Tk)
+        theta, ep, eo = th.reshape(B, S, n), ep.reshape(B, S), eo.reshape(B, S)
+        if polish_steps > 0:
+            self.refine(theta, ep, eo, Tc, rng)
+        ok = self._converged(theta, ep, eo)
+        return self._select(theta, ep, eo, ok, ref, Tc, polish_steps)
+
+    def _solve_cpp(self, targets: Any, samples: int, polish_steps: int, closest_to: Optional[Any],
+                   q_init: Optional[Any], seed: Optional[int]) -> IKResult:
+        """`solve` without a geometry model: the call's random draws here, every stage in one C++ call."""
+        T = _pose_array(targets)
+        B = T.shape[0]
+        q_init, closest_to = _configurations(q_init), _configurations(closest_to)
+        if q_init is not None and not self._cpp_noise:  # a seed source is only called when q_init does not answer
+            out = self._cpp.solve(T, q_init=q_init, polish_steps=polish_steps)
+            if out is not None:
+                return IKResult(*out[:5])
+        rng = self.rng(seed)
+        if self._cpp_noise:
+            noise, seeds = self._model_seeds.noise(B, samples, rng), None
+        else:
+            Tc = self._cpp.to_canonical(T) if self._seed_kind != "uniform" else np.zeros((B, 4, 4))
+            noise, seeds = None, np.ascontiguousarray(self.seed_source(Tc, samples, rng).reshape(B, samples, -1))
+        q, angles, ep, eo, ok, cand = self._cpp.solve(
+            T, noise=noise, seeds=seeds, q_init=q_init, closest_to=closest_to,
+            polish_steps=polish_steps, stream=int(rng.integers(1 << 62)))
+        samples_set = None if cand is None else SampleSet(*cand, self.to_user, self._continuous)
+        return IKResult(q=q, joint_angles=angles, position_error=ep, orientation_error=eo, converged=ok,
+                        samples=samples_set)
+
+    def _select(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, ok: np.ndarray,
+                ref: Optional[np.ndarray], Tc: np.ndarray, polish_steps: int) -> IKResult:
+        """The select stage in Python (nearest `ref`, or the most accurate without one), the final polish and
+        the map back."""
+        pol, B = self.polisher, theta.shape[0]
+        accuracy = pol.score(ep, eo)
+        if ref is not None:
+            pick = nearest(self.canonical.to_original_q(theta), self.canonical.to_original_q(ref), ok, accuracy,
+                           self._continuous)
+        else:
+            pick = most_accurate(accuracy, ok)
+        r = np.arange(B)
+        th_sel, ep_sel, eo_sel, ok_sel = theta[r, pick], ep[r, pick], eo[r, pick], ok[r, pick]
+        if polish_steps > 0 and self.options.final_steps > 0:
+            th2, ep2, eo2 = pol(th_sel, Tc, self.options.final_steps, early_stop=False)
+            spec = self._converged(th2, ep2, eo2)
+            better = (pol.score(ep2, eo2) < pol.score(ep_sel, eo_sel)) & (spec | ~ok_sel)
+            th_sel[better], ep_sel[better], eo_sel[better], ok_sel[better] = th2[better], ep2[better], eo2[better], spec[better]
+        angles, q = self.to_user(th_sel)
+        return IKResult(q=q, joint_angles=angles, position_error=ep_sel, orientation_error=eo_sel, converged=ok_sel,
+                        samples=SampleSet(theta, ep, eo, ok, self.to_user, self._continuous))
+
+    def sample(self, target: Any, n: int = 128, polish_steps: int = SAMPLE_POLISH_STEPS,
+               seed: Optional[int] = None, turns: bool = False) -> SampleSet:
+        """Null-space exploration: `n` polished samples per target, with errors and a `converged` mask.
+
+        One target (a `pinocchio.SE3`, (4,4) or (1,4,4)) gives arrays `(n, ...)`; B > 1 targets give
+        `(B, n, ...)`. Large
+        `n` runs in chunks, so memory stays bounded. No refinement and no restarts: every sample is a seed of
+        the seed source (model seeds at `SolverOptions.sample_noise_scale`), polished `polish_steps` DLS steps.
+        With `SolverOptions.sample_symmetries`, each sample then takes the flips of the chain's spherical wrists
+        and shoulders at random; `turns=True` also spreads the joints with more than a turn of range over their
+        whole turns (the same arm shape, another configuration: for cable routing or planning).
+        """
+        n, polish_steps = _count(n, "n"), _count(polish_steps, "polish_steps", 0)
+        T, Tc = self.to_canonical(target)
+        single = T.shape[0] == 1
+        B, dof = T.shape[0], self.chain.n
+        rng = self.rng(seed)
+        theta = np.empty((B, n, dof))
+        ep, eo = np.empty((B, n)), np.empty((B, n))
+        chunk = max(1, MODEL_CHUNK // B)
+        for k in range(0, n, chunk):
+            kk = min(n, k + chunk) - k
+            th = self.sample_seed_source(Tc, kk, rng).reshape(B * kk, dof)
+            Tk = np.repeat(Tc, kk, axis=0)
+            th, e_p, e_o = self.polisher(th, Tk, polish_steps)
+            theta[:, k:k + kk], ep[:, k:k + kk], eo[:, k:k + kk] = th.reshape(B, kk, dof), e_p.reshape(B, kk), e_o.reshape(B, kk)
+        maps = self.symmetries if turns else self._flips
+        if self.options.sample_symmetries and maps:  # exact maps; the errors reported are the mapped samples'
+            theta = maps.spread(theta, rng)
+            e_p, e_o = self.polisher.errors(theta.reshape(B * n, dof), np.repeat(Tc, n, axis=0))
+            ep, eo = e_p.reshape(B, n), e_o.reshape(B, n)
+        ok = self._converged(theta, ep, eo)
+        if single:
+            return SampleSet(theta[0], ep[0], eo[0], ok[0], self.to_user, self._continuous)
+        return SampleSet(theta, ep, eo, ok, self.to_user, self._continuous)
+
+    def polish(self, q: Any, targets: Any, steps: int = 3) -> IKResult:
+        """The C++ DLS alone, from Pinocchio configurations `q (B,nq)` towards `targets`."""
+        T, Tc = self.to_canonical(targets)
+        theta = self.from_user(q, T.shape[0])
+        theta, ep, eo = self.polisher(theta, Tc, _count(steps, "steps", 0))
+        angles, q_pin = self.to_user(theta)
+        return IKResult(q=q_pin, joint_angles=angles, position_error=ep, orientation_error=eo,
+                        converged=self._converged(theta, ep, eo))
+
+    def finetune(self, steps: Optional[int] = None, progress: bool = True,
+                 save: Optional[Union[str, os.PathLike]] = None, **kwargs: Any) -> dict:
+        """Fine-tune the network to this robot alone and install the result (what `adapt=True` spends by default).
+
+        `steps` None: the default budget (`morphik.learn.finetune.adapt_steps(net)`). Interrupting keeps the last good
+        weights; `save` writes a checkpoint `Solver(..., checkpoint=save)` loads, and for a one-step network the
+        same weights beside it as `<save>.safetensors` for C++ (`SolverOptions::weights`). Returns a summary."""
+        from ..learn.finetune import finetune_network, save_finetuned
+
+        net, summary = finetune_network(self.net, self._packed, steps=steps,
+                                        progress=progress, **kwargs)
+        self._install(net)
+        if save is not None:
+            save_finetuned(net, save, summary)
+            from ..learn.onestep import OneStepIK
+
+            if isinstance(net, OneStepIK):  # the same weights for C++ (SolverOptions::weights), beside the .pt
+                from ..learn.weights import save_weights, weights_path_of
+
+                save_weights(net, weights_path_of(save))
+        return summary
+
+    def forward(self, q: Any) -> np.ndarray:
+        """Tip poses `(B,4,4)` in the base frame for Pinocchio configurations `q (B,nq)`."""
+        return self.chain.fk(self.chain.from_pinocchio_q(q))
+
+    def errors(self, q: Any, targets: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Position [m] and orientation [rad] errors of Pinocchio configurations against targets."""
+        from ..robot.chain import pose_error
+
+        return pose_error(self.forward(q), as_poses(targets))
+
+
+def _pose_array(targets: Any) -> np.ndarray:
+    """Targets as a float64 array `(B,4,4)`: one `pinocchio.SE3`, a list of them, (4,4) or (B,4,4). Their values
+    are checked by the C++ Solver (InvalidTarget); a wrong shape goes through `as_poses` for its message."""
+    if type(targets).__name__ == "SE3" and hasattr(targets, "homogeneous"):
+        return np.asarray(targets.homogeneous, dtype=np.float64)[None]
+    if isinstance(targets, (list, tuple)) and targets and all(type(t).__name__ == "SE3" for t in targets):
+        return np.stack([np.asarray(t.homogeneous, dtype=np.float64) for t in targets])
+    try:
+        T = np.asarray(targets, dtype=np.float64)
+    except (TypeError, ValueError):
+        return as_poses(targets)
+    if T.ndim == 2:
+        T = T[None]
+    if T.ndim != 3 or T.shape[1:] != (4, 4) or T.shape[0] == 0:
+        return as_poses(targets)
+    return np.ascontiguousarray(T)
+
+
+def _configurations(q: Any) -> Optional[np.ndarray]:
+    """Pinocchio configurations `(nq,)` or `(B,nq)` as a float64 `(rows, nq)` array (None stays None)."""
+    if q is None:
+        return None
+    q = np.asarray(q, dtype=np.float64)
+    return q[None] if q.ndim == 1 else q
+
+
+def _count(x: Any, name: str, minimum: int = 1) -> int:
+    if isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x < minimum:
+        raise InvalidArgument(f"{name} must be an integer >= {minimum}, got {x!r}")
+    return int(x)
