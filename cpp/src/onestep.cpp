@@ -6,6 +6,7 @@
 #include <utility>
 
 #include "morphik/parallel.hpp"
+#include "scratch.hpp"
 
 #if defined(MORPHIK_ONESTEP_HAS_avx2) || defined(MORPHIK_ONESTEP_HAS_avx512)
 #include <cpuid.h>
@@ -197,7 +198,7 @@ void OneStepForward::modulation(const double* Tc, long B, float* ada, int thread
 void OneStepForward::forward(const double* Tc, const float* z, long B, long S, float* out, int threads) const {
   if (B <= 0 || S <= 0) return;
   const long rows = B * S;
-  std::vector<float> ada((size_t)B * w_.size.n_mod());
+  Scratch<float, 0> ada((size_t)B * w_.size.n_mod());  // kept per thread: a warm small call allocates nothing
   modulation(Tc, B, ada.data(), threads);
   const long chunks = (rows + kRowsPerChunk - 1) / kRowsPerChunk;
   parallel_for(chunks, [&](long c) {

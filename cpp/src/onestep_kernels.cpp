@@ -112,13 +112,17 @@ void modulation(const View& w, const double* Tc, long nb, float* ada_out) {
   const float scale = 1.0f / std::sqrt((float)dh);
   // query token input: position, then the first two rotation columns one after the other (rotation_6d)
   static const int kFeature[9] = {3, 7, 11, 0, 4, 8, 1, 5, 9};
-  MatF feat(nb, 9);
+  // scratch kept per thread: a warm call of the same size allocates nothing (Eigen resizes to an equal size
+  // in place)
+  thread_local MatF feat, x, y, a, f, att, pre, ada_m;
+  thread_local RowF sc;
+  feat.resize(nb, 9);
   for (long b = 0; b < nb; ++b)
     for (int k = 0; k < 9; ++k) feat(b, k) = (float)Tc[16 * b + kFeature[k]];
-  MatF x, y, a, f, att(nb, d);
+  att.resize(nb, d);
   linear(feat, w.query_w, w.query_b, d, x);  // (nb, d)
   const CRow key_bias(w.key_bias, K);
-  RowF sc(K);
+  sc.resize(K);
   for (int l = 0; l < s.layers; ++l) {
     a = x;
     layer_norm(a, w.norm1_w + l * d, w.norm1_b + l * d, 1e-5f);
@@ -155,7 +159,6 @@ void modulation(const View& w, const double* Tc, long nb, float* ada_out) {
     x += a;
   }
   layer_norm(x, w.norm_w, w.norm_b, 1e-5f);
-  MatF pre, ada_m;
   linear(x, w.cond_w, w.cond_part, s.cond, pre, w.cond_h);
   pre.array() = pre.array() / (1.0f + (-pre.array()).exp());  // SiLU
   linear(pre, w.ada_w, w.ada_b, s.n_mod(), ada_m, w.ada_h);
@@ -166,9 +169,9 @@ void head(const View& w, const float* ada_all, long S, long r0, long r1, const f
   const OneStepSizes& s = w.s;
   const long R = r1 - r0, W = s.width, n_max = s.n_max, n_mod = s.n_mod();
   const CRow mask(w.mask, n_max);
-  MatF zm = CMap(z + r0 * n_max, R, n_max);
+  thread_local MatF zm, hid, y, a, dlt;  // per-thread scratch, as in modulation
+  zm = CMap(z + r0 * n_max, R, n_max);
   zm.array().rowwise() *= mask.array();
-  MatF hid, y, a, dlt;
   linear(zm, w.x_w, w.x_b, W, hid);  // (R, W)
   // y = LN(hid) (1 + scale) + shift with the chunks [shift, scale] at offset o of each row's target
   auto modulate = [&](long o) {

@@ -1,6 +1,7 @@
 #include "morphik/pipeline.hpp"
 #include "morphik/parallel.hpp"
 #include "morphik/random.hpp"
+#include "scratch.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -11,16 +12,20 @@ namespace morphik {
 
 namespace {
 
+// Scratch tags: one per buffer that may be alive at the same time as another on one thread (scratch.hpp).
+enum : int { kPolishPE, kPolishRE, kScore, kRescueOrder, kRestartOrder, kRestartEP, kRestartEO, kRestartScore,
+             kRestartStarts, kLastStep, kSelectOrder, kSelectStart, kFinalStarts, kFinalEP, kFinalEO, kFinalFound,
+             kBatchBest, kBatchFailing, kBatchFail, kBatchSolved };
+
 struct Polish {
   const ChainView& c;
   const double *lower, *upper;
-  std::vector<double> pe, re;
   // `steps` DLS steps on q (n, in place); returns the final (position, orientation) errors.
-  void operator()(double* q, const Pose& T, const DLSOptions& o, int steps, double& ep, double& eo) {
+  void operator()(double* q, const Pose& T, const DLSOptions& o, int steps, double& ep, double& eo) const {
     DLSOptions opt = o;
     opt.steps = steps;
-    pe.resize(steps + 1);
-    re.resize(steps + 1);
+    Scratch<double, kPolishPE> pe(steps + 1);
+    Scratch<double, kPolishRE> re(steps + 1);
     dls(c, lower, upper, q, T, opt, pe.data(), re.data());
     ep = pe[steps];
     eo = re[steps];
@@ -53,12 +58,12 @@ struct Target {
   double *ep, *eo;
   bool* ok;
   Polish polish;
-  std::vector<double> score;
+  Scratch<double, kScore> score;
 
   Target(const ChainView& c_, const double* lo, const double* hi, double* th, int S_, const Pose& T_,
          const PipelineOptions& o, double* ep_, double* eo_, bool* ok_)
       : c(c_), lower(lo), upper(hi), theta(th), S(S_), T(T_), opt(o), ep(ep_), eo(eo_), ok(ok_),
-        polish{c_, lo, hi, {}, {}}, score(S_) {}
+        polish{c_, lo, hi}, score(S_) {}
 
   void update(int s) {
     ok[s] = in_spec(opt, ep[s], eo[s]);
@@ -87,9 +92,9 @@ struct Target {
   void rescue(std::uint64_t stream) {
     const int n = c.n;
     if (opt.refine_steps > 0) {
-      std::vector<int> order(S);
+      Scratch<int, kRescueOrder> order(S);
       std::iota(order.begin(), order.end(), 0);
-      std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return score[a] < score[b]; });
+      stable_order(order.data(), S, [&](int s) { return score[s]; });
       for (int j = 0; j < std::min(opt.refine_candidates, S); ++j) {
         const int s = order[j];
         polish(theta + s * n, T, opt.dls, opt.refine_steps, ep[s], eo[s]);
@@ -109,15 +114,18 @@ struct Target {
   // best first, replace the worst candidates where they score better (the best S of both are kept).
   void restart(std::uint64_t stream) {
     const int n = c.n, k = opt.restarts;
-    std::vector<int> order(k);
-    std::vector<double> start_ep(k), start_eo(k), start_score(k), starts(k * n);
+    Scratch<int, kRestartOrder> order(k);
+    Scratch<double, kRestartEP> start_ep(k);
+    Scratch<double, kRestartEO> start_eo(k);
+    Scratch<double, kRestartScore> start_score(k);
+    Scratch<double, kRestartStarts> starts(k * n);
     for (int round = 0; k > 0 && round < opt.restart_rounds && !any_ok(); ++round) {
       for (int j = 0; j < k; ++j) {
         uniform_start(starts.data() + j * n, stream, start_ep[j], start_eo[j]);
         start_score[j] = spec_score(opt, start_ep[j], start_eo[j]);
       }
       std::iota(order.begin(), order.end(), 0);
-      std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return start_score[a] < start_score[b]; });
+      stable_order(order.data(), k, [&](int j) { return start_score[j]; });
       for (int j : order) {
         const int s = (int)(std::max_element(score.begin(), score.end()) - score.begin());  // the current worst
         if (!(start_score[j] < score[s])) break;
@@ -134,7 +142,8 @@ struct Target {
     DLSOptions one = opt.dls;
     one.pos_tol = one.rot_tol = 0.0;
     one.adaptive_power = 2.0;
-    std::vector<double> x(q, q + c.n);
+    Scratch<double, kLastStep> x(c.n);
+    std::copy(q, q + c.n, x.begin());
     double p2, o2;
     polish(x.data(), T, one, 1, p2, o2);
     if (spec_score(opt, p2, o2) < spec_score(opt, e_p, e_o)) {
@@ -165,10 +174,9 @@ struct Target {
   // restarts looks for another branch (`stream`: the draws).
   Selected select(double* selected, std::uint64_t stream) {
     const int n = c.n;
-    std::vector<int> order(S);
+    Scratch<int, kSelectOrder> order(S);
     std::iota(order.begin(), order.end(), 0);
-    auto key = [&](int s) { return ok[s] ? score[s] : score[s] + 1e12; };
-    std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return key(a) < key(b); });
+    stable_order(order.data(), S, [&](int s) { return ok[s] ? score[s] : score[s] + 1e12; });
     Selected out;
     out.pick = order[0];
     out.ep = ep[out.pick];
@@ -176,7 +184,7 @@ struct Target {
     out.ok = ok[out.pick];
     std::copy(theta + out.pick * n, theta + (out.pick + 1) * n, selected);
     if (opt.polish_steps == 0 || opt.final_steps == 0) return out;
-    std::vector<double> start(n);
+    Scratch<double, kSelectStart> start(n);
     const int tries = out.ok ? std::max(1, std::min(opt.final_candidates, S)) : 1;
     for (int j = 0; j < tries && (j == 0 || ok[order[j]]) && !exact(out.ep, out.eo); ++j) {
       const int s = order[j];
@@ -194,15 +202,17 @@ struct Target {
     }
     const int k = opt.restarts;
     if (!out.ok || exact(out.ep, out.eo) || k == 0) return out;
-    std::vector<double> starts(k * n), s_ep(k), s_eo(k);
-    std::vector<int> found;
+    Scratch<double, kFinalStarts> starts(k * n);
+    Scratch<double, kFinalEP> s_ep(k);
+    Scratch<double, kFinalEO> s_eo(k);
+    Scratch<int, kFinalFound> found(k);
+    int n_found = 0;
     for (int j = 0; j < k; ++j) {
       uniform_start(starts.data() + j * n, stream, s_ep[j], s_eo[j]);
-      if (in_spec(opt, s_ep[j], s_eo[j])) found.push_back(j);
+      if (in_spec(opt, s_ep[j], s_eo[j])) found[n_found++] = j;
     }
-    std::stable_sort(found.begin(), found.end(),
-                     [&](int a, int b) { return spec_score(opt, s_ep[a], s_eo[a]) < spec_score(opt, s_ep[b], s_eo[b]); });
-    for (int m = 0; m < (int)found.size() && m < std::max(1, opt.final_candidates) && !exact(out.ep, out.eo); ++m) {
+    stable_order(found.data(), n_found, [&](int j) { return spec_score(opt, s_ep[j], s_eo[j]); });
+    for (int m = 0; m < n_found && m < std::max(1, opt.final_candidates) && !exact(out.ep, out.eo); ++m) {
       double* q = starts.data() + found[m] * n;
       double e_p, e_o;
       polish_to_precision(q, e_p, e_o);
@@ -240,25 +250,28 @@ void solve_batch(const ChainView& c, const double* lower, const double* upper, d
     return Target(c, lower, upper, theta + b * S * n, S, targets[b], opt, ep + b * S, eo + b * S, ok + b * S);
   };
   const long grain = std::max<long>(1, 256 / S);
-  std::vector<double> best(B);
-  std::vector<char> failing(B);
+  Scratch<double, kBatchBest> best(B);
+  Scratch<char, kBatchFailing> failing(B);
   parallel_for(B, [&](long b) {
     Target t = target(b);
     t.polish_seeds();
     failing[b] = t.failing();
     best[b] = t.best_score();
   }, grain);
-  std::vector<long> fail;
+  Scratch<long, kBatchFail> fail_ids(B);
+  long n_fail = 0;
   for (long b = 0; b < B; ++b)
-    if (failing[b]) fail.push_back(b);
+    if (failing[b]) fail_ids[n_fail++] = b;
+  long* fail = fail_ids.data();
   // the rescue (refinement, then restarts) of the failing targets: nearest to spec first (ties by index:
   // reproducible), in chunks of `cap`, the next chunk only while rescues keep paying (a batch of unreachable
   // targets stops after one chunk)
-  std::stable_sort(fail.begin(), fail.end(), [&](long a, long b) { return best[a] < best[b]; });
+  stable_order(fail, n_fail, [&](long b) { return best[b]; });
   const long cap = std::max<long>(1, std::max<long>(opt.restart_targets, (long)std::ceil(opt.restart_share * (double)B)));
-  for (long lo = 0; lo < (long)fail.size();) {
-    const long hi = std::min<long>(fail.size(), lo + cap);
-    std::vector<char> solved(hi - lo, 0);
+  for (long lo = 0; lo < n_fail;) {
+    const long hi = std::min<long>(n_fail, lo + cap);
+    Scratch<char, kBatchSolved> solved(hi - lo);
+    std::fill(solved.begin(), solved.end(), 0);
     parallel_for(hi - lo, [&](long j) {
       const long b = fail[lo + j];
       Target t = target(b);

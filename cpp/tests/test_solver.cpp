@@ -47,6 +47,38 @@ void* operator new(std::size_t n, std::align_val_t a) { return or_throw(counted(
 void* operator new[](std::size_t n, std::align_val_t a) { return or_throw(counted(n, (std::size_t)a)); }
 void* operator new(std::size_t n, std::align_val_t a, const std::nothrow_t&) noexcept { return counted(n, (std::size_t)a); }
 void* operator new[](std::size_t n, std::align_val_t a, const std::nothrow_t&) noexcept { return counted(n, (std::size_t)a); }
+// malloc too, where no sanitizer owns it: Eigen's aligned allocations go there, not through operator new.
+static std::atomic<long> g_mallocs{0};
+#if !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_UNDEFINED__) && defined(__GLIBC__)
+#define MORPHIK_COUNTS_MALLOC 1
+extern "C" {
+void* __libc_malloc(std::size_t);
+void* __libc_calloc(std::size_t, std::size_t);
+void* __libc_realloc(void*, std::size_t);
+void* __libc_memalign(std::size_t, std::size_t);
+void* malloc(std::size_t n) {
+  if (g_counting.load(std::memory_order_relaxed)) g_mallocs.fetch_add(1, std::memory_order_relaxed);
+  return __libc_malloc(n);
+}
+void* calloc(std::size_t k, std::size_t n) {
+  if (g_counting.load(std::memory_order_relaxed)) g_mallocs.fetch_add(1, std::memory_order_relaxed);
+  return __libc_calloc(k, n);
+}
+void* realloc(void* p, std::size_t n) {
+  if (g_counting.load(std::memory_order_relaxed)) g_mallocs.fetch_add(1, std::memory_order_relaxed);
+  return __libc_realloc(p, n);
+}
+void* aligned_alloc(std::size_t a, std::size_t n) {
+  if (g_counting.load(std::memory_order_relaxed)) g_mallocs.fetch_add(1, std::memory_order_relaxed);
+  return __libc_memalign(a, n);
+}
+int posix_memalign(void** out, std::size_t a, std::size_t n) {
+  if (g_counting.load(std::memory_order_relaxed)) g_mallocs.fetch_add(1, std::memory_order_relaxed);
+  *out = __libc_memalign(a, n);
+  return *out ? 0 : 12;  // ENOMEM
+}
+}
+#endif
 void operator delete(void* p) noexcept { std::free(p); }
 void operator delete[](void* p) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t) noexcept { std::free(p); }
@@ -257,6 +289,21 @@ TEST_CASE("solve, tracking and sample on a chain (model seeds), judged by the ch
   CHECK(conv >= 16);
 }
 
+TEST_CASE("the allocation counters see an allocation") {
+  g_allocations = 0;
+  g_mallocs = 0;
+  g_counting = true;
+  auto* v = new std::vector<double>(100);
+  void* volatile p = std::malloc(64);
+  g_counting = false;
+  std::free(p);
+  delete v;
+  CHECK(g_allocations.load() >= 2);
+#if defined(MORPHIK_COUNTS_MALLOC)
+  CHECK(g_mallocs.load() >= 1);
+#endif
+}
+
 TEST_CASE("no heap allocation on the tracking path; threads = 1 starts no thread") {
   SolverOptions o;
   o.seed = 2;
@@ -269,6 +316,7 @@ TEST_CASE("no heap allocation on the tracking path; threads = 1 starts no thread
   std::srand(9);
   long allocations = 0;
   int converged = 0;
+  g_mallocs = 0;
   for (int k = 0; k < 200; ++k) {  // Gaussian-ish steps of about 0.02 rad per joint, q_init the last answer
     q_init = r.q;
     for (int i = 0; i < 6; ++i) {
@@ -285,9 +333,43 @@ TEST_CASE("no heap allocation on the tracking path; threads = 1 starts no thread
     converged += r.converged;
   }
   CHECK(allocations == 0);
+  CHECK(g_mallocs.load() == 0);
   CHECK(converged == 200);
   s.sample(fk_of(ic, q), 256);  // threads = 1 (the default): sample's batch runs on the caller
   CHECK(thread_count() == threads);
+}
+
+TEST_CASE("no heap allocation on a whole solve once warm (model seeds, no q_init or a q_init far away)") {
+  SolverOptions o;
+  o.seed = 4;
+  Solver s(ur_like(), o);
+  const ImportedChain ic = ur_like();
+  std::srand(5);
+  auto random_q = [&] {
+    Eigen::VectorXd q(6);
+    for (int i = 0; i < 6; ++i) q[i] = -2.5 + 5.0 * std::rand() / (double)RAND_MAX;
+    return q;
+  };
+  IKResult r;
+  for (int k = 0; k < 20; ++k) s.solve(fk_of(ic, random_q()), r);  // warm: the scratch buffers reach their sizes
+  long allocations = 0;
+  int converged = 0;
+  g_mallocs = 0;
+  for (int k = 0; k < 100; ++k) {
+    const Eigen::Matrix4d T = fk_of(ic, random_q());
+    const Eigen::VectorXd far = random_q();
+    g_allocations = 0;
+    g_counting = true;
+    if (k % 2) s.solve(T, r);
+    else s.solve(T, far, r);
+    g_counting = false;
+    allocations += g_allocations;
+    converged += r.converged;
+  }
+  MESSAGE("operator new calls in 100 solves: " << allocations << ", malloc calls: " << g_mallocs.load());
+  CHECK(allocations == 0);
+  CHECK(g_mallocs.load() == 0);  // always 0 where malloc is not counted (sanitizer builds)
+  CHECK(converged >= 99);
 }
 
 TEST_CASE("the Python pipeline, reproduced exactly from its noise and restart stream (fixtures)") {
