@@ -15,7 +15,7 @@ def get_threads() -> tuple[int, int]:
     """The current (torch, C++ core) thread counts."""
     import torch
 
-    from . import _core
+    import morphik._core as _core
 
     return torch.get_num_threads(), _core.get_num_threads()
 
@@ -30,14 +30,14 @@ def set_threads(n: Optional[int], core: bool = True) -> tuple[int, int]:
     old_torch = torch.get_num_threads()
     old_core = -1
     if core:
-        from . import _core
+        import morphik._core as _core
 
         old_core = _core.get_num_threads()
     if n:
         if n != old_torch:
             torch.set_num_threads(int(n))
         if core and n != old_core:
-            from . import _core
+            import morphik._core as _core
 
             _core.set_num_threads(int(n))
     return old_torch, old_core
@@ -61,7 +61,7 @@ def threads(n: Optional[int], core: bool = True) -> Iterator[None]:
         if torch.get_num_threads() != old_torch:
             torch.set_num_threads(old_torch)
         if core:
-            from . import _core
+            import morphik._core as _core
 
             if _core.get_num_threads() != old_core:
                 _core.set_num_threads(old_core)

@@ -11,7 +11,7 @@ from typing import Optional
 import numpy as np
 import torch
 
-from .. import _core
+import morphik._core as _core
 from ..robot.chain import DEFAULT_DAMPING, N_MAX, PackedChains, pose_error
 from ..errors import InvalidArgument
 

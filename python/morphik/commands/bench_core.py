@@ -42,7 +42,8 @@ def build_parser(prog: str = "morphik bench") -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     import pinocchio as pin
 
-    from .. import _core, robots
+    import morphik._core as _core
+    from .. import robots
     from ..robot.chain import DEFAULT_DAMPING
     from . import UsageError
 

@@ -42,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from .. import _core, robots
+    import morphik._core as _core
+    from .. import robots
     from ..solve.solver import Solver
     from .compare import Judge, tracik_urdf, wrap_into_limits
 

@@ -51,13 +51,13 @@ def unreachable(solver: "Solver", T: np.ndarray, rng: np.random.Generator) -> tu
     almost every orientation)."""
     import pinocchio as pin
 
-    from ..solve.solver import IKResult, Solver, SolverOptions
+    from ..solve.solver import Solver, SolverOptions
 
     far = T.copy()
     d = rng.normal(size=(len(T), 3))
     far[:, :3, 3] = d / np.linalg.norm(d, axis=1, keepdims=True) * solver.chain.reach * rng.uniform(1.5, 3, (len(T), 1))
     search = Solver(solver.pin_model, tip=solver.tip, base=solver.base, seeds="uniform",
-                            options=SolverOptions(restart_share=1.0))
+                    options=SolverOptions(restart_share=1.0))
     kept = []
     for _ in range(4):
         turned = np.repeat(T, 2, axis=0)
@@ -89,8 +89,8 @@ def build_parser(prog: str = "morphik precision") -> Parser:
 
 
 def run(a) -> int:
-    from ..solve.solver import IKResult, Solver, SolverOptions
-    from morphik import robots
+    from .. import robots
+    from ..solve.solver import Solver
 
     arms = []
     if a.robots:

@@ -211,7 +211,7 @@ def polish_targets(chains: ChainTensors, targets: torch.Tensor, x: torch.Tensor,
     """The teacher's endpoints `x (B,S,9)` (normalised) after `steps` C++ DLS steps towards their targets: each
     draw moves to the exact solution of its own branch, so a student regressing them learns accuracy without
     the collapse onto one branch that an FK loss on every draw causes. Runs on the CPU (`_core.dls_packed`)."""
-    from .. import _core
+    import morphik._core as _core
     from ..robot.chain import DEFAULT_DAMPING
 
     B, S, n = x.shape

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any, Optional
 
 import numpy as np
 
-from .. import _core
+import morphik._core as _core
 from ..errors import InvalidArgument, InvalidChain
 from .pinocchio import MimicJoints, chain_parts_from_pinocchio, chain_parts_from_urdf
 from .poses import as_batch, as_poses

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import _core
+import morphik._core as _core
 from ..errors import InvalidArgument, InvalidTarget
 
 __all__ = ["as_poses", "as_batch", "ROTATION_TOLERANCE", "BOTTOM_ROW_TOLERANCE"]

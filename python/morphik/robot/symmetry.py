@@ -18,7 +18,7 @@ from typing import Optional
 
 import numpy as np
 
-from .. import _core
+import morphik._core as _core
 
 __all__ = ["ChainSymmetries", "FlipTriple", "flip_triples", "turn_joints"]
 

@@ -27,7 +27,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .. import _core
+import morphik._core as _core
 from ..robot.chain import Chain
 
 __all__ = [

@@ -38,7 +38,7 @@ from typing import Iterable, Optional, Sequence
 
 import numpy as np
 
-from .. import _core
+import morphik._core as _core
 from .._files import atomic_write, cache_dir
 from ..robot.chain import MAX_DOF, MIN_DOF, N_MAX, Chain, PackedChains
 from ..errors import InvalidArgument

@@ -103,7 +103,7 @@ class FastOneStep:
         self.valid = valid
         self.cpp = None
         if backend != "numpy":
-            from .. import _core
+            import morphik._core as _core
 
             if hasattr(_core, "_OneStepForward"):
                 self.cpp = _core._OneStepForward(**self.cpp_arrays())

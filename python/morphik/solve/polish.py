@@ -12,7 +12,7 @@ from typing import Optional
 
 import numpy as np
 
-from .. import _core
+import morphik._core as _core
 from ..robot.chain import DEFAULT_DAMPING, CanonicalChain
 from ..errors import InvalidArgument
 

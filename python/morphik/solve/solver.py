@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any, Callable, Optional, Union
 
 import numpy as np
 
-from .. import _core
+import morphik._core as _core
 from ..robot.chain import DEFAULT_DAMPING, PackedChains, pack
 from ..robot.poses import as_poses
 from .polish import Polisher

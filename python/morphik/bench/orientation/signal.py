@@ -127,7 +127,7 @@ def draw_spread(net, group: RobotGroup, per_robot: int, seed: int = 0) -> dict:
     deg = np.degrees(d.eo)
     rows = np.repeat(d.idx, S)
     C = group.chains.subset(rows)
-    from ... import _core
+    import morphik._core as _core
 
     Tq = _core.fk_packed(C.w, C.p, C.M, C.dof, np.ascontiguousarray(d.theta.reshape(-1, N_MAX))).reshape(N, S, 4, 4)
     R, Rt = Tq[..., :3, :3], d.T[:, None, :3, :3]

@@ -67,7 +67,7 @@ class OnlineData:
         return self.lower64[idx] + torch.rand(len(idx), 9, generator=generator, dtype=torch.float64) * self.range64[idx]
 
     def _collides(self, rows: np.ndarray, theta: np.ndarray) -> np.ndarray:
-        from ... import _core
+        import morphik._core as _core
 
         P = self.pool
         col, _ = _core.self_collision_packed(P.w[rows], P.p[rows], P.M[rows], P.dof[rows], np.ascontiguousarray(theta),
