@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "seed-budget": ("morphik.commands.seed_budget", "seeds per target: model counts vs uniform seeds (scripts/seed_budget.py)"),
     "orientation-diagnosis": ("morphik.bench.orientation.cli", "the orientation gap, part by part (scripts/orientation_diagnosis.py, results/orientation.md)"),
     "precision": ("morphik.commands.precision", "exactness of solutions, cost of unreachable batches (scripts/precision.py)"),
+    "scaling": ("morphik.commands.scaling", "the scaling study: held-out error against samples per model size (scripts/scaling.py)"),
     "real-vs-generated": ("morphik.bench.gap", "the prior on real arms vs held-out generated robots (scripts/real_vs_generated.py)"),
 }
 """Subcommand -> (module with `main(argv)`, one-line help)."""
