@@ -160,3 +160,12 @@ def test_bench_core_subcommand_runs(tmp_path, capsys):
     assert cli.main(["bench", "--batches", "1", "--min-time", "0.01", "--out", str(out)]) == 0
     text = out.read_text()
     assert text.startswith("# C++ core speed, panda (7-DoF)") and text.count("\n| 1 |") == 1
+
+
+def test_demo_solves_and_is_judged_by_pinocchio(tmp_path, capsys):
+    """`morphik demo` on one arm: every target solved within 1 mm / 1 deg by Pinocchio's own FK, and the PNG."""
+    out = tmp_path / "demo.png"
+    assert cli.main(["demo", "--robots", "ur5", "--targets", "8", "--single", "1", "--distinct-targets", "1",
+                     "--out", str(out), "--threads", "1"]) == 0
+    row = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("ur5 "))
+    assert row.split()[2] == "100.0%" and out.stat().st_size > 0

@@ -137,3 +137,23 @@ def test_an_uphill_import_is_seen():
     `morphik.robot.chain`, and an edge from robot to solve would count as uphill."""
     assert "morphik.robot.chain" in GRAPH["morphik.solve.solver"]
     assert floor("morphik.solve.solver") > floor("morphik.robot.chain")
+
+
+def test_every_global_name_a_function_reads_is_defined():
+    """A module-level name that a function reads exists in its module (an import lost in a move shows here,
+    on paths no other test runs)."""
+    import builtins
+    import symtable
+
+    known = set(dir(builtins)) | {"__file__", "__name__", "__doc__", "__spec__", "__path__", "__all__"}
+    missing = []
+    for module, (path, _) in sorted(MODULES.items()):
+        top = symtable.symtable(path.read_text(), str(path), "exec")
+        defined = {s.get_name() for s in top.get_symbols() if s.is_assigned() or s.is_imported()} | known
+        todo = list(top.get_children())
+        while todo:
+            table = todo.pop()
+            todo += table.get_children()
+            missing += [f"{module}: {table.get_name()} reads {s.get_name()}" for s in table.get_symbols()
+                        if s.is_global() and s.is_referenced() and s.get_name() not in defined]
+    assert not missing, "\n".join(missing)

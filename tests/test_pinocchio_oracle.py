@@ -249,3 +249,20 @@ def test_one_joint_chain(odd_urdf):
     chain = Chain.from_urdf(odd_urdf, tip="l1", base="l0")
     assert chain.n == 1 and chain.joint_names == ["j1"]
     _check_against_pinocchio(pin.buildModelFromUrdf(odd_urdf), chain, "l0", "l1", n=10)
+
+
+def test_pose_errors_are_pinocchio_s_own_and_match_the_chain_s():
+    """`pose_errors` (the demo's and `morphik precision`'s judge) gives 0 at the chain's own FK of the same
+    angles and the chain's errors against moved targets (TALOS: a chain inside a larger model, base not the root)."""
+    from morphik.robot.pinocchio import pose_errors
+
+    e = robots.get("talos_torso_left_arm")
+    chain = e.chain()
+    q = chain.random_q(6, np.random.default_rng(3))
+    T = chain.fk(q)
+    ep, eo = pose_errors(e.pinocchio_model(), e.tip, e.base, chain.to_pinocchio_q(q), T)
+    assert ep.max() < 1e-12 and eo.max() < 1e-10
+    T2 = chain.fk(chain.random_q(6, np.random.default_rng(4)))
+    ep2, eo2 = pose_errors(e.pinocchio_model(), e.tip, e.base, chain.to_pinocchio_q(q), T2)
+    cp, co = chain.pose_error(q, T2)
+    assert np.allclose(ep2, cp, atol=1e-10) and np.allclose(eo2, co, atol=1e-9)

@@ -156,8 +156,9 @@ def cmd_demo(args) -> int:
     import torch
     from tqdm import tqdm
 
-    from .robots import catalogue
+    from . import robots
     from ._threads import set_threads, threads
+    from .robot.pinocchio import pose_errors
     from .solve.solver import Solver
 
     net, label = _model(args.checkpoint)
@@ -184,18 +185,7 @@ def cmd_demo(args) -> int:
                     solver.solve(X, samples=args.samples)
                     t1.append(time.perf_counter() - t0)
                 sets = [solver.sample(X, n=128) for X in T[: args.distinct_targets]]
-        # judge with Pinocchio's own FK of the full model
-        import pinocchio as pin
-
-        m, d = solver.pin_model, solver.pin_model.createData()
-        fb, ft = m.getFrameId(e.base), m.getFrameId(e.tip)
-        ep = np.empty(len(T))
-        eo = np.empty(len(T))
-        for k, q in enumerate(res.q):
-            pin.framesForwardKinematics(m, d, q)
-            X = d.oMf[fb].actInv(d.oMf[ft])
-            ep[k] = np.linalg.norm(X.translation - T[k][:3, 3])
-            eo[k] = np.linalg.norm(pin.log3(X.rotation.T @ T[k][:3, :3]))
+        ep, eo = pose_errors(solver.pin_model, e.tip, e.base, res.q, T)  # Pinocchio's own FK of the full model
         ok = (ep < 1e-3) & (eo < np.radians(1)) & chain.within_limits(res.joint_angles, 1e-6)
         distinct = [len(s.distinct()) for s in sets]
         rows.append((name, chain.n, 100 * ok.mean(), 1e3 * np.median(ep), np.degrees(np.median(eo)),

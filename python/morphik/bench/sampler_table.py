@@ -33,7 +33,7 @@ def _robots(manifest: Optional[str]):
         for e in read_manifest(manifest):
             yield e["name"], pin.buildModelFromUrdf(e["urdf"]), e["tip"], e["base"]
     else:
-        from ..robots import catalogue
+        from .. import robots
 
         for name in ("ur5", "kinova_jaco2_j2s6s200", "panda", "xarm7", "talos_torso_left_arm"):
             e = robots.get(name)

@@ -60,7 +60,7 @@ def heldout_set(per_class: int = 200, dofs: Sequence[int] = DOFS, seed: int = 0)
 
 def real_set(dofs: Sequence[int] = DOFS, names: Optional[Sequence[str]] = None, progress: bool = False) -> RobotSet:
     """The real catalogue (`morphik.robots.real`), canonical chains packed."""
-    from ..robots import catalogue
+    from .. import robots
 
     entries = [robots.get(n) for n in names] if names else robots.catalogue(dofs)
     it = entries

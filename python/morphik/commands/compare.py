@@ -118,7 +118,7 @@ def run(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
     from tqdm import tqdm
 
     from .. import bench as ev
-    from ..robots import catalogue
+    from .. import robots
     from .._threads import set_threads, threads
     from ..solve.solver import Solver, distinct_solutions
 

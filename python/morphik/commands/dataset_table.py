@@ -107,7 +107,7 @@ def synthetic_metrics(dof: int, sample: int, seed: int, n_configs: int, collisio
 def real_classes() -> dict:
     """{dof: [Chain]} of the real-robot catalogue, or {} (with a notice) when it is not available."""
     try:
-        from ..robots import catalogue
+        from .. import robots
         entries = robots.catalogue()
     except Exception as exc:  # noqa: BLE001 -- the catalogue is optional here
         print(f"(real robots skipped: {type(exc).__name__}: {exc})", file=sys.stderr)

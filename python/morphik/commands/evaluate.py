@@ -142,7 +142,7 @@ def run(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> int:
         write(args.out, "table2.md", header, ev.table2_markdown(r2))
 
     if "5" in tables:
-        from ..robots import catalogue
+        from .. import robots
         from ..solve.solver import Solver, SolverOptions
 
         e = robots.get(args.t5_robot)

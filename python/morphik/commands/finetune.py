@@ -26,7 +26,7 @@ GENERALIST = (4.0, 3.2)  # the paper's raw mean on real robots: % of reach, degr
 
 def pick_robots(count: int, seed: int) -> list:
     """`count` catalogue robots, an equal share per DoF class, chosen with a fixed seed."""
-    from ..robots import catalogue
+    from .. import robots
 
     rng = np.random.default_rng(seed)
     per = max(1, count // 4)

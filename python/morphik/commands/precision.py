@@ -27,23 +27,6 @@ ERD_ARMS = ("panda", "ur5", "kuka_kr6r900sixx", "kinova_jaco2_j2s6s200", "tiago_
             "talos_torso_left_arm", "unitree_z1", "pr2_left_arm")
 
 
-def pinocchio_errors(solver: "Solver", q: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Position [m] and orientation [rad] errors of Pinocchio configurations `q (B,nq)`, by Pinocchio alone."""
-    import pinocchio as pin
-
-    m = solver.pin_model
-    d = m.createData()
-    tip = m.getFrameId(solver.tip)
-    base = m.getFrameId(solver.base) if solver.base else 0
-    ep, eo = np.empty(len(q)), np.empty(len(q))
-    for k, qk in enumerate(q):
-        pin.framesForwardKinematics(m, d, qk)
-        X = d.oMf[base].actInv(d.oMf[tip])
-        ep[k] = np.linalg.norm(X.translation - T[k][:3, 3])
-        eo[k] = np.linalg.norm(pin.log3(X.rotation.T @ T[k][:3, :3]))
-    return ep, eo
-
-
 def unreachable(solver: "Solver", T: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Targets beyond reach (positions pushed to 1.5-3x the reach) and targets at a reachable position with the tool
     turned by a random rotation that the arm cannot take there: turned targets that an exhaustive uniform search
@@ -90,6 +73,7 @@ def build_parser(prog: str = "morphik precision") -> Parser:
 
 def run(a) -> int:
     from .. import robots
+    from ..robot.pinocchio import pose_errors
     from ..solve.solver import Solver
 
     arms = []
@@ -108,7 +92,7 @@ def run(a) -> int:
         rng = np.random.default_rng(0)
         T = solver.chain.fk(solver.chain.random_q(a.targets, rng))
         r = solver.solve(T, seed=0)
-        ep, eo = pinocchio_errors(solver, r.q, T)
+        ep, eo = pose_errors(solver.pin_model, solver.tip, solver.base, r.q, T)
         exact = np.mean((ep < 1e-9) & (eo < 1e-9))
         c = r.converged
         far, turned = unreachable(solver, T[:a.batch], rng)

@@ -33,8 +33,8 @@ from .poses import as_batch
 if TYPE_CHECKING:  # pragma: no cover
     import pinocchio
 
-__all__ = ["PinocchioMap", "chain_parts_from_pinocchio", "chain_parts_from_urdf", "load_urdf", "chain_joint_ids",
-           "frame_id", "urdf_mimic_joints", "model_mimic_joints", "mimic_joint_names", "REVOLUTE_JOINTS",
+__all__ = ["PinocchioMap", "pose_errors", "chain_parts_from_pinocchio", "chain_parts_from_urdf", "load_urdf",
+           "chain_joint_ids", "frame_id", "urdf_mimic_joints", "model_mimic_joints", "mimic_joint_names", "REVOLUTE_JOINTS",
            "CONTINUOUS_JOINTS", "SUPPORTED_JOINT_TYPES", "NO_LIMIT"]
 
 REVOLUTE_JOINTS = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
@@ -116,6 +116,24 @@ class PinocchioMap:
         if con.size:
             out[:, con] = np.arctan2(q[:, iq_con + 1], q[:, iq_con])
         return out
+
+
+def pose_errors(model: "pinocchio.Model", tip: str, base: Optional[str], q: Any, targets: Any
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Position and orientation (rad) errors of Pinocchio configurations `q (B,nq)` against `targets (B,4,4)` in
+    the `base` frame (None: the model root), by Pinocchio's own forward kinematics alone: the judge that the
+    demo and `morphik precision` hold solutions to, independent of morphik's kinematics."""
+    import pinocchio as pin
+
+    data = model.createData()
+    fb, ft = (model.getFrameId(base) if base else 0), model.getFrameId(tip)
+    ep, eo = np.empty(len(q)), np.empty(len(q))
+    for k, qk in enumerate(q):
+        pin.framesForwardKinematics(model, data, qk)
+        X = data.oMf[fb].actInv(data.oMf[ft])
+        ep[k] = np.linalg.norm(X.translation - targets[k][:3, 3])
+        eo[k] = np.linalg.norm(pin.log3(X.rotation.T @ targets[k][:3, :3]))
+    return ep, eo
 
 
 # frames and paths ---------------------------------------------------------------------------------------

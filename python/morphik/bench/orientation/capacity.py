@@ -52,7 +52,7 @@ def capacity_run(robot: str, minutes: float = 10.0, lambda_anchor: float = 0.0, 
                  lr: Optional[float] = None) -> dict:
     """Train the prior (default: the shipped one) on the catalogue robot `robot` for `minutes` of training time
     (monitor time excluded) or `max_steps` steps, whichever comes first; the monitor every `eval_every_s`."""
-    from ...robots import catalogue
+    from ... import robots
     from ...robot.chain import pack
     from ...learn.checkpoint import load_checkpoint
     from ...learn.finetune import ADAPT_LR, FineTuner

@@ -43,7 +43,7 @@ class RobotGroup:
 def robot_group(which: str, per_class: int = 50) -> RobotGroup:
     """"erd": the distinct example-robot-data arms; "dev": the shared dev set (the catalogue's manifest
     entries); "heldout": the zoo's first `per_class` held-out robots of each DoF class (reach 1 m)."""
-    from ...robots import catalogue
+    from ... import robots
     from ...robot.chain import pack
     from ..sets import heldout_set
 

@@ -113,7 +113,7 @@ def distinct_shapes(net, per_robot: int = 2, seed: int = 1, dofs=(6, 7)) -> dict
     """Diversity, as the model card counts it: one `Solver.sample(T, n=128, seed=seed)` per pose (the default
     options), the in-spec samples that differ by >= 0.25 rad in some joint (`SampleSet.distinct`), mean over
     `per_robot` poses of each distinct example-robot-data arm with `dofs` joints."""
-    from ...robots import catalogue
+    from ... import robots
     from ...solve.solver import Solver
 
     rng = np.random.default_rng(seed)
