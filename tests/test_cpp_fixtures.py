@@ -20,7 +20,7 @@ from morphik import Solver
 from morphik.robots import real as robots
 from morphik.learn.checkpoint import default_checkpoint_path, load_checkpoint
 from morphik.robot.chain import pack
-from morphik.learn.model import chain_tensors
+from morphik.learn.tokens import chain_tensors
 from morphik.learn.weights import weights_path_of
 
 ROBOTS = ("panda", "ur5", "xarm7")

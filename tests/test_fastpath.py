@@ -9,7 +9,7 @@ from morphik import _core
 from morphik.robots import real as robots
 from morphik.robot.chain import pack
 from morphik.solve.fastpath import FastOneStep
-from morphik.learn.model import chain_tensors
+from morphik.learn.tokens import chain_tensors
 from morphik.learn.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
 from morphik.learn.training import toy_chains
 
@@ -207,3 +207,18 @@ def test_compiled_angles_equal_forward_then_the_python_map(default_net):
         ms._angles(Tc, z, ms.lower, np.ones(3))
     with pytest.raises(ValueError, match="lower must not exceed upper"):
         ms._angles(Tc, z, ms.upper, ms.lower)
+
+
+def test_the_callers_network_is_not_changed(default_net):
+    """A half-precision network is read through a float32 copy: the caller's stays half, bit for bit, and the
+    forward pass is the float32 network's."""
+    import copy
+
+    half = copy.deepcopy(default_net).half()
+    before = {k: v.clone() for k, v in half.state_dict().items()}
+    fast = FastOneStep(half, CHAINS[7])
+    assert all(p.dtype == torch.float16 for p in half.parameters())
+    assert all(torch.equal(before[k], v) for k, v in half.state_dict().items())
+    Tc, z = inputs(CHAINS[7], 2, 8, seed=5)
+    ref = FastOneStep(copy.deepcopy(half).float(), CHAINS[7])(Tc, z)
+    assert np.array_equal(fast(Tc, z), ref)

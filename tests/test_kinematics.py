@@ -6,7 +6,7 @@ import torch
 from morphik import _core
 from morphik.learn import kinematics
 from morphik.robot.chain import Chain
-from morphik.learn.model import chain_tensors
+from morphik.learn.tokens import chain_tensors
 from morphik.learn.training import toy_chains
 
 

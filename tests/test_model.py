@@ -4,7 +4,8 @@ import pytest
 import torch
 
 from morphik.learn import checkpoint
-from morphik.learn.model import MODEL_PRESETS, ModelConfig, MorphIK, chain_tensors
+from morphik.learn.model import MODEL_PRESETS, ModelConfig, MorphIK
+from morphik.learn.tokens import chain_tensors
 from morphik.learn.training import toy_chains
 
 

@@ -73,7 +73,7 @@ def test_rotation_block_must_be_a_rotation():
             as_poses(T)
 
 
-def test_compiled_check_flags_everything_the_numpy_check_rejects(monkeypatch):
+def test_compiled_check_flags_everything_the_numpy_check_rejects():
     """`_core.pose_defects` (the fast path) flags every pose the NumPy checks reject, with the same category,
     on poses perturbed around both tolerances; valid ones pass both."""
     from morphik import _core
@@ -91,12 +91,11 @@ def test_compiled_check_flags_everything_the_numpy_check_rejects(monkeypatch):
         elif kind[i] == 3:
             T[i, rng.integers(0, 3), rng.integers(0, 3)] += size[i] * rng.choice([-1, 1])
     codes = _core.pose_defects(T, poses.ROTATION_TOLERANCE, poses.BOTTOM_ROW_TOLERANCE)
-    monkeypatch.setattr(poses, "_FAST_CHECK", False)
     rejected = {1: "NaN or inf", 2: "bottom row", 3: "not a rotation"}
     n_bad = 0
     for i in range(400):
         try:
-            as_poses(T[i])
+            poses._numpy_checks(T[i:i + 1], "targets")
         except InvalidTarget as e:
             n_bad += 1
             assert rejected[int(codes[i])] in str(e), (i, codes[i], str(e))

@@ -38,7 +38,8 @@ import torch
 
 from . import kinematics
 from .flow import euler
-from .model import ChainTensors, MorphIK, chain_tensors
+from .model import MorphIK
+from .tokens import ChainTensors, chain_tensors
 from .training.loop import StopOnSignal
 from .training.loss import pose_losses
 from .training.monitor import sample_errors

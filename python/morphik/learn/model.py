@@ -20,11 +20,13 @@ from typing import Any, NamedTuple, Optional
 import torch
 from torch import nn
 
+from .blocks import add_conditioning, add_head, run_head
 from .flow import euler
 from .kinematics import rotation_6d
+from .tokens import ChainTensors, chain_tensors
 from ..errors import InvalidArgument
 
-__all__ = ["ModelConfig", "MODEL_PRESETS", "MorphIK", "ChainTensors", "Conditioning", "chain_tensors"]
+__all__ = ["ModelConfig", "MODEL_PRESETS", "MorphIK", "Conditioning"]
 
 
 @dataclass
@@ -64,69 +66,11 @@ MODEL_PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
-class ChainTensors(NamedTuple):
-    """A batch of packed chains as torch tensors: w, p (B,9,3); lower, upper (B,9) rad; M (B,4,4); dof (B,)."""
-
-    w: torch.Tensor
-    p: torch.Tensor
-    lower: torch.Tensor
-    upper: torch.Tensor
-    M: torch.Tensor
-    dof: torch.Tensor
-
-    def index(self, idx: torch.Tensor) -> "ChainTensors":
-        """The chains at `idx` (a gather along the batch)."""
-        return ChainTensors(*(x[idx] for x in self))
-
-    def to(self, device=None, dtype=None) -> "ChainTensors":
-        """Move (and cast the floating tensors) like `Tensor.to`."""
-        return ChainTensors(*(x.to(device=device, dtype=dtype) if x.is_floating_point() else x.to(device=device)
-                              for x in self))
-
-    @property
-    def mask(self) -> torch.Tensor:
-        """(B, 9) bool: the slots that hold a joint."""
-        return torch.arange(self.w.shape[1], device=self.w.device)[None, :] < self.dof[:, None]
-
-    def to_x(self, theta: torch.Tensor) -> torch.Tensor:
-        """Radians -> the model's normalised joint values (padded slots 0); theta (B, ..., 9)."""
-        mid, half = self._mid_half(theta.dim())
-        return (theta - mid) / half * self._mask_like(theta.dim())
-
-    def to_theta(self, x: torch.Tensor) -> torch.Tensor:
-        """Normalised joint values -> radians (padded slots 0); x (B, ..., 9)."""
-        mid, half = self._mid_half(x.dim())
-        return (mid + half * x) * self._mask_like(x.dim())
-
-    def _mask_like(self, ndim: int) -> torch.Tensor:
-        return self.mask.reshape(self.dof.shape[0], *([1] * (ndim - 2)), -1).to(self.w.dtype)
-
-    def _mid_half(self, ndim: int) -> tuple[torch.Tensor, torch.Tensor]:
-        shape = (self.dof.shape[0], *([1] * (ndim - 2)), -1)
-        mid = (0.5 * (self.lower + self.upper)).reshape(shape)
-        half = (0.5 * (self.upper - self.lower))
-        half = torch.where(self.mask & (half > 0), half, torch.ones_like(half)).reshape(shape)
-        return mid, half
-
-
-def chain_tensors(packed: Any, device=None, dtype=torch.float32) -> ChainTensors:
-    """`ChainTensors` from a `morphik.robot.chain.PackedChains` (numpy) or anything with the same fields."""
-    def f(x):
-        return torch.as_tensor(x, dtype=dtype, device=device)
-    return ChainTensors(f(packed.w), f(packed.p), f(packed.lower), f(packed.upper), f(packed.M),
-                        torch.as_tensor(packed.dof, dtype=torch.long, device=device))
-
-
 class Conditioning(NamedTuple):
     """What `encode` computes once per target: AdaLN modulation `(B, blocks*3W + 2W)` and the joint mask (B,9)."""
 
     ada: torch.Tensor
     mask: torch.Tensor
-
-
-def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
-    """AdaLN: `x * (1 + scale) + shift`."""
-    return x * (1 + scale) + shift
 
 
 def timestep_features(t: torch.Tensor, dim: int) -> torch.Tensor:
@@ -135,19 +79,6 @@ def timestep_features(t: torch.Tensor, dim: int) -> torch.Tensor:
     freqs = torch.exp(-math.log(1000.0) * torch.arange(half, device=t.device, dtype=torch.float32) / half)
     a = (t.float()[..., None] * 1000.0) * freqs
     return torch.cat([torch.cos(a), torch.sin(a)], dim=-1)
-
-
-class HeadBlock(nn.Module):
-    """One AdaLN-Zero MLP block: `h + gate * MLP(modulate(LN(h), shift, scale))`."""
-
-    def __init__(self, width: int, mlp_mult: int):
-        super().__init__()
-        self.norm = nn.LayerNorm(width, elementwise_affine=False, eps=1e-6)
-        self.mlp = nn.Sequential(nn.Linear(width, mlp_mult * width), nn.GELU(approximate="tanh"),
-                                 nn.Linear(mlp_mult * width, width))
-
-    def forward(self, h: torch.Tensor, shift, scale, gate) -> torch.Tensor:
-        return h + gate * self.mlp(modulate(self.norm(h), shift, scale))
 
 
 class MorphIK(nn.Module):
@@ -164,9 +95,7 @@ class MorphIK(nn.Module):
         layer = nn.TransformerEncoderLayer(d, c.n_heads, c.ff_mult * d, dropout=0.0, activation="gelu",
                                            batch_first=True, norm_first=True)
         self.encoder = nn.TransformerEncoder(layer, c.n_layers, norm=nn.LayerNorm(d), enable_nested_tensor=False)
-        self.cond = nn.Sequential(nn.Linear((c.n_max + 2) * d, c.cond_dim), nn.SiLU())
-        self.n_mod = c.head_blocks * 3 * W + 2 * W
-        self.ada = nn.Linear(c.cond_dim, self.n_mod)
+        add_conditioning(self, c)
         self.time_mlp = nn.Sequential(nn.Linear(c.time_dim, c.time_dim), nn.SiLU())
         if c.time_mode == "adaln":
             self.time_out = nn.Linear(c.time_dim, self.n_mod + W, bias=False)
@@ -174,10 +103,7 @@ class MorphIK(nn.Module):
             self.time_out = nn.Linear(c.time_dim, W, bias=False)
         else:
             raise InvalidArgument(f"time_mode must be 'adaln' or 'add', got {c.time_mode!r}")
-        self.x_in = nn.Linear(c.n_max, W)
-        self.blocks = nn.ModuleList(HeadBlock(W, c.head_mlp_mult) for _ in range(c.head_blocks))
-        self.final_norm = nn.LayerNorm(W, elementwise_affine=False, eps=1e-6)
-        self.out = nn.Linear(W, c.n_max)
+        add_head(self, c)
         self.initialize_weights()
 
     def initialize_weights(self) -> None:
@@ -222,13 +148,7 @@ class MorphIK(nn.Module):
             mod = mod + to[..., W:]
         else:
             h = h + self.time_out(tf)
-        chunks = mod.split(W, dim=-1)
-        for i, blk in enumerate(self.blocks):
-            h = blk(h, *chunks[3 * i:3 * i + 3])
-        h = modulate(self.final_norm(h), chunks[-2], chunks[-1])
-        with torch.autocast(device_type=h.device.type, enabled=False):
-            v = self.out(h.float())
-        return v * m
+        return run_head(self, h, mod.split(W, dim=-1)) * m
 
     def forward(self, chains: ChainTensors, targets: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """Training entry point (one call, for DDP): `velocity(encode(chains, targets), x_t, t)`."""

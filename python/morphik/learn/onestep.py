@@ -27,7 +27,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from .kinematics import rotation_6d
-from .model import ChainTensors, HeadBlock, chain_tensors, modulate
+from .blocks import add_conditioning, add_head, run_head
+from .tokens import ChainTensors, chain_tensors
 from ..errors import InvalidArgument
 
 __all__ = ["OneStepConfig", "ONESTEP_PRESETS", "OneStepIK", "RobotCache"]
@@ -117,7 +118,7 @@ class OneStepIK(nn.Module):
     def __init__(self, config: OneStepConfig):
         super().__init__()
         self.config = c = config
-        d, W = c.d_model, c.head_width
+        d = c.d_model
         self.joint_in = nn.Linear(8, d)
         self.joint_index = nn.Embedding(c.n_max, d)
         self.tcp_in = nn.Linear(9, d)
@@ -125,13 +126,8 @@ class OneStepIK(nn.Module):
         self.encoder = nn.Module()
         self.encoder.layers = nn.ModuleList(EncoderLayer(d, c.n_heads, c.ff_mult * d) for _ in range(c.n_layers))
         self.encoder.norm = nn.LayerNorm(d)
-        self.cond = nn.Sequential(nn.Linear((c.n_max + 2) * d, c.cond_dim), nn.SiLU())
-        self.n_mod = c.head_blocks * 3 * W + 2 * W
-        self.ada = nn.Linear(c.cond_dim, self.n_mod)
-        self.x_in = nn.Linear(c.n_max, W)
-        self.blocks = nn.ModuleList(HeadBlock(W, c.head_mlp_mult) for _ in range(c.head_blocks))
-        self.final_norm = nn.LayerNorm(W, elementwise_affine=False, eps=1e-6)
-        self.out = nn.Linear(W, c.n_max)
+        add_conditioning(self, c)
+        add_head(self, c)
         self.initialize_weights()
 
     def initialize_weights(self) -> None:
@@ -230,13 +226,7 @@ class OneStepIK(nn.Module):
         """Normalised joint values `(B, S, 9)` from noise `z (B, S, 9)`: one head evaluation per sample."""
         W = self.config.head_width
         m = mask[:, None, :].to(z.dtype)
-        h = self.x_in(z * m)
-        chunks = ada[:, None, :].split(W, dim=-1)
-        for i, blk in enumerate(self.blocks):
-            h = blk(h, *chunks[3 * i:3 * i + 3])
-        h = modulate(self.final_norm(h), chunks[-2], chunks[-1])
-        with torch.autocast(device_type=h.device.type, enabled=False):
-            dx = self.out(h.float())
+        dx = run_head(self, self.x_in(z * m), ada[:, None, :].split(W, dim=-1))
         return (z.float() + dx) * m
 
     def forward(self, chains: ChainTensors, targets: torch.Tensor, z: torch.Tensor) -> torch.Tensor:

@@ -165,7 +165,14 @@ class Chain:
             raise InvalidArgument(f"q0 has {q0.shape[0]} rows but targets has {T.shape[0]}")
         if steps < 0:
             raise InvalidArgument("steps must be >= 0")
-        q, ep, eo, taken = _core.dls(self.w, self.p, self.M, self.lower, self.upper, q0, T, int(steps),
+        return self.dls(q0, T, steps, damping, pos_weight, rot_weight, adaptive, pos_tol, rot_tol)
+
+    def dls(self, q0: np.ndarray, targets: np.ndarray, steps: int, damping: float = DEFAULT_DAMPING,
+            pos_weight: float = 1.0, rot_weight: float = 1.0, adaptive: bool = True, pos_tol: float = 0.0,
+            rot_tol: float = 0.0) -> DLSResult:
+        """`polish` without its input checks, on contiguous float64 `q0 (B,n)` and `targets (B,4,4)` that the
+        caller has checked: the one wrapper of the C++ DLS (`polish` and the solve stages' `Polisher` use it)."""
+        q, ep, eo, taken = _core.dls(self.w, self.p, self.M, self.lower, self.upper, q0, targets, int(steps),
                                      float(damping), float(pos_weight), float(rot_weight), bool(adaptive),
                                      pos_tol=float(pos_tol), rot_tol=float(rot_tol), return_steps=True)
         return DLSResult(q, ep, eo, taken)

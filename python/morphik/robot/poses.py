@@ -23,9 +23,6 @@ BOTTOM_ROW_TOLERANCE = 1e-9
 _SHOWN = 10  # how many offending indices a message lists
 
 
-_FAST_CHECK = hasattr(_core, "pose_defects")
-"""Valid batches pass through `_core.pose_defects` in one call; anything it flags runs the NumPy checks, which
-raise with the message."""
 _EYE3 = np.eye(3)
 _BOTTOM = np.array([0.0, 0.0, 0.0, 1.0])
 
@@ -83,9 +80,15 @@ def as_poses(targets: Any, name: str = "targets", *, allow_empty: bool = False) 
         raise InvalidTarget(f"{name} must be a pinocchio.SE3, a list of them, (4,4) or (B,4,4); got shape {T.shape}")
     if T.shape[0] == 0 and not allow_empty:
         raise InvalidTarget(f"{name} is an empty batch (shape {T.shape}); give at least one pose")
-    if _FAST_CHECK and T.flags.c_contiguous and \
-            not _core.pose_defects(T, ROTATION_TOLERANCE, BOTTOM_ROW_TOLERANCE).any():
-        return T  # every pose passes the compiled check (the same tests as below, one call)
+    # the compiled check (the same tests as `_numpy_checks`) passes valid batches in one call; what it flags runs
+    # the NumPy checks, which raise with the message
+    if T.flags.c_contiguous and not _core.pose_defects(T, ROTATION_TOLERANCE, BOTTOM_ROW_TOLERANCE).any():
+        return T
+    return _numpy_checks(T, name)
+
+
+def _numpy_checks(T: np.ndarray, name: str) -> np.ndarray:
+    """The pose checks in NumPy on a `(B,4,4)` batch: `InvalidTarget` naming the offending poses, else the batch."""
     finite = np.isfinite(T).all(axis=(1, 2))
     if not finite.all():
         raise InvalidTarget(f"{name} {_listed(np.flatnonzero(~finite))} contain NaN or inf")

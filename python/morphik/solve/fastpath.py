@@ -12,6 +12,7 @@ threads): `FastOneStep(net, chain)` uses it when the compiled core has it (`back
 """
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -59,11 +60,11 @@ BACKENDS = ("auto", "cpp", "numpy")
 class FastOneStep:
     """`OneStepIK` for one robot in float32: `fast(Tc (B,4,4), z (B,S,9)) -> x (B,S,9)` normalised joints.
 
-    `backend`: "cpp" (the compiled `_OneStepForward`), "numpy", or "auto" (C++ when the core has it);
+    `backend`: "cpp" (the compiled `_OneStepForward`), "numpy", or "auto" (the same as "cpp");
     `self.backend` says which one runs."""
 
     def __init__(self, net: torch.nn.Module, chain: Chain, backend: str = "auto"):
-        from ..learn.model import chain_tensors
+        from ..learn.tokens import chain_tensors
 
         if backend not in BACKENDS:
             raise InvalidArgument(f"backend must be one of {BACKENDS}, got {backend!r}")
@@ -74,8 +75,10 @@ class FastOneStep:
         f32 = lambda t: t.detach().float().cpu().numpy().copy()  # noqa: E731
         sd = {k: f32(v) for k, v in net.state_dict().items()}
         ch = chain_tensors(pack([chain]), dtype=torch.float32)
+        if any(t.dtype != torch.float32 for t in net.parameters()):
+            net = copy.deepcopy(net).float()  # a float32 copy: the caller's network is not changed in place
         with torch.inference_mode():
-            cache = net.float().robot_cache(ch)
+            cache = net.robot_cache(ch)
         self.mask = cache.mask[0].numpy().astype(np.float32)                       # (9,)
         valid = cache.valid[0].numpy()
         self.key_bias = np.where(valid, 0.0, -np.inf).astype(np.float32)            # (L_r,)
@@ -105,10 +108,7 @@ class FastOneStep:
         if backend != "numpy":
             import morphik._core as _core
 
-            if hasattr(_core, "_OneStepForward"):
-                self.cpp = _core._OneStepForward(**self.cpp_arrays())
-            elif backend == "cpp":
-                raise RuntimeError("the compiled core has no _OneStepForward: rebuild morphik (pip install -e .)")
+            self.cpp = _core._OneStepForward(**self.cpp_arrays())
         self.backend = "cpp" if self.cpp is not None else "numpy"
 
     def cpp_arrays(self) -> dict:

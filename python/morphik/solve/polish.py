@@ -19,11 +19,6 @@ from ..errors import InvalidArgument
 __all__ = ["Polisher"]
 
 
-def _supports(fn, name: str) -> bool:
-    """Whether a pybind11 function takes keyword `name` (its signature lives in the docstring)."""
-    return f"{name}:" in (getattr(fn, "__doc__", "") or "")
-
-
 class Polisher:
     """DLS on the canonical chain: `polisher(theta (K,n), Tc (K,4,4), steps) -> (theta, pos_err [m], ori_err [rad])`."""
 
@@ -39,7 +34,7 @@ class Polisher:
         self.damping = float(damping)
         self.position_tolerance, self.orientation_tolerance = float(position_tolerance), float(orientation_tolerance)
         self.position_weight, self.orientation_weight = float(position_weight), float(orientation_weight)
-        self.early_stop = bool(early_stop) and _supports(_core.dls, "pos_tol")
+        self.early_stop = bool(early_stop)
 
     def __call__(self, theta: np.ndarray, Tc: np.ndarray, steps: int, early_stop: Optional[bool] = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -47,19 +42,13 @@ class Polisher:
         e.g. the final polish that takes converged solutions down to machine precision)."""
         theta = np.ascontiguousarray(theta, dtype=np.float64)
         Tc = np.ascontiguousarray(Tc, dtype=np.float64)
-        kw = {}
+        pos_tol = rot_tol = 0.0  # both 0: early stop off
         if self.early_stop and early_stop is not False:
-            kw = dict(pos_tol=self.position_tolerance * self.scale if self.position_weight > 0 else float("inf"),
-                      rot_tol=self.orientation_tolerance if self.orientation_weight > 0 else float("inf"))
-        out = _core.dls(self._w, self._p, self._M, self._lo, self._hi, theta, Tc, int(steps), self.damping,
-                        self.position_weight, self.orientation_weight, True, **kw)
-        q, ep, eo = out[0], out[1], out[2]
-        return q, ep[:, -1] / self.scale, np.array(eo[:, -1])
-
-    @property
-    def fused(self) -> bool:
-        """Whether the compiled core runs a solve's candidate stages in one call (`candidates`)."""
-        return hasattr(_core, "solve_candidates")
+            pos_tol = self.position_tolerance * self.scale if self.position_weight > 0 else float("inf")
+            rot_tol = self.orientation_tolerance if self.orientation_weight > 0 else float("inf")
+        r = self.canonical.chain.dls(theta, Tc, steps, self.damping, self.position_weight, self.orientation_weight,
+                                     True, pos_tol, rot_tol)
+        return r.q, r.position_error[:, -1] / self.scale, np.array(r.orientation_error[:, -1])
 
     def candidates(self, theta: np.ndarray, Tc: np.ndarray, steps: int, *, refine_steps: int, refine_candidates: int,
                    restarts: int, restart_rounds: int, restart_steps: int, final_steps: int, select: bool = True,

@@ -81,7 +81,7 @@ class ModelSeeds:
                  cpp: Any = None):
         import torch
 
-        from ..learn.model import chain_tensors
+        from ..learn.tokens import chain_tensors
         from ..learn.onestep import OneStepIK
 
         self.net = net

@@ -14,7 +14,7 @@ from typing import Optional
 import torch
 
 from .. import kinematics
-from ..model import ChainTensors
+from ..tokens import ChainTensors
 from .loss import pose_losses
 
 __all__ = ["AnchorConfig", "anchored_fk_loss"]

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from .. import kinematics
-from ..model import ChainTensors, chain_tensors
+from ..tokens import ChainTensors, chain_tensors
 
 __all__ = ["OnlineData", "toy_chains", "RESAMPLE_ROUNDS"]
 

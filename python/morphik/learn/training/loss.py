@@ -14,7 +14,7 @@ import torch.nn.functional as F
 
 from .. import kinematics
 from ..flow import sample_path
-from ..model import ChainTensors
+from ..tokens import ChainTensors
 from .config import LossConfig
 
 __all__ = ["time_gate", "pose_losses", "flow_matching_loss"]

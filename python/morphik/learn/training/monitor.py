@@ -9,7 +9,8 @@ import numpy as np
 import torch
 
 from .. import kinematics
-from ..model import ChainTensors, MorphIK, chain_tensors
+from ..model import MorphIK
+from ..tokens import ChainTensors, chain_tensors
 from .data import OnlineData
 
 __all__ = ["EvalSet", "evaluate", "BASELINE_SAMPLES"]

@@ -11,7 +11,7 @@ from typing import Any, Callable, Optional
 
 import torch
 
-from ..model import ChainTensors
+from ..tokens import ChainTensors
 from .config import LossConfig
 from .loss import flow_matching_loss
 
