@@ -657,7 +657,7 @@ void Solver::solve(const Eigen::Matrix4d& target, const Eigen::VectorXd& q_init,
 
 void Solver::solve(const Eigen::Matrix4d& target, IKResult& result) { impl_->single(target, nullptr, result); }
 
-std::vector<IKResult> Solver::sample(const Eigen::Matrix4d& target, int count) {
+std::vector<IKResult> Solver::sample(const Eigen::Matrix4d& target, int count, bool turns) {
   Impl& m = *impl_;
   if (count < 1) throw InvalidArgument("n must be an integer >= 1, got " + std::to_string(count));
   double T[16], Tc[16];
@@ -689,9 +689,10 @@ std::vector<IKResult> Solver::sample(const Eigen::Matrix4d& target, int count) {
     std::vector<double> pe, re;
     m.polish(theta.data() + k * n, Tc, steps, true, ep[k], eo[k], pe, re);
   }, 16, m.threads());
-  if (m.opt.sample_symmetries && (!m.turn_cols.empty() || !m.triples.empty()))
+  const int n_turns = turns ? (int)m.turn_cols.size() : 0;  // Python's sample(): flips only, unless turns
+  if (m.opt.sample_symmetries && (n_turns > 0 || !m.triples.empty()))
     spread_symmetries(theta.data(), count, n, m.canon.lower.data(), m.canon.upper.data(), m.turn_cols.data(),
-                      (int)m.turn_cols.size(), m.triples.data(), (int)m.triples.size(), splitmix(s) >> 1);
+                      n_turns, m.triples.data(), (int)m.triples.size(), splitmix(s) >> 1);
   std::vector<IKResult> out(count);
   for (int k = 0; k < count; ++k) {
     IKResult& r = out[k];

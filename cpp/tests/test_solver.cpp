@@ -287,6 +287,14 @@ TEST_CASE("solve, tracking and sample on a chain (model seeds), judged by the ch
     CHECK((fk_of(ic, r.q).block<3, 1>(0, 3) - T.block<3, 1>(0, 3)).norm() < 1e-3);
   }
   CHECK(conv >= 16);
+  int conv_turns = 0;  // turns = true: also over whole turns (Python's sample(turns=True)); still every one exact
+  for (const IKResult& r : s.sample(T, 64, true)) {
+    if (!r.converged) continue;
+    ++conv_turns;
+    CHECK((fk_of(ic, r.q).block<3, 1>(0, 3) - T.block<3, 1>(0, 3)).norm() < 1e-3);
+    for (int i = 0; i < 6; ++i) CHECK(std::abs(r.q[i]) <= 2 * kPi + 1e-12);
+  }
+  CHECK(conv_turns >= 16);
 }
 
 TEST_CASE("the allocation counters see an allocation") {

@@ -52,7 +52,7 @@ struct SolverOptions {
   bool early_stop = true;        // each sample stops iterating once it is within the tolerances
   double noise_scale = 1.25;     // the prior's temperature in solve(): noise = noise_scale * N(0, I)
   double sample_noise_scale = 3.0;  // ... in sample() (NaN: noise_scale)
-  bool sample_symmetries = true;    // sample() maps samples through the chain's whole turns and wrist flips
+  bool sample_symmetries = true;    // sample() maps samples through the chain's wrist flips (and whole turns)
   // the Python solve() / sample() arguments
   int samples = 0;               // seeds per solve (0: 6 with model seeds, 16 with uniform ones, as in Python)
   int polish_steps = 3;          // DLS steps on every seed (0: the best raw seed, no DLS at all)
@@ -140,8 +140,10 @@ class Solver {
   void solve(const Eigen::Matrix4d& target, const Eigen::VectorXd& q_init, IKResult& result);
   void solve(const Eigen::Matrix4d& target, IKResult& result);
   // n polished samples (the Python sample() rules: seeds at sample_noise_scale, sample_polish_steps DLS steps,
-  // no refinement or restarts, then the chain's exact symmetries at random); every sample, converged or not.
-  std::vector<IKResult> sample(const Eigen::Matrix4d& target, int n);
+  // no refinement or restarts, then the flips of the chain's spherical wrists and shoulders at random; `turns`
+  // also spreads joints with more than a turn of range over their whole turns, as Python's sample(turns=True));
+  // every sample, converged or not.
+  std::vector<IKResult> sample(const Eigen::Matrix4d& target, int n, bool turns = false);
 
   template <class SE3, std::enable_if_t<detail::is_se3<SE3>::value, int> = 0>
   IKResult solve(const SE3& target) { return solve(detail::matrix_of(target)); }
@@ -152,7 +154,9 @@ class Solver {
     solve(detail::matrix_of(target), q_init, result);
   }
   template <class SE3, std::enable_if_t<detail::is_se3<SE3>::value, int> = 0>
-  std::vector<IKResult> sample(const SE3& target, int n) { return sample(detail::matrix_of(target), n); }
+  std::vector<IKResult> sample(const SE3& target, int n, bool turns = false) {
+    return sample(detail::matrix_of(target), n, turns);
+  }
 
   // B targets with every random input given (the Python bindings' call); result buffers are resized.
   void solve_batch(const BatchRequest& request, BatchResult& result);
