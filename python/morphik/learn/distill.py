@@ -40,9 +40,11 @@ from . import kinematics
 from .flow import euler
 from .model import MorphIK
 from .tokens import ChainTensors, chain_tensors
+from .training.config import warmup_then_decay
 from .training.loop import StopOnSignal
 from .training.loss import pose_losses
 from .training.monitor import sample_errors
+from .training.step import configure_optimizer, ema_decay_at, update_ema
 from .onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
 from ..errors import InvalidArgument
 
@@ -365,13 +367,10 @@ def plot_curve(metrics_path: str, png_path: str, title: Optional[str] = None) ->
 
 
 def learning_rate(cfg: DistillConfig, step: int, warmup_from: int = 0) -> float:
-    """The LR at `step`: linear warm-up over `warmup_steps` from `warmup_from` (a run's first step), then
-    constant, or, from `lr_decay_start` on, falling linearly to `lr * lr_final` over `lr_decay_steps`."""
-    lr = cfg.lr * min(1.0, (step - warmup_from + 1) / cfg.warmup_steps)
-    if cfg.lr_decay_start > 0 and cfg.lr_decay_steps > 0 and step >= cfg.lr_decay_start:
-        frac = min(1.0, (step - cfg.lr_decay_start) / cfg.lr_decay_steps)
-        lr *= 1.0 - (1.0 - cfg.lr_final) * frac
-    return lr
+    """The LR at `step`: `training.config.warmup_then_decay` with this config's `lr`, `warmup_steps`,
+    `lr_decay_start`, `lr_decay_steps` and `lr_final`."""
+    return warmup_then_decay(cfg.lr, step, cfg.warmup_steps, warmup_from, cfg.lr_decay_start, cfg.lr_decay_steps,
+                             cfg.lr_final)
 
 
 def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, train_pool=None, eval_pool=None,
@@ -438,11 +437,8 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
     teacher.to(dev)
     model.to(dev)
     ema.to(dev)
-    decay = [p for p in model.parameters() if p.dim() >= 2]
-    other = [p for p in model.parameters() if p.dim() < 2]
-    opt = torch.optim.AdamW([{"params": decay, "weight_decay": cfg.weight_decay},
-                             {"params": other, "weight_decay": 0.0}], lr=cfg.lr, betas=(0.9, 0.99),
-                            **({"fused": True} if dev.type == "cuda" else {}))   # one kernel per step on a GPU
+    opt = configure_optimizer(model, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.99),
+                              **({"fused": True} if dev.type == "cuda" else {}))   # one kernel per step on a GPU
     gen = torch.Generator(device=dev).manual_seed(cfg.seed * 1000 + rank)
     if state is not None:
         opt.load_state_dict(state["optimizer"])
@@ -539,7 +535,6 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
     rate_t, rate_s = time.time(), prog["samples"]
     stop_reason = "steps"
     model.train()
-    ema_params, model_params = list(ema.parameters()), list(model.parameters())
     while prog["step"] < cfg.steps:
         step = prog["step"]
         lr = learning_rate(cfg, step, warmup_from)
@@ -551,10 +546,7 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
         loss.backward()
         gn = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         opt.step()
-        with torch.no_grad():
-            dcy = min(cfg.ema_decay, (1 + step) / (10 + step))
-            torch._foreach_mul_(ema_params, dcy)
-            torch._foreach_add_(ema_params, [p.detach() for p in model_params], alpha=1 - dcy)
+        update_ema(ema, model, ema_decay_at(step, cfg.ema_decay))
         prog["step"] += 1
         prog["samples"] += per_step
         prog["wall_s"] = wall0 + time.time() - t0

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
-__all__ = ["LossConfig", "TrainConfig", "learning_rate"]
+__all__ = ["LossConfig", "TrainConfig", "learning_rate", "warmup_then_decay"]
 
 
 @dataclass
@@ -78,3 +78,14 @@ def learning_rate(cfg: TrainConfig, step: int) -> float:
         return cfg.lr
     frac = min(1.0, (step - s0) / max(1.0, cfg.steps - s0))
     return cfg.lr + frac * (cfg.lr_final - cfg.lr)
+
+
+def warmup_then_decay(lr: float, step: int, warmup_steps: int, warmup_from: int = 0, decay_start: int = 0,
+                      decay_steps: int = 0, final: float = 1.0) -> float:
+    """A linear warm-up over `warmup_steps` from `warmup_from` (a run's first step), then `lr`, or, from
+    `decay_start` on (when both it and `decay_steps` are > 0), falling linearly to `lr * final` over
+    `decay_steps` and staying there: distillation's schedule (`DistillConfig`)."""
+    value = lr * min(1.0, (step - warmup_from + 1) / warmup_steps)
+    if decay_start > 0 and decay_steps > 0 and step >= decay_start:
+        value *= 1.0 - (1.0 - final) * min(1.0, (step - decay_start) / decay_steps)
+    return value

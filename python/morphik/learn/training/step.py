@@ -15,8 +15,8 @@ from ..tokens import ChainTensors
 from .config import LossConfig
 from .loss import flow_matching_loss
 
-__all__ = ["optimizer_groups", "configure_optimizer", "update_ema", "ema_copy", "TrainStep", "OPTIMIZER_DEFAULTS",
-           "Objective"]
+__all__ = ["optimizer_groups", "configure_optimizer", "update_ema", "ema_decay_at", "ema_copy", "TrainStep",
+           "OPTIMIZER_DEFAULTS", "Objective"]
 
 Objective = Callable[[torch.nn.Module, ChainTensors, torch.Tensor, torch.Tensor, torch.Generator],
                      tuple[torch.Tensor, dict]]
@@ -44,9 +44,17 @@ def configure_optimizer(model: torch.nn.Module, **overrides: Any) -> torch.optim
 
 @torch.no_grad()
 def update_ema(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
-    """ema <- decay * ema + (1 - decay) * model, parameter by parameter."""
-    for pe, pm in zip(ema.parameters(), model.parameters()):
-        pe.mul_(decay).add_(pm.detach(), alpha=1 - decay)
+    """ema <- decay * ema + (1 - decay) * model over every parameter, in two foreach kernels (on the CPU the
+    same numbers, bit for bit, as parameter by parameter)."""
+    ema_params = list(ema.parameters())
+    torch._foreach_mul_(ema_params, decay)
+    torch._foreach_add_(ema_params, [p.detach() for p in model.parameters()], alpha=1 - decay)
+
+
+def ema_decay_at(step: int, decay: float) -> float:
+    """The EMA's decay at step `step` of its life: `min(decay, (1 + step) / (10 + step))`, a warm-up that lets
+    the first steps move it fast."""
+    return min(decay, (1 + step) / (10 + step))
 
 
 def ema_copy(model: torch.nn.Module) -> torch.nn.Module:
@@ -107,5 +115,5 @@ class TrainStep:
         value.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.grad_clip)
         self.opt.step()
-        update_ema(self.ema, self.model, min(self.ema_decay, (1 + step) / (10 + step)))
+        update_ema(self.ema, self.model, ema_decay_at(step, self.ema_decay))
         return {**parts, "grad_norm": float(grad_norm)}
