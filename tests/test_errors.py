@@ -9,7 +9,8 @@ BUILTIN = {
     "UnsupportedJoint": ValueError, "InvalidChain": ValueError, "InvalidTarget": ValueError,
     "UnknownFrame": KeyError, "UnknownRobot": KeyError, "URDFNotFound": FileNotFoundError,
     "InvalidURDF": ValueError, "RobotDataNotFound": FileNotFoundError, "CheckpointError": RuntimeError,
-    "InvalidArgument": ValueError, "UnknownRobotOrFile": KeyError,
+    "InvalidArgument": ValueError, "UnknownRobotOrFile": KeyError, "UsageError": ValueError,
+    "ViewerNotInstalled": ImportError, "BrowserNotFound": FileNotFoundError,
 }
 
 
@@ -68,3 +69,23 @@ def test_no_bare_value_error_is_raised():
     bare = [f"{p.relative_to(root)}:{i + 1}" for p in root.rglob("*.py")
             for i, line in enumerate(p.read_text().splitlines()) if re.match(r"^\s*raise ValueError\b", line)]
     assert bare == []
+
+
+def test_every_exception_class_lives_in_errors_py():
+    """No module but `morphik.errors` defines an exception class (read from the source: any class whose bases
+    name an Error, an Exception or a morphik error)."""
+    import ast
+    from pathlib import Path
+
+    package = Path(errors.__file__).resolve().parent
+    names = {n for n in dir(errors) if isinstance(getattr(errors, n), type)}
+    found = []
+    for path in sorted(package.rglob("*.py")):
+        if path.name == "errors.py" and path.parent == package:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ClassDef):
+                bases = {b.id if isinstance(b, ast.Name) else getattr(b, "attr", "") for b in node.bases}
+                if any(b.endswith(("Error", "Exception")) or b in names for b in bases):
+                    found.append(f"{path.relative_to(package)}: {node.name}")
+    assert not found, found

@@ -14,7 +14,10 @@ is one line that names the culprit (a joint, a frame, a path, the offending targ
     ├── URDFNotFound       (FileNotFoundError)  a URDF path that does not exist
     ├── InvalidURDF        (ValueError)         a URDF file that Pinocchio cannot read
     ├── RobotDataNotFound  (FileNotFoundError)  example-robot-data's robot folder is missing
-    └── CheckpointError    (RuntimeError)       a checkpoint that is missing, unreadable or of another version
+    ├── CheckpointError    (RuntimeError)       a checkpoint that is missing, unreadable or of another version
+    ├── UsageError         (ValueError)         a bad command-line argument (`prog`: the command it was given to)
+    ├── ViewerNotInstalled (ImportError)        the `viewer` extra (viser) is missing
+    └── BrowserNotFound    (FileNotFoundError)  no headless Chromium (or no playwright) for a screenshot
 
 The C++ library throws the same names (`morphik::Error` and its subclasses, cpp/include/morphik/errors.hpp);
 the bindings raise these classes with the C++ fields set as attributes (`UnsupportedJoint.joint`, `.kind`;
@@ -38,6 +41,9 @@ __all__ = [
     "InvalidURDF",
     "RobotDataNotFound",
     "CheckpointError",
+    "UsageError",
+    "ViewerNotInstalled",
+    "BrowserNotFound",
 ]
 
 
@@ -102,3 +108,19 @@ class RobotDataNotFound(MorphikError, FileNotFoundError):
 
 class CheckpointError(MorphikError, RuntimeError):
     """A checkpoint file that is missing, unreadable or of an incompatible version."""
+
+
+class UsageError(MorphikError, ValueError):
+    """A bad command-line argument, reported as argparse does (`prog: error: message`) on one line, exit 2."""
+
+    def __init__(self, message: str, prog: str = "morphik"):
+        super().__init__(message)
+        self.prog = prog
+
+
+class ViewerNotInstalled(MorphikError, ImportError):
+    """The `viewer` extra (viser) is missing."""
+
+
+class BrowserNotFound(MorphikError, FileNotFoundError):
+    """No headless browser (or no playwright) for --screenshot."""

@@ -11,7 +11,7 @@ import importlib
 import sys
 from typing import Callable, Optional, Sequence
 
-from ..errors import MorphikError
+from ..errors import MorphikError, UsageError
 
 __all__ = ["COMMANDS", "Parser", "UsageError", "run_command", "main_of", "report_error", "positive_int",
            "nonnegative_int", "positive_float"]
@@ -35,14 +35,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "real-vs-generated": ("morphik.bench.gap", "the prior on real arms vs held-out generated robots (scripts/real_vs_generated.py)"),
 }
 """Subcommand -> (module with `main(argv)`, one-line help)."""
-
-
-class UsageError(MorphikError, ValueError):
-    """A bad command-line argument, reported as argparse does (`prog: error: message`) on one line, exit 2."""
-
-    def __init__(self, message: str, prog: str = "morphik"):
-        super().__init__(message)
-        self.prog = prog
 
 
 class Parser(argparse.ArgumentParser):

@@ -20,15 +20,11 @@ from typing import Optional
 
 import numpy as np
 
-from ..errors import MorphikError, UnknownRobotOrFile  # noqa: F401  (re-exported)
+from ..errors import MorphikError, UnknownRobotOrFile, ViewerNotInstalled  # noqa: F401  (re-exported)
 
 __all__ = ["view", "screenshot", "resolve_robot", "require", "ViewerNotInstalled", "UnknownRobotOrFile"]
 
 INSTALL_HINT = 'pip install "morphik[viewer]"  (or, in a checkout: pip install ".[viewer]")'
-
-
-class ViewerNotInstalled(MorphikError):
-    """The `viewer` extra (viser) is missing."""
 
 
 def _require_viser() -> None:

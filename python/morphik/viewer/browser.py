@@ -11,7 +11,7 @@ import shutil
 import time
 from typing import Iterator, Optional
 
-from ..errors import MorphikError
+from ..errors import BrowserNotFound
 
 CHROMIUM_ENV = "MORPHIK_CHROMIUM"
 CANDIDATES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable", "chrome")
@@ -20,10 +20,6 @@ CHROMIUM_ARGS = ["--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--ig
                  "--force-device-scale-factor=1", "--font-render-hinting=none"]
 HIDE_NOTICES = ".mantine-Notifications-root, .mantine-Notification-root { display: none !important; }"
 """viser's "software WebGL" notification would cover part of the picture."""
-
-
-class BrowserNotFound(MorphikError):
-    """No headless browser (or no playwright) for --screenshot."""
 
 
 def find_chromium() -> str:
