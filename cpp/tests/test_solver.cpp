@@ -49,7 +49,13 @@ void* operator new(std::size_t n, std::align_val_t a, const std::nothrow_t&) noe
 void* operator new[](std::size_t n, std::align_val_t a, const std::nothrow_t&) noexcept { return counted(n, (std::size_t)a); }
 // malloc too, where no sanitizer owns it: Eigen's aligned allocations go there, not through operator new.
 static std::atomic<long> g_mallocs{0};
-#if !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_UNDEFINED__) && defined(__GLIBC__)
+#if defined(__has_feature)  // clang names its sanitizers this way, GCC by __SANITIZE_ADDRESS__
+#if __has_feature(address_sanitizer) || __has_feature(memory_sanitizer) || __has_feature(thread_sanitizer)
+#define MORPHIK_SANITIZED_MALLOC 1
+#endif
+#endif
+#if !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__) && !defined(MORPHIK_SANITIZED_MALLOC) && \
+    defined(__GLIBC__)
 #define MORPHIK_COUNTS_MALLOC 1
 extern "C" {
 void* __libc_malloc(std::size_t);
