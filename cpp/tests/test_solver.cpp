@@ -10,6 +10,7 @@
 #include <cstdlib>
 #include <fstream>
 #include <new>
+#include <random>
 #include <string>
 
 #include "fixtures.hpp"
@@ -301,6 +302,41 @@ TEST_CASE("solve, tracking and sample on a chain (model seeds), judged by the ch
     for (int i = 0; i < 6; ++i) CHECK(std::abs(r.q[i]) <= 2 * kPi + 1e-12);
   }
   CHECK(conv_turns >= 16);
+}
+
+TEST_CASE("model seeds stay honest: with polish_steps = 0 the candidates are the network's seeds, bit for bit") {
+  Solver s(ur_like(), SolverOptions{});
+  REQUIRE(s.has_network());
+  const ImportedChain ic = ur_like();
+  Eigen::VectorXd q(6);
+  q << 0.3, -0.8, 1.1, -0.4, 0.7, 0.2;
+  const Eigen::Matrix4d T = fk_of(ic, q);
+  double Tr[16], Tc[16];
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) Tr[4 * r + c] = T(r, c);
+  s.to_canonical(Tr, 1, Tc);
+  const int S = 16, n = s.n();
+  std::mt19937 gen(11);
+  std::normal_distribution<float> normal;
+  std::vector<float> z((size_t)S * s.n_max());
+  for (auto& v : z) v = normal(gen);
+  std::vector<double> seeds((size_t)S * n);
+  s.model_seeds(Tc, z.data(), 1, S, seeds.data());
+  BatchRequest r;
+  r.B = 1;
+  r.targets = Tr;
+  r.S = S;
+  r.noise = z.data();
+  r.polish_steps = 0;
+  BatchResult out;
+  s.solve_batch(r, out);
+  REQUIRE(out.theta.size() == seeds.size());
+  CHECK(out.theta == seeds);  // no DLS step, no restart, no refinement touched a seed
+  int moved = 0;  // and a polished solve does move them: the comparison above can fail
+  r.polish_steps = 3;
+  s.solve_batch(r, out);
+  for (size_t i = 0; i < seeds.size(); ++i) moved += out.theta[i] != seeds[i];
+  CHECK(moved > 0);
 }
 
 TEST_CASE("the allocation counters see an allocation") {
