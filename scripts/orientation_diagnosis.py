@@ -8,7 +8,9 @@ markdown tables and writing its numbers as JSON under --out.
     python scripts/orientation_diagnosis.py capacity --robot panda --minutes 10 --loss fk
     python scripts/orientation_diagnosis.py evaluate CKPT...  # raw best-of-16 of exports, every rule, both angles
 """
-from morphik.bench.orientation.cli import main
+import sys
+
+from morphik.commands.orientation_diagnosis import main
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main(prog="scripts/orientation_diagnosis.py"))

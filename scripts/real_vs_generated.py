@@ -1,9 +1,11 @@
 """The prior's raw best-of-16 on the dev-set arms against held-out generated robots (one selection rule, one
-error definition): a thin entry point over `morphik.bench.gap.main`.
+error definition): a thin entry point over `morphik.commands.real_vs_generated`.
 
     python scripts/real_vs_generated.py --checkpoint models/morphik-cpu-fast.pt
 """
-from morphik.bench.gap import main
+import sys
+
+from morphik.commands.real_vs_generated import main
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main(prog="scripts/real_vs_generated.py"))

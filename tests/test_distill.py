@@ -172,15 +172,16 @@ def test_init_from_an_export_keeps_progress_with_a_fresh_optimiser(tmp_path, poo
 def test_cli_init_from_takes_the_exports_recipe(tmp_path, monkeypatch):
     """`--init-from` on the command line: the export's recipe (teacher steps, FK weight, model) carries on,
     where and how it ran (threads, intervals, paths) does not, and flags given override it."""
-    from morphik.learn.distill import main
+    from morphik.commands.distill import main
 
     monkeypatch.setenv("MORPHIK_CACHE_DIR", str(tmp_path / "cache"))
     exp = tmp_path / "a.pt"
     common = ["--runs", str(tmp_path), "--device", "cpu", "--zoo-per-class", "201", "--eval-robots", "4",
               "--no-progress", "--no-bf16", "--log-every", "2", "--targets-per-step", "8", "--draws", "2"]
-    main(["--name", "a", "--preset", "tiny", "--teacher", str(TEACHER), "--teacher-steps", "3", "--lambda-fk", "0.5",
-          "--threads", "1", "--steps", "4", "--export", str(exp), *common])
-    main(["--name", "b", "--init-from", str(exp), "--steps", "8", "--lr", "2e-4", "--export", "none", *common])
+    assert main(["--name", "a", "--preset", "tiny", "--teacher", str(TEACHER), "--teacher-steps", "3", "--lambda-fk", "0.5",
+          "--threads", "1", "--steps", "4", "--export", str(exp), *common]) == 0
+    assert main(["--name", "b", "--init-from", str(exp), "--steps", "8", "--lr", "2e-4", "--export", "none",
+                 *common]) == 0
     cfg = load_state(tmp_path / "b" / "last.pt")["train_config"]
     assert cfg["teacher_steps"] == 3 and cfg["lambda_fk"] == 0.5 and cfg["lr"] == 2e-4 and cfg["preset"] == "tiny"
     assert cfg["init_from"] == str(exp) and cfg["run_dir"] == str(tmp_path / "b") and cfg["export_path"] is None

@@ -9,13 +9,11 @@ orientation.
 """
 from __future__ import annotations
 
-import argparse
-import os
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
-__all__ = ["raw_errors", "compare_groups", "main"]
+__all__ = ["raw_errors", "compare_groups", "real_chains", "generated_chains"]
 
 
 def raw_errors(source: Any, chain: Any, targets: int, rng: np.random.Generator, reach: float,
@@ -58,7 +56,7 @@ def compare_groups(net: Any, real: list, generated: list, targets: int = 32, see
     return out
 
 
-def _real_chains(manifest: str) -> list:
+def real_chains(manifest: str) -> list:
     from ..robot.chain import Chain
     from ..robots.real import read_manifest
 
@@ -69,7 +67,7 @@ def _real_chains(manifest: str) -> list:
     return out
 
 
-def _generated_chains(per_class: int) -> list:
+def generated_chains(per_class: int) -> list:
     from ..robots.zoo import load_zoo
 
     pool = load_zoo(split="heldout")
@@ -80,30 +78,3 @@ def _generated_chains(per_class: int) -> list:
             c = pool.chain(int(i))
             out.append((c, 1.0))
     return out
-
-
-def main(argv: Optional[list] = None) -> None:
-    """`morphik real-vs-generated`: the prior's raw best-of-16 on the dev set and on held-out generated robots."""
-    ap = argparse.ArgumentParser(prog="morphik real-vs-generated", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--manifest", default=os.path.join("..", "shared", "robots", "manifest.json"))
-    ap.add_argument("--checkpoint", default=None, help="default: the shipped model")
-    ap.add_argument("--targets", type=int, default=32, help="targets per robot")
-    ap.add_argument("--per-class", type=int, default=25, help="held-out generated robots per DoF class")
-    ap.add_argument("--out", default=None, help="also write the markdown table here")
-    a = ap.parse_args(argv)
-    from .._threads import set_threads
-    from ..learn.checkpoint import load_checkpoint
-    from .report import markdown_table, print_and_write
-
-    set_threads(1)
-    net = load_checkpoint(a.checkpoint)
-    res = compare_groups(net, _real_chains(a.manifest), _generated_chains(a.per_class), a.targets)
-    rows = [[k, r["targets"], f"{r['pos_mean']:.2f} / {r['pos_median']:.2f}", f"{r['ori_mean']:.1f}",
-             f"{r['within_30deg']:.1%}"] for k, r in res.items()]
-    print_and_write(markdown_table(["group", "targets", "raw pos % reach (mean / median)", "raw ori ° (mean)",
-                                    "within 30°"], rows), a.out)
-
-
-if __name__ == "__main__":
-    main()

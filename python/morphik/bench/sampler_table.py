@@ -14,13 +14,12 @@ Timings are only comparable within one run: pause any training run while this ru
 """
 from __future__ import annotations
 
-import argparse
 import time
-from typing import Any, Optional
+from typing import Optional
 
 import numpy as np
 
-__all__ = ["main", "measure"]
+__all__ = ["measure", "format_table", "noise_sweep", "polish_sweep", "distinct_bound", "symmetry_sweep"]
 
 
 def _robots(manifest: Optional[str]):
@@ -232,49 +231,3 @@ def distinct_bound(manifest: Optional[str], n: int = 4096, steps: int = 60, targ
 def _mean(values: list) -> float:
     """The mean, NaN for no values (a manifest without 7-DoF arms)."""
     return float(np.mean(values)) if values else float("nan")
-
-
-def main(argv: Optional[list] = None) -> None:
-    """`python scripts/sampler_table.py`: the sampler table (markdown) on a manifest's robots."""
-    ap = argparse.ArgumentParser(prog="morphik sampler-table", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--manifest", default=None, help="robots manifest (JSON); default: catalogue arms")
-    ap.add_argument("--flow", default="models/morphik-cpu-xs.pt", help="the flow model (teacher)")
-    ap.add_argument("--student", default=None, help="the one-step model (default: the shipped one, if one-step)")
-    ap.add_argument("--flow-steps", type=int, nargs="*", default=[1, 2, 4, 10])
-    ap.add_argument("--targets", type=int, default=16)
-    ap.add_argument("--batch", type=int, default=512)
-    ap.add_argument("--threads", type=int, default=1, help="torch and C++ threads")
-    ap.add_argument("--out", default=None, help="also write the table to this markdown file")
-    ap.add_argument("--noise-scales", type=float, nargs="+", default=[1.0, 1.25, 1.5],
-                    help="the noise scales of --sweep noise")
-    ap.add_argument("--sweep", choices=("samplers", "polish", "noise", "bound", "symmetry"), default="samplers",
-                    help="samplers: the table above; polish: sample()'s polish budget for model and uniform seeds; "
-                         "noise: the one-step prior's noise scale; bound: how many distinct solutions the poses "
-                         "of 6/7-DoF arms have at all; symmetry: sample() with and without its symmetry maps")
-    a = ap.parse_args(argv)
-    from .._threads import set_threads
-    from ..learn.checkpoint import load_checkpoint
-
-    set_threads(a.threads)
-    from .report import print_and_write
-
-    if a.sweep != "samplers":
-        if a.sweep == "noise":
-            print_and_write(noise_sweep(a.manifest, scales=tuple(a.noise_scales)), a.out)
-        else:
-            sweeps = {"polish": polish_sweep, "bound": distinct_bound, "symmetry": symmetry_sweep}
-            print_and_write(sweeps[a.sweep](a.manifest), a.out)
-        return
-    flow = load_checkpoint(a.flow)
-    samplers: dict[str, Any] = {"uniform seeds": (flow, 1, "uniform")}
-    for k in a.flow_steps:
-        samplers[f"flow, {k} step{'s' if k > 1 else ''}"] = (flow, k, "model")
-    student = load_checkpoint(a.student) if a.student else None
-    if student is not None:
-        samplers["one-step student"] = (student, 1, "model")
-    print_and_write(format_table(measure(samplers, a.manifest, a.targets, a.batch)), a.out)
-
-
-if __name__ == "__main__":
-    main()

@@ -25,16 +25,16 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench-train": ("morphik.commands.bench", "training throughput, learning curves (scripts/bench.py)"),
     "finetune": ("morphik.commands.finetune", "Table IV: fine-tuning vs training from scratch (scripts/finetune.py)"),
     "dataset-table": ("morphik.commands.dataset_table", "Table I: dataset metrics (scripts/dataset_table.py)"),
-    "distill": ("morphik.learn.distill", "distil the flow model into the one-step student (scripts/distill.py)"),
-    "sampler-table": ("morphik.bench.sampler_table", "seed sources side by side: uniform, flow, one-step (scripts/sampler_table.py)"),
-    "robots-manifest": ("morphik.robots.real", "the catalogue's arms as a manifest for the acceptance checks"),
+    "distill": ("morphik.commands.distill", "distil the flow model into the one-step student (scripts/distill.py)"),
+    "sampler-table": ("morphik.commands.sampler_table", "seed sources side by side: uniform, flow, one-step (scripts/sampler_table.py)"),
+    "robots-manifest": ("morphik.commands.robots_manifest", "the catalogue's arms as a manifest for the acceptance checks"),
     "seed-budget": ("morphik.commands.seed_budget", "seeds per target: model counts vs uniform seeds (scripts/seed_budget.py)"),
-    "orientation-diagnosis": ("morphik.bench.orientation.cli", "the orientation gap, part by part (scripts/orientation_diagnosis.py, results/orientation.md)"),
+    "orientation-diagnosis": ("morphik.commands.orientation_diagnosis", "the orientation gap, part by part (scripts/orientation_diagnosis.py, results/orientation.md)"),
     "precision": ("morphik.commands.precision", "exactness of solutions, cost of unreachable batches (scripts/precision.py)"),
     "scaling": ("morphik.commands.scaling", "the scaling study: held-out error against samples per model size (scripts/scaling.py)"),
-    "real-vs-generated": ("morphik.bench.gap", "the prior on real arms vs held-out generated robots (scripts/real_vs_generated.py)"),
+    "real-vs-generated": ("morphik.commands.real_vs_generated", "the prior on real arms vs held-out generated robots (scripts/real_vs_generated.py)"),
 }
-"""Subcommand -> (module with `main(argv)`, one-line help)."""
+"""Subcommand -> (its module in `morphik.commands`, with `main(argv, prog)`; one-line help)."""
 
 
 class Parser(argparse.ArgumentParser):
@@ -100,12 +100,4 @@ def main_of(build_parser: Callable[[str], argparse.ArgumentParser], run: Callabl
 
 def run_command(name: str, argv: Sequence[str]) -> int:
     """Run subcommand `name` of `COMMANDS` with `argv` (as `morphik <name> ...`); returns the exit status."""
-    module = importlib.import_module(COMMANDS[name][0])
-    try:
-        if module.__name__.startswith("morphik.commands."):
-            return int(module.main(list(argv), prog=f"morphik {name}") or 0)
-        return int(module.main(list(argv)) or 0)
-    except SystemExit as e:
-        return int(e.code or 0) if not isinstance(e.code, str) else 2
-    except MorphikError as e:
-        return report_error(e)
+    return int(importlib.import_module(COMMANDS[name][0]).main(list(argv), prog=f"morphik {name}") or 0)

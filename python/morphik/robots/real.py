@@ -525,20 +525,3 @@ def write_manifest(path: Union[str, os.PathLike], dofs: Iterable[int] = (6, 7, 8
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(Path(path), json.dumps(rows, indent=1) + "\n")
     return entries
-
-
-def main(argv: Optional[list] = None) -> int:
-    """`morphik robots-manifest OUT`: the catalogue's arms as a manifest for the acceptance checks."""
-    import argparse
-
-    ap = argparse.ArgumentParser(prog="morphik robots-manifest", description=write_manifest.__doc__)
-    ap.add_argument("out", help="manifest JSON to write")
-    ap.add_argument("--dofs", type=int, nargs="+", default=[6, 7, 8, 9])
-    ap.add_argument("--sources", nargs="+", default=["example-robot-data"],
-                    help="catalogue sources (example-robot-data, composite, manifest, robot_descriptions)")
-    ap.add_argument("--all-variants", action="store_true", help="keep entries that repeat another's geometry")
-    a = ap.parse_args(argv)
-    entries = write_manifest(a.out, a.dofs, a.sources, distinct=not a.all_variants)
-    by_dof = {d: sum(e.dof == d for e in entries) for d in sorted({e.dof for e in entries})}
-    print(f"{a.out}: {len(entries)} arms (" + ", ".join(f"{n} with {d} DoF" for d, n in by_dof.items()) + ")")
-    return 0

@@ -1,15 +1,15 @@
-"""`scripts/orientation_diagnosis.py`: each part of the orientation diagnosis as a subcommand that prints its
+"""`morphik orientation-diagnosis` (`scripts/orientation_diagnosis.py`): each part of the orientation diagnosis as a subcommand that prints its
 markdown tables and writes its numbers to `<out>/<part>.json`."""
 from __future__ import annotations
 
-import argparse
 import json
 import os
-from typing import Optional
+from typing import Optional, Sequence
 
-from ..report import markdown_table
+from ..bench.report import markdown_table
+from . import Parser, main_of
 
-__all__ = ["main"]
+__all__ = ["build_parser", "run", "main"]
 
 
 def _write(out: str, part: str, data) -> None:
@@ -23,8 +23,8 @@ def _f(x: float, fmt: str = ".1f") -> str:
 
 
 def cmd_metric(a) -> dict:
-    from .common import robot_group
-    from .metric import PAPER_P99, PAPER_RANDOM, alpha_fit, dls_rows, random_init_rows
+    from ..bench.orientation.common import robot_group
+    from ..bench.orientation.metric import PAPER_P99, PAPER_RANDOM, alpha_fit, dls_rows, random_init_rows
 
     groups = {"erd": robot_group("erd"), "dev": robot_group("dev"), "heldout": robot_group("heldout", a.per_class)}
     per = {"erd": a.targets, "dev": a.targets, "heldout": a.heldout_targets}
@@ -65,14 +65,14 @@ def cmd_metric(a) -> dict:
 
 
 def _load(path: Optional[str]):
-    from ...learn.checkpoint import load_checkpoint
+    from ..learn.checkpoint import load_checkpoint
 
     return load_checkpoint(path)
 
 
 def cmd_evaluate(a) -> dict:
-    from .common import robot_group
-    from .metric import prior_rows
+    from ..bench.orientation.common import robot_group
+    from ..bench.orientation.metric import prior_rows
 
     groups = [robot_group(g, a.per_class) for g in a.groups]
     out = {}
@@ -84,7 +84,7 @@ def cmd_evaluate(a) -> dict:
             rows += prior_rows(net, g, a.heldout_targets if g.name.startswith("held-out") else a.targets, seed=a.seed)
         out[label] = rows
         if a.distinct:
-            from .metric import distinct_shapes
+            from ..bench.orientation.metric import distinct_shapes
 
             out[label + ":distinct"] = distinct_shapes(net)
             print(f"{label}: sample(n=128) distinct solutions, mean over "
@@ -99,8 +99,8 @@ def cmd_evaluate(a) -> dict:
 
 
 def cmd_wrist(a) -> dict:
-    from .common import robot_group
-    from .wrist import joint_errors, wrist_resolve
+    from ..bench.orientation.common import robot_group
+    from ..bench.orientation.wrist import joint_errors, wrist_resolve
 
     net = _load(a.checkpoint)
     out = {"resolve": [], "joints": []}
@@ -135,8 +135,8 @@ def cmd_wrist(a) -> dict:
 
 
 def cmd_ratio(a) -> dict:
-    from .common import robot_group
-    from .wrist import noise_ratio
+    from ..bench.orientation.common import robot_group
+    from ..bench.orientation.wrist import noise_ratio
 
     rows = []
     for g in (robot_group(x, a.per_class) for x in a.groups):
@@ -149,13 +149,13 @@ def cmd_ratio(a) -> dict:
 
 
 def cmd_signal(a) -> dict:
-    from .common import robot_group
-    from .signal import draw_spread, gradient_split
+    from ..bench.orientation.common import robot_group
+    from ..bench.orientation.signal import draw_spread, gradient_split
 
     out = {"grad": [], "spread": []}
     paths = a.checkpoints or [os.path.join("models", "morphik-cpu-fast.pt")]
     if a.batches > 0:
-        from ...robots.zoo import load_zoo
+        from ..robots.zoo import load_zoo
 
         pool = load_zoo(split="train")
         for p in paths:
@@ -176,7 +176,7 @@ def cmd_signal(a) -> dict:
                              [[os.path.basename(r["checkpoint"])] + [f"{r['grad_norm_unit'][k]:.4f}" for k in
                               ("mse", "fk_pos", "fk_ori", "wta_pos", "wta_ori")] for r in out["grad"]]))
     if a.polish:
-        from .signal import target_quality
+        from ..bench.orientation.signal import target_quality
 
         out["targets"] = target_quality(tuple(a.polish), seed=a.seed)
         print("### The regression targets: the teacher's 4-step endpoints after k DLS steps (per draw, training "
@@ -205,7 +205,7 @@ def cmd_signal(a) -> dict:
 
 
 def cmd_capacity(a) -> dict:
-    from .capacity import capacity_run
+    from ..bench.orientation.capacity import capacity_run
 
     r = capacity_run(a.robot, minutes=a.minutes, lambda_anchor=a.lambda_anchor, w_pos=a.w_pos, w_ori=a.w_ori,
                      max_steps=a.max_steps, eval_every_s=a.eval_every, checkpoint=a.checkpoint, seed=a.seed)
@@ -222,9 +222,9 @@ def cmd_capacity(a) -> dict:
     return r
 
 
-def main(argv: Optional[list] = None, prog: str = "morphik orientation-diagnosis") -> None:
-    """Parse the subcommand and run it (one thread for torch and the C++ core)."""
-    ap = argparse.ArgumentParser(prog=prog, description=__doc__)
+def build_parser(prog: str = "morphik orientation-diagnosis") -> Parser:
+    """The parser: one subcommand per part of the diagnosis."""
+    ap = Parser(prog=prog, description=__doc__)
     ap.add_argument("--out", default=os.path.join("runs", "orientation"), help="where the JSON numbers go")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--checkpoint", default=None, help="the prior (default: the shipped one)")
@@ -264,13 +264,18 @@ def main(argv: Optional[list] = None, prog: str = "morphik orientation-diagnosis
     c.add_argument("--w-ori", type=float, default=1.0)
     c.add_argument("--eval-every", type=float, default=60.0, help="seconds of training between monitor runs")
     c.add_argument("--tag", default=None, help="JSON name suffix")
-    a = ap.parse_args(argv)
-    from ..._threads import set_threads
+    return ap
+
+
+def run(a) -> int:
+    """Run the subcommand (one thread for torch and the C++ core)."""
+    from .._threads import set_threads
 
     set_threads(1)
     data = {"metric": cmd_metric, "evaluate": cmd_evaluate, "wrist": cmd_wrist, "ratio": cmd_ratio, "signal": cmd_signal, "capacity": cmd_capacity}[a.cmd](a)
     _write(a.out, a.cmd + (f"-{a.tag}" if getattr(a, "tag", None) else ""), {"args": {k: v for k, v in vars(a).items()}, **data})
+    return 0
 
 
-if __name__ == "__main__":
-    main()
+def main(argv: Optional[Sequence[str]] = None, prog: str = "morphik orientation-diagnosis") -> int:
+    return main_of(build_parser, run, argv, prog)
