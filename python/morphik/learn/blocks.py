@@ -8,7 +8,7 @@ from typing import Any, Sequence
 import torch
 from torch import nn
 
-__all__ = ["modulate", "HeadBlock", "add_conditioning", "add_head", "run_head"]
+__all__ = ["modulate", "HeadBlock", "add_conditioning", "add_head", "run_head", "init_linears"]
 
 
 def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
@@ -56,3 +56,13 @@ def run_head(net: nn.Module, h: torch.Tensor, chunks: Sequence[torch.Tensor]) ->
     h = modulate(net.final_norm(h), chunks[-2], chunks[-1])
     with torch.autocast(device_type=h.device.type, enabled=False):
         return net.out(h.float())
+
+
+def init_linears(net: nn.Module) -> None:
+    """Every linear layer of `net` Xavier-uniform with zero bias, in module order (the first step of both
+    networks' initialisation; their embeddings and AdaLN-Zero layers follow)."""
+    for m in net.modules():
+        if isinstance(m, nn.Linear):
+            nn.init.xavier_uniform_(m.weight)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)

@@ -20,7 +20,7 @@ from typing import Any, NamedTuple, Optional
 import torch
 from torch import nn
 
-from .blocks import add_conditioning, add_head, run_head
+from .blocks import add_conditioning, add_head, init_linears, run_head
 from .flow import euler
 from .kinematics import rotation_6d
 from .tokens import ChainTensors, chain_tensors
@@ -108,11 +108,7 @@ class MorphIK(nn.Module):
 
     def initialize_weights(self) -> None:
         """Xavier linears; AdaLN-Zero: modulation and output layer start at zero (every block the identity)."""
-        for m in self.modules():
-            if isinstance(m, nn.Linear):
-                nn.init.xavier_uniform_(m.weight)
-                if m.bias is not None:
-                    nn.init.zeros_(m.bias)
+        init_linears(self)
         nn.init.normal_(self.joint_index.weight, std=0.02)
         for m in (self.ada, self.time_out, self.out):
             nn.init.zeros_(m.weight)

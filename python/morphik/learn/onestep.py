@@ -27,7 +27,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .kinematics import rotation_6d
-from .blocks import add_conditioning, add_head, run_head
+from .blocks import add_conditioning, add_head, init_linears, run_head
 from .tokens import ChainTensors, chain_tensors
 from ..errors import InvalidArgument
 
@@ -132,11 +132,7 @@ class OneStepIK(nn.Module):
 
     def initialize_weights(self) -> None:
         """Xavier linears; AdaLN-Zero: the modulation and the output start at zero (the head starts as x = z)."""
-        for m in self.modules():
-            if isinstance(m, nn.Linear):
-                nn.init.xavier_uniform_(m.weight)
-                if m.bias is not None:
-                    nn.init.zeros_(m.bias)
+        init_linears(self)
         for layer in self.encoder.layers:
             nn.init.xavier_uniform_(layer.self_attn.in_proj_weight)
         nn.init.normal_(self.joint_index.weight, std=0.02)

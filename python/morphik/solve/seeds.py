@@ -78,7 +78,7 @@ class ModelSeeds:
 
     def __init__(self, net: torch.nn.Module, chain: Chain, flow_steps: int = 10, threads: Optional[int] = None,
                  bf16: bool = False, fast_path_samples: int = FAST_PATH_SAMPLES, noise_scale: float = 1.0,
-                 cpp: Any = None):
+                 cpp: Any = None, packed: Optional[PackedChains] = None):
         import torch
 
         from ..learn.tokens import chain_tensors
@@ -91,18 +91,16 @@ class ModelSeeds:
         p0 = next(net.parameters())
         self.device, self.dtype = p0.device, p0.dtype
         self.lower, self.upper = chain.lower.copy(), chain.upper.copy()
-        self.packed: PackedChains = pack([chain])
+        self.packed: PackedChains = pack([chain]) if packed is None else packed  # `Solver.packed`: packed once
         self.tensors = chain_tensors(self.packed, device=self.device, dtype=self.dtype)
         self.one_step = isinstance(net, OneStepIK)
-        self.cache = self.fast = self._angles = None
+        self._cache = self.fast = self._angles = None
         self.bf16 = bool(bf16)
         self.noise_scale = float(noise_scale)
         self.fast_path_samples = int(fast_path_samples)
         lo, hi = chain.lower, chain.upper
         self._mid, self._half = 0.5 * (lo + hi), 0.5 * (hi - lo)
         if self.one_step:
-            with torch.inference_mode():
-                self.cache = net.robot_cache(self.tensors)
             if cpp is not None and self.device.type == "cpu":
                 self.fast = cpp  # the C++ Solver's encoding and forward pass, mapped to angles in the same call
                 self._angles = lambda Tc, z, lower, upper: cpp.model_seeds(Tc, z)
@@ -118,6 +116,17 @@ class ModelSeeds:
                 if self.fast.backend == "cpp" and not self.bf16:
                     self.fast_path_samples = 1 << 62
         self.n_max = int(self.tensors.w.shape[1])
+
+    @property
+    def cache(self) -> Any:
+        """The one-step network's robot encoding in torch (`OneStepIK.robot_cache`), computed on first use: the
+        compiled forward pass keeps its own, so a solver that runs in C++ never computes this one."""
+        if self._cache is None:
+            import torch
+
+            with torch.inference_mode():
+                self._cache = self.net.robot_cache(self.tensors)
+        return self._cache
 
     def with_noise_scale(self, noise_scale: float) -> "ModelSeeds":
         """The same prior at another temperature (shares the network and the compiled forward pass)."""

@@ -371,7 +371,7 @@ class Solver:
             self._cpp, self._cpp_noise = self._cpp_solver("uniform"), False
         self._model_seeds = ModelSeeds(net, self.canonical.chain, flow_steps=self.options.flow_steps,
                                        threads=self.options.threads, bf16=self.options.bf16,
-                                       noise_scale=self.options.noise_scale, cpp=cpp)
+                                       noise_scale=self.options.noise_scale, cpp=cpp, packed=self._packed)
         hot = self.options.sample_noise_scale
         self._sample_seeds = self._model_seeds if hot is None else self._model_seeds.with_noise_scale(hot)
 
