@@ -23,7 +23,7 @@ from torch import nn
 from .blocks import add_conditioning, add_head, init_linears, run_head
 from .flow import euler
 from .kinematics import rotation_6d
-from .tokens import ChainTensors, chain_tensors
+from .tokens import ChainTensors, sample_inputs
 from ..errors import InvalidArgument
 
 __all__ = ["ModelConfig", "MODEL_PRESETS", "MorphIK", "Conditioning"]
@@ -159,13 +159,7 @@ class MorphIK(nn.Module):
         limits, padded slots are 0.
         """
         p0 = next(self.parameters())
-        if not isinstance(chains, ChainTensors):
-            chains = chain_tensors(chains, device=p0.device, dtype=p0.dtype)
-        targets = torch.as_tensor(targets, dtype=p0.dtype, device=p0.device)
-        if targets.dim() == 2:
-            targets = targets[None]
-        if targets.shape[0] != chains.dof.shape[0]:
-            raise InvalidArgument(f"got {targets.shape[0]} targets for {chains.dof.shape[0]} chains")
+        chains, targets = sample_inputs(chains, targets, p0)
         cond = self.encode(chains, targets)
         B = targets.shape[0]
         x = torch.randn(B, n_samples, self.config.n_max, generator=generator, device=p0.device, dtype=p0.dtype)

@@ -28,7 +28,7 @@ from torch import nn
 
 from .kinematics import rotation_6d
 from .blocks import add_conditioning, add_head, init_linears, run_head
-from .tokens import ChainTensors, chain_tensors
+from .tokens import ChainTensors, sample_inputs
 from ..errors import InvalidArgument
 
 __all__ = ["OneStepConfig", "ONESTEP_PRESETS", "OneStepIK", "RobotCache"]
@@ -239,13 +239,7 @@ class OneStepIK(nn.Module):
         if steps != 1:
             raise InvalidArgument(f"a one-step model takes steps=1, got {steps}")
         p0 = next(self.parameters())
-        if not isinstance(chains, ChainTensors):
-            chains = chain_tensors(chains, device=p0.device, dtype=p0.dtype)
-        targets = torch.as_tensor(targets, dtype=p0.dtype, device=p0.device)
-        if targets.dim() == 2:
-            targets = targets[None]
-        if targets.shape[0] != chains.dof.shape[0]:
-            raise InvalidArgument(f"got {targets.shape[0]} targets for {chains.dof.shape[0]} chains")
+        chains, targets = sample_inputs(chains, targets, p0)
         ada, mask = self.encode(chains, targets)
         z = torch.randn(targets.shape[0], n_samples, self.config.n_max, generator=generator, device=p0.device,
                         dtype=p0.dtype)

@@ -6,7 +6,9 @@ from typing import Any, NamedTuple
 
 import torch
 
-__all__ = ["ChainTensors", "chain_tensors"]
+from ..errors import InvalidArgument
+
+__all__ = ["ChainTensors", "chain_tensors", "sample_inputs"]
 
 
 class ChainTensors(NamedTuple):
@@ -60,3 +62,16 @@ def chain_tensors(packed: Any, device=None, dtype=torch.float32) -> ChainTensors
         return torch.as_tensor(x, dtype=dtype, device=device)
     return ChainTensors(f(packed.w), f(packed.p), f(packed.lower), f(packed.upper), f(packed.M),
                         torch.as_tensor(packed.dof, dtype=torch.long, device=device))
+
+
+def sample_inputs(chains: Any, targets: Any, like: torch.Tensor) -> tuple[ChainTensors, torch.Tensor]:
+    """A network's `sample` arguments as tensors on the device and in the dtype of `like` (one of its
+    parameters): `ChainTensors` (from a `PackedChains` too) and targets `(B,4,4)`, one chain per target."""
+    if not isinstance(chains, ChainTensors):
+        chains = chain_tensors(chains, device=like.device, dtype=like.dtype)
+    targets = torch.as_tensor(targets, dtype=like.dtype, device=like.device)
+    if targets.dim() == 2:
+        targets = targets[None]
+    if targets.shape[0] != chains.dof.shape[0]:
+        raise InvalidArgument(f"got {targets.shape[0]} targets for {chains.dof.shape[0]} chains")
+    return chains, targets
