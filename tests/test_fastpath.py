@@ -1,6 +1,6 @@
-"""The one-step model's fast paths (morphik.solve.fastpath): the C++ forward pass (`_core._OneStepForward`, every
-instruction set this CPU runs) and the NumPy one agree with the torch model, through `encode` + `head` and
-through `robot_cache` + `encode_query` + `head`, to 1e-4; bad input raises ValueError."""
+"""The one-step model's fast path (morphik.solve.fastpath): the C++ forward pass (`_core._OneStepForward`, every
+instruction set this CPU runs) and the NumPy reference (onestep_numpy.py) agree with the torch model, through
+`encode` + `head` and through `robot_cache` + `encode_query` + `head`, to 1e-4; bad input raises ValueError."""
 import numpy as np
 import pytest
 import torch
@@ -9,6 +9,7 @@ from morphik import _core
 from morphik.robots import real as robots
 from morphik.robot.chain import pack
 from morphik.solve.fastpath import FastOneStep
+from onestep_numpy import NumpyOneStep
 from morphik.learn.tokens import chain_tensors
 from morphik.learn.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
 from morphik.learn.training import toy_chains
@@ -66,13 +67,12 @@ def default_net():
 
 @pytest.mark.parametrize("dof", [6, 7, 9])
 def test_cpp_numpy_and_torch_agree(default_net, dof):
-    """Every backend, every instruction set, both torch paths: outputs (and modulations) within 1e-4."""
+    """C++ (every instruction set), NumPy and both torch paths: outputs (and modulations) within 1e-4."""
     chain = CHAINS[dof]
     Tc, z = inputs(chain, 5, 7, seed=dof)
     x_full, x_query, ada = torch_outputs(default_net, chain, Tc, z)
-    ref = FastOneStep(default_net, chain, backend="numpy")
+    ref = NumpyOneStep(default_net, chain)
     x_np = ref(Tc, z)
-    assert ref.backend == "numpy"
     assert np.abs(ada).max() > 0.1 and np.abs(x_full - z).max() > 0.1  # the head is exercised
     assert np.abs(x_full - x_query).max() <= TOL
     assert np.abs(x_np - x_full).max() <= TOL and np.abs(ref.modulation(Tc) - ada).max() <= TOL
@@ -89,16 +89,15 @@ def test_cpp_numpy_and_torch_agree(default_net, dof):
 
 
 def test_tiny_preset_agrees():
-    """The `tiny` preset (one layer, two heads, two head blocks) through the default backend."""
+    """The `tiny` preset (one layer, two heads, two head blocks) through the C++ pass and the NumPy one."""
     net = random_net("tiny", seed=1)
     chain = CHAINS[7]
     Tc, z = inputs(chain, 4, 16, seed=11)
     x_full, x_query, _ = torch_outputs(net, chain, Tc, z)
     fast = FastOneStep(net, chain)
-    assert fast.backend == "cpp"
     x = fast(Tc, z)
     assert np.abs(x - x_full).max() <= TOL and np.abs(x - x_query).max() <= TOL
-    assert np.abs(x - FastOneStep(net, chain, backend="numpy")(Tc, z)).max() <= TOL
+    assert np.abs(x - NumpyOneStep(net, chain)(Tc, z)).max() <= TOL
     for isa in ISAS:
         f = _core._OneStepForward(**fast.cpp_arrays(), isa=isa)
         assert np.abs(f.forward(Tc, z) - x_full).max() <= TOL, isa
@@ -109,9 +108,9 @@ def test_batch_shapes_and_threads(default_net, B, S):
     """Samples of one target spread over several tasks, and batches split over threads, give the NumPy result;
     the thread count does not change a bit of it."""
     chain = CHAINS[6]
-    fast = FastOneStep(default_net, chain, backend="cpp")
+    fast = FastOneStep(default_net, chain)
     Tc, z = inputs(chain, B, S, seed=B + S)
-    x_np = FastOneStep(default_net, chain, backend="numpy")(Tc, z)
+    x_np = NumpyOneStep(default_net, chain)(Tc, z)
     old = _core.get_num_threads()
     try:
         _core.set_num_threads(1)
@@ -125,7 +124,7 @@ def test_batch_shapes_and_threads(default_net, B, S):
 
 
 def test_empty_batches(default_net):
-    fast = FastOneStep(default_net, CHAINS[7], backend="cpp")
+    fast = FastOneStep(default_net, CHAINS[7])
     assert fast(np.zeros((0, 4, 4)), np.zeros((0, 5, 9), np.float32)).shape == (0, 5, 9)
     Tc, _ = inputs(CHAINS[7], 2, 1)
     assert fast(Tc, np.zeros((2, 0, 9), np.float32)).shape == (2, 0, 9)
@@ -133,7 +132,7 @@ def test_empty_batches(default_net):
 
 def test_wrong_call_shapes_raise(default_net):
     """Tc must be (B, 4, 4) and z (B, S, 9): anything else raises ValueError naming the argument."""
-    fast = FastOneStep(default_net, CHAINS[7], backend="cpp")
+    fast = FastOneStep(default_net, CHAINS[7])
     Tc, z = inputs(CHAINS[7], 3, 4)
     bad = [(Tc[0], z, "Tc"), (Tc[:, :3], z, "Tc"), (Tc.reshape(3, 16), z, "Tc"), (Tc, z[:2], "z"),
            (Tc, z[..., :8], "z"), (Tc, z[:, 0], "z"), (Tc, z[None], "z")]
@@ -152,9 +151,9 @@ def test_wrong_call_shapes_raise(default_net):
 
 
 def test_wrong_weight_shapes_raise(default_net):
-    """Every weight array of the wrong shape raises ValueError (not a crash); so do NaN weights, an unknown
-    instruction set and an unknown backend."""
-    arrays = FastOneStep(default_net, CHAINS[7], backend="numpy").cpp_arrays()
+    """Every weight array of the wrong shape raises ValueError (not a crash); so do NaN weights and an unknown
+    instruction set."""
+    arrays = FastOneStep(default_net, CHAINS[7]).cpp_arrays()
     _core._OneStepForward(**arrays)
     for name, a in arrays.items():
         if name == "n_heads":
@@ -170,19 +169,17 @@ def test_wrong_weight_shapes_raise(default_net):
         _core._OneStepForward(**dict(arrays, ada_w=nan))
     with pytest.raises(ValueError, match="isa 'sse9' is not available"):
         _core._OneStepForward(**arrays, isa="sse9")
-    with pytest.raises(ValueError, match="backend must be one of"):
-        FastOneStep(default_net, CHAINS[7], backend="gpu")
 
 
 def test_model_seeds_use_the_cpp_backend(default_net):
-    """ModelSeeds' fast path (FastOneStep with its default backend) runs in C++ and draws what torch draws."""
+    """ModelSeeds' fast path (FastOneStep) runs in C++ and draws what torch draws."""
     from morphik.solve.seeds import ModelSeeds
 
     chain = CHAINS[7]
     Tc, _ = inputs(chain, 3, 1, seed=5)
     fast = ModelSeeds(default_net, chain)
     slow = ModelSeeds(default_net, chain, fast_path_samples=0)
-    assert fast.fast.backend == "cpp"
+    assert isinstance(fast.fast, FastOneStep)
     a = fast(Tc, 16, np.random.default_rng(9))
     b = slow(Tc, 16, np.random.default_rng(9))
     assert a.shape == (3, 16, 7) and np.abs(a - b).max() < 1e-3

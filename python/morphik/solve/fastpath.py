@@ -1,73 +1,34 @@
-"""The one-step model's forward pass in NumPy, for small batches: no torch dispatch, no thread pool.
+"""The one-step model's forward pass on the CPU for one robot, without torch: `FastOneStep`.
 
 At batch 1 the network is a few MFLOP, but torch's eager dispatch costs several microseconds per op and its
-thread pool stalls when another process holds a core. `FastOneStep` holds the weights as float32 arrays and
-the robot's cached encoding (`OneStepIK.robot_cache`), so one call is the query token through the encoder
-plus one head evaluation per sample, in about sixty NumPy calls. It must match the torch model (a parity test
-holds it to 1e-4); torch stays the path for training, large batches and GPUs.
-
-The same pass runs in C++ (`morphik._core._OneStepForward`, Eigen, GIL released, large batches over the core's
-threads): `FastOneStep(net, chain)` uses it when the compiled core has it (`backend="auto"`), and
-`backend="numpy"` keeps the NumPy implementation, the reference the C++ one is tested against.
+thread pool stalls when another process holds a core. `FastOneStep` reads the weights as float32 arrays and
+the robot's cached encoding (`OneStepIK.robot_cache`) into the compiled `morphik._core._OneStepForward`
+(Eigen, GIL released, large batches over the core's threads), so one call is the query token through the
+encoder plus one head evaluation per sample. torch stays the path for training, bf16 and GPUs. A NumPy
+implementation of the same pass is the test reference (tests/onestep_numpy.py); parity tests hold all three
+to 1e-4.
 """
 from __future__ import annotations
 
 import copy
-import math
 
 import numpy as np
 import torch
 
 from ..robot.chain import Chain, pack
-from ..errors import InvalidArgument
 
-__all__ = ["FastOneStep", "BACKENDS"]
-
-try:  # exact GELU needs erf; SciPy is a dependency of Pinocchio's stack but keep a fallback
-    from scipy.special import erf as _erf
-except ImportError:  # pragma: no cover
-    _erf = np.vectorize(math.erf, otypes=[np.float32])
-
-_SQRT1_2 = np.float32(1.0 / math.sqrt(2.0))
-_TANH_C = np.float32(math.sqrt(2.0 / math.pi))
-
-
-def _ln(x: np.ndarray, g=None, b=None, eps: float = 1e-5) -> np.ndarray:
-    mu = x.mean(-1, keepdims=True)
-    xc = x - mu
-    var = (xc * xc).mean(-1, keepdims=True)
-    y = xc / np.sqrt(var + np.float32(eps))
-    if g is not None:
-        y = y * g + b
-    return y
-
-
-def _gelu_exact(x: np.ndarray) -> np.ndarray:
-    return np.float32(0.5) * x * (np.float32(1.0) + _erf(x * _SQRT1_2).astype(np.float32))
-
-
-def _gelu_tanh(x: np.ndarray) -> np.ndarray:
-    return np.float32(0.5) * x * (np.float32(1.0) + np.tanh(_TANH_C * (x + np.float32(0.044715) * x * x * x)))
-
-
-def _rot6d(R: np.ndarray) -> np.ndarray:
-    return R[..., :, :2].transpose(0, 2, 1).reshape(R.shape[0], 6)
-
-
-BACKENDS = ("auto", "cpp", "numpy")
+__all__ = ["FastOneStep"]
 
 
 class FastOneStep:
-    """`OneStepIK` for one robot in float32: `fast(Tc (B,4,4), z (B,S,9)) -> x (B,S,9)` normalised joints.
+    """`OneStepIK` for one robot in float32: `fast(Tc (B,4,4), z (B,S,9)) -> x (B,S,9)` normalised joints, run
+    by the compiled `_OneStepForward` (`self.cpp`); the float32 weight arrays it is built from stay as
+    attributes (`cpp_arrays`)."""
 
-    `backend`: "cpp" (the compiled `_OneStepForward`), "numpy", or "auto" (the same as "cpp");
-    `self.backend` says which one runs."""
+    def __init__(self, net: torch.nn.Module, chain: Chain):
+        import morphik._core as _core
 
-    def __init__(self, net: torch.nn.Module, chain: Chain, backend: str = "auto"):
         from ..learn.tokens import chain_tensors
-
-        if backend not in BACKENDS:
-            raise InvalidArgument(f"backend must be one of {BACKENDS}, got {backend!r}")
 
         c = net.config
         self.n_heads, self.d, self.W = c.n_heads, c.d_model, c.head_width
@@ -81,7 +42,6 @@ class FastOneStep:
             cache = net.robot_cache(ch)
         self.mask = cache.mask[0].numpy().astype(np.float32)                       # (9,)
         valid = cache.valid[0].numpy()
-        self.key_bias = np.where(valid, 0.0, -np.inf).astype(np.float32)            # (L_r,)
         self.keys = [f32(k[0]) for k in cache.keys]                                 # (h, L_r, dh)
         self.values = [f32(v[0]) for v in cache.values]
         self.cond_part = f32(cache.cond_part[0])                                    # (cond,)
@@ -102,14 +62,8 @@ class FastOneStep:
         self.head = [(sd[f"blocks.{i}.mlp.0.weight"].T.copy(), sd[f"blocks.{i}.mlp.0.bias"],
                       sd[f"blocks.{i}.mlp.2.weight"].T.copy(), sd[f"blocks.{i}.mlp.2.bias"]) for i in range(self.blocks)]
         self.out_w, self.out_b = sd["out.weight"].T.copy(), sd["out.bias"]
-        self.scale = np.float32(1.0 / math.sqrt(self.d // self.n_heads))
         self.valid = valid
-        self.cpp = None
-        if backend != "numpy":
-            import morphik._core as _core
-
-            self.cpp = _core._OneStepForward(**self.cpp_arrays())
-        self.backend = "cpp" if self.cpp is not None else "numpy"
+        self.cpp = _core._OneStepForward(**self.cpp_arrays())
 
     def cpp_arrays(self) -> dict:
         """The weights and the robot cache as `_core._OneStepForward`'s keyword arguments (layers, blocks stacked)."""
@@ -129,40 +83,7 @@ class FastOneStep:
 
     def modulation(self, Tc: np.ndarray) -> np.ndarray:
         """AdaLN modulation `(B, n_mod)` for canonical targets `Tc (B,4,4)`."""
-        B, h, d = Tc.shape[0], self.n_heads, self.d
-        dh = d // h
-        T = Tc.astype(np.float32)
-        x = np.concatenate([T[:, :3, 3], _rot6d(T[:, :3, :3])], axis=1) @ self.q_w + self.q_b     # (B, d)
-        for L, K, V in zip(self.layers, self.keys, self.values):
-            y = _ln(x, L["g1"], L["b1"]) @ L["w_in"] + L["b_in"]                                  # (B, 3d)
-            q, k, v = y[:, :d].reshape(B, h, dh), y[:, d:2 * d].reshape(B, h, dh), y[:, 2 * d:].reshape(B, h, dh)
-            s_r = np.einsum("bhd,hkd->bhk", q, K) * self.scale + self.key_bias                    # (B, h, L_r)
-            s_q = (q * k).sum(-1, keepdims=True) * self.scale                                     # (B, h, 1)
-            m = np.maximum(s_r.max(-1, keepdims=True), s_q)
-            e_r, e_q = np.exp(s_r - m), np.exp(s_q - m)
-            att = (np.einsum("bhk,hkd->bhd", e_r, V) + e_q * v) / (e_r.sum(-1, keepdims=True) + e_q)
-            x = x + att.reshape(B, d) @ L["w_o"] + L["b_o"]
-            x = x + _gelu_exact(_ln(x, L["g2"], L["b2"]) @ L["w1"] + L["c1"]) @ L["w2"] + L["c2"]
-        hq = _ln(x, self.gn, self.bn)
-        pre = self.cond_part + hq @ self.cond_wq
-        cond = pre / (np.float32(1.0) + np.exp(-pre))                                             # SiLU
-        return cond @ self.ada_w + self.ada_b
+        return self.cpp.modulation(Tc)
 
     def __call__(self, Tc: np.ndarray, z: np.ndarray) -> np.ndarray:
-        if self.cpp is not None:
-            return self.cpp.forward(Tc, z)
-        return self.numpy_forward(Tc, z)
-
-    def numpy_forward(self, Tc: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """The NumPy implementation (the reference of the C++ backend)."""
-        W = self.W
-        ada = self.modulation(Tc)[:, None, :]                                                     # (B, 1, n_mod)
-        z = z.astype(np.float32) * self.mask
-        h = z @ self.x_w + self.x_b
-        for i, (w1, b1, w2, b2) in enumerate(self.head):
-            o = 3 * i * W
-            y = _ln(h, eps=1e-6) * (np.float32(1.0) + ada[..., o + W:o + 2 * W]) + ada[..., o:o + W]
-            h = h + ada[..., o + 2 * W:o + 3 * W] * (_gelu_tanh(y @ w1 + b1) @ w2 + b2)
-        o = 3 * self.blocks * W
-        y = _ln(h, eps=1e-6) * (np.float32(1.0) + ada[..., o + W:o + 2 * W]) + ada[..., o:o + W]
-        return (z + y @ self.out_w + self.out_b) * self.mask
+        return self.cpp.forward(Tc, z)

@@ -26,9 +26,9 @@ __all__ = ["SeedSource", "ModelSeeds", "UniformSeeds", "ConfigurationSeeds", "MO
 MODEL_CHUNK = 8192
 """Samples per network call: larger requests run in chunks so memory stays bounded."""
 FAST_PATH_SAMPLES = 1024
-"""With the NumPy fallback of `FastOneStep`, calls of up to this many samples run there and larger ones in
-torch. The compiled forward pass (`FastOneStep.backend == "cpp"`) is faster than torch at every size on the
-CPU (tests/test_fastpath.py, results/sampler.md), so it takes every call unless `bf16` asks for torch's AMX path."""
+"""With `bf16`, calls of up to this many samples run in the compiled forward pass and larger ones in torch's
+AMX path. Without it the compiled pass takes every call: it is faster than torch at every size on the CPU
+(tests/test_fastpath.py, results/sampler.md)."""
 
 
 class SeedSource(Protocol):
@@ -67,8 +67,7 @@ class ConfigurationSeeds:
 class ModelSeeds:
     """Seeds from the learned prior for one canonical chain.
 
-    A one-step network (`OneStepIK`) keeps the robot's encoding (`robot_cache`) from construction on, so
-    each call costs the query token's pass through the encoder plus one head evaluation per sample; on the
+    A one-step network (`OneStepIK`) encodes the robot once (`robot_cache`), so each call costs the query token's pass through the encoder plus one head evaluation per sample; on the
     CPU it runs in the compiled forward pass (`morphik.solve.fastpath.FastOneStep`, no torch dispatch). A flow
     network (`MorphIK`) runs its encoder per target and `flow_steps` Euler steps.
 
@@ -110,10 +109,10 @@ class ModelSeeds:
                 from .fastpath import FastOneStep
 
                 self.fast = FastOneStep(net, chain)
-                self._forward = self.fast.cpp.forward if self.fast.cpp is not None else self.fast
+                self._forward = self.fast.cpp.forward
                 # forward and the map to angles in one compiled call (the same arithmetic as `_to_theta`)
-                self._angles = getattr(self.fast.cpp, "angles", None)
-                if self.fast.backend == "cpp" and not self.bf16:
+                self._angles = self.fast.cpp.angles
+                if not self.bf16:
                     self.fast_path_samples = 1 << 62
         self.n_max = int(self.tensors.w.shape[1])
 
