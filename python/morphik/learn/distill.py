@@ -41,7 +41,7 @@ from .flow import euler
 from .model import MorphIK
 from .tokens import ChainTensors, chain_tensors
 from .training.config import warmup_then_decay
-from .training.loop import StopOnSignal
+from .training.loop import SaveCadence, StopOnSignal
 from .training.loss import pose_losses
 from .training.monitor import sample_errors
 from .training.step import configure_optimizer, ema_decay_at, update_ema
@@ -525,7 +525,7 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
     stopper = StopOnSignal()
     old = {s: signal.signal(s, stopper) for s in (signal.SIGINT, signal.SIGTERM)}
     t0, wall0 = time.time(), prog["wall_s"]
-    last_ckpt = last_export = prog["wall_s"]
+    cadence = SaveCadence(prog["wall_s"], cfg.ckpt_every_minutes, cfg.export_every_minutes)
     per_step = cfg.targets_per_step * cfg.draws * world
     warmup_from = int(prog.get("warmup_from", 0))
     bar = None
@@ -567,19 +567,14 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
         w = prog["wall_s"]
         out_of_time = (max_minutes > 0 and (now - t0) / 60 >= max_minutes) or (stop_at > 0 and now >= stop_at)
         flags = torch.tensor([float(stopper.flag or out_of_time),
-                              float((w - last_ckpt) / 60 >= cfg.ckpt_every_minutes),
-                              float((w - last_export) / 60 >= cfg.export_every_minutes)])
+                              *(float(due) for due in cadence.due(w))])
         if world > 1:
             flags = flags.to(dev)
             torch.distributed.all_reduce(flags, op=torch.distributed.ReduceOp.MAX)
         stop, want_ckpt, want_export = (bool(f) for f in flags.tolist())
         if is_main and prog["step"] % cfg.eval_every_steps == 0:
             do_eval()
-        if want_ckpt or want_export or stop:
-            save(export=want_export or stop)
-            last_ckpt = w
-            if want_export or stop:
-                last_export = w
+        cadence.save_if_due(save, w, want_ckpt, want_export, stop)
         if stop:
             stop_reason = "signal" if stopper.flag else "time"
             break

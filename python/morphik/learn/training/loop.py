@@ -30,7 +30,7 @@ from .data import OnlineData
 from .monitor import EvalSet, evaluate
 from .step import TrainStep
 
-__all__ = ["train"]
+__all__ = ["train", "StopOnSignal", "SaveCadence"]
 
 log = logging.getLogger("morphik.learn.training")
 
@@ -55,6 +55,29 @@ class StopOnSignal:
 
     def __call__(self, signum, frame):
         self.flag = True
+
+
+class SaveCadence:
+    """When a run writes its state (`last.pt`) and when it exports: every `ckpt_minutes` and `export_minutes` of
+    the run's wall time, and whenever it stops (an export then too). One rule for training and distillation."""
+
+    def __init__(self, wall: float, ckpt_minutes: float, export_minutes: float):
+        self.last_ckpt = self.last_export = wall
+        self.ckpt_minutes, self.export_minutes = ckpt_minutes, export_minutes
+
+    def due(self, wall: float) -> tuple[bool, bool]:
+        """(a state write is due, an export is due) at the run's wall time `wall` [s]."""
+        return ((wall - self.last_ckpt) / 60.0 >= self.ckpt_minutes,
+                (wall - self.last_export) / 60.0 >= self.export_minutes)
+
+    def save_if_due(self, save: Callable[..., None], wall: float, want_ckpt: bool, want_export: bool,
+                    stop: bool) -> None:
+        """`save(export=...)` when a write or an export is due or the run stops, and the clocks restarted."""
+        if want_ckpt or want_export or stop:
+            save(export=want_export or stop)
+            self.last_ckpt = wall
+            if want_export or stop:
+                self.last_export = wall
 
 
 def train(cfg: TrainConfig, model_cfg: Optional[ModelConfig] = None, resume: bool = False,
@@ -203,7 +226,8 @@ def train(cfg: TrainConfig, model_cfg: Optional[ModelConfig] = None, resume: boo
         return rec
 
     t_start = time.time()
-    last_ckpt = last_export = last_eval = prog["wall_s"]
+    last_eval = prog["wall_s"]
+    cadence = SaveCadence(prog["wall_s"], cfg.ckpt_every_minutes, cfg.export_every_minutes)
     per_step = cfg.targets_per_step * cfg.draws
     bar = None
     if is_main and cfg.progress:
@@ -240,8 +264,7 @@ def train(cfg: TrainConfig, model_cfg: Optional[ModelConfig] = None, resume: boo
             else:
                 want_eval = (w - last_eval) / 60.0 >= cfg.eval_every_minutes
             flags = [stopper.flag or (max_minutes > 0 and (time.time() - t_start) / 60 >= max_minutes),
-                     want_eval, (w - last_ckpt) / 60.0 >= cfg.ckpt_every_minutes,
-                     (w - last_export) / 60.0 >= cfg.export_every_minutes, False]
+                     want_eval, *cadence.due(w), False]
             if is_main:
                 if want_eval:
                     rec = do_eval()
@@ -265,11 +288,7 @@ def train(cfg: TrainConfig, model_cfg: Optional[ModelConfig] = None, resume: boo
                                               collision_filter=cfg.collision_filter)
                     log_json({"kind": "stage", "step": prog["step"], "stage": prog["stage"], "pool": len(data)})
                     log.info("curriculum: stage %d, pool %d robots", prog["stage"], len(data))
-            if want_ckpt or want_export or stop:
-                save(export=want_export or stop)
-                last_ckpt = w
-                if want_export or stop:
-                    last_export = w
+            cadence.save_if_due(save, w, want_ckpt, want_export, stop)
             if stop:
                 stop_reason = "signal" if stopper.flag else "time"
                 break
