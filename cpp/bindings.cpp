@@ -460,7 +460,8 @@ std::unique_ptr<Solver> make_solver(const Arr& w, const Arr& p, const Arr& lower
 }
 
 py::object run_solver(Solver& s, const Arr& targets, const py::object& noise, const py::object& seeds,
-                     const py::object& q_init, const py::object& closest_to, int polish_steps, std::uint64_t stream) {
+                     const py::object& q_init, const py::object& closest_to, int polish_steps, std::uint64_t stream,
+                     int samples) {
   require_shape(targets, {{kAny, "B"}, 4, 4}, "targets");
   const py::ssize_t B = targets.shape(0), n = s.n(), nq = s.nq();
   BatchRequest r;
@@ -468,6 +469,12 @@ py::object run_solver(Solver& s, const Arr& targets, const py::object& noise, co
   r.targets = targets.data();
   r.polish_steps = polish_steps;
   r.stream = stream;
+  if (samples != 0) {  // the seed source's draws in C++, from `stream`
+    if (!noise.is_none() || !seeds.is_none()) throw InvalidArgument("give noise, seeds or samples, not two of them");
+    if (samples < 1) throw InvalidArgument("samples must be an integer >= 1, got " + std::to_string(samples));
+    r.S = samples;
+    r.draw = true;
+  }
   Arr32 z;
   Arr th, qi, ct;
   if (!noise.is_none()) {
@@ -876,9 +883,11 @@ PYBIND11_MODULE(_core, m) {
            py::arg("seeds") = "model", py::arg("options") = py::dict())
       .def("solve", &run_solver, py::arg("targets"), py::kw_only(), py::arg("noise") = py::none(),
            py::arg("seeds") = py::none(), py::arg("q_init") = py::none(), py::arg("closest_to") = py::none(),
-           py::arg("polish_steps") = 3, py::arg("stream") = 0,
+           py::arg("polish_steps") = 3, py::arg("stream") = 0, py::arg("samples") = 0,
            "B targets (B,4,4) in the base frame, with the prior's noise (B,S,n_max) float32 (temperature applied)\n"
-           "or canonical seeds (B,S,n); q_init / closest_to (rows, nq) with rows 1 or B. With q_init and neither\n"
+           "or canonical seeds (B,S,n), or `samples` S seeds per target drawn here from `stream` by the seed\n"
+           "source (the prior's noise at noise_scale, or uniform within the limits); q_init / closest_to\n"
+           "(rows, nq) with rows 1 or B. With q_init and neither\n"
            "noise nor seeds: the q_init shortcut alone, None where it does not answer. Returns (q (B,nq),\n"
            "joint_angles (B,n), pos_err (B,), rot_err (B,), converged (B,), candidates) with candidates None on\n"
            "the q_init shortcut, else (theta (B,S',n) canonical, pos_err (B,S'), rot_err (B,S'), converged (B,S')).")

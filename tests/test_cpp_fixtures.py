@@ -78,13 +78,13 @@ def robot_entries(name: str, net: torch.nn.Module) -> dict:
         x = net.head(ada, mask, torch.from_numpy(z))
     e.update(enc_keys=np.stack([k[0].numpy() for k in cache.keys]), enc_values=np.stack([v[0].numpy() for v in cache.values]),
              enc_cond_part=cache.cond_part[0].numpy(), fwd_Tc=Tc, fwd_z=z, fwd_x=x.numpy())
-    # Python solves: one call per target, the noise and the restart stream drawn as Solver.solve draws them
+    # Python solves: one call per target, with the stream Solver.solve hands C++ (its seeds are drawn there)
     q = ch.random_q(6, rng)
     T = ch.fk(q)
     e["targets"] = T
     for k in range(T.shape[0]):
         g = np.random.default_rng(100 + k)
-        e[f"solve{k}_noise"] = solver._model_seeds.noise(1, solver.default_samples, g)
+        e[f"solve{k}_samples"] = np.array([float(solver.default_samples)])
         e[f"solve{k}_stream"] = str(int(g.integers(1 << 62)))  # a decimal string: 62 bits do not fit a float64
         res = solver.solve(T[k], seed=100 + k)
         e[f"solve{k}_q"], e[f"solve{k}_ep"], e[f"solve{k}_eo"] = res.q[0], res.position_error, res.orientation_error
@@ -94,7 +94,7 @@ def robot_entries(name: str, net: torch.nn.Module) -> dict:
         q_init = ch.to_pinocchio_q(np.clip(q[k] + step, ch.lower, ch.upper))[0]
         g = np.random.default_rng(200 + k)
         e[f"track{k}_q_init"] = q_init
-        e[f"track{k}_noise"] = solver._model_seeds.noise(1, solver.default_samples, g)
+        e[f"track{k}_samples"] = np.array([float(solver.default_samples)])
         e[f"track{k}_stream"] = str(int(g.integers(1 << 62)))
         res = solver.solve(T[k], q_init=q_init, seed=200 + k)
         e[f"track{k}_q"], e[f"track{k}_ep"], e[f"track{k}_eo"] = res.q[0], res.position_error, res.orientation_error
@@ -126,8 +126,9 @@ def test_write_cpp_fixtures(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["panda"])
-def test_fixture_noise_is_what_solve_draws(name):
-    """The noise a fixture records is the noise `solve(seed=...)` hands the C++ Solver (same seeds, same call)."""
+def test_fixture_stream_is_what_solve_hands_cpp(name):
+    """The stream a fixture records is the one `solve(seed=...)` hands the C++ Solver, which draws the model's
+    noise from it (no noise crosses from Python)."""
     r = robots.get(name)
     solver = Solver(r.urdf, r.tip, base=r.base)
     T = solver.chain.fk(solver.chain.random_q(1, np.random.default_rng(0)))
@@ -145,5 +146,5 @@ def test_fixture_noise_is_what_solve_draws(name):
     solver._cpp_real, solver._cpp = solver._cpp, Spy()
     solver.solve(T, seed=7)
     g = np.random.default_rng(7)
-    np.testing.assert_array_equal(seen["noise"], solver._model_seeds.noise(1, solver.default_samples, g))
     assert seen["stream"] == int(g.integers(1 << 62))
+    assert seen["samples"] == solver.default_samples and "noise" not in seen and "seeds" not in seen

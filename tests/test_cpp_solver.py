@@ -84,7 +84,7 @@ def test_cmake_package_and_weights_are_installed():
 
 
 def test_cpp_solver_uniform_seeds_match_python_uniform_pipeline():
-    """With uniform seeds, the C++ Solver is handed the Python generator's seeds: a seeded solve reproduces."""
+    """With uniform seeds, the C++ Solver draws them from the stream a seeded solve hands it: the solve reproduces."""
     e = robots.get("ur5")
     s = Solver(e.urdf, e.tip, base=e.base, seeds="uniform")
     T = s.forward(s.chain.to_pinocchio_q(s.chain.random_q(4, np.random.default_rng(2))))

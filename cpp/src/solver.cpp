@@ -173,7 +173,8 @@ struct Solver::Impl {
   // workspace of the single-target calls (sized at construction: they allocate nothing)
   struct Work {
     std::vector<double> Tc, th0, ep0, eo0, ref, theta, ep, eo, sel, pe, re, q_row, ang_row;
-    std::vector<float> z, x;
+    std::vector<float> z, x, drawn_z;
+    std::vector<double> drawn_seeds;
     std::vector<unsigned char> ok0, untouched, inlim;
     std::unique_ptr<bool[]> okc;
     size_t okc_size = 0;
@@ -244,6 +245,10 @@ struct Solver::Impl {
     for (long r = 0; r < S; ++r)
       for (int i = 0; i < n; ++i)
         theta[r * n + i] = canon.lower[i] + (canon.upper[i] - canon.lower[i]) * uniform01(s);
+  }
+  // The seed draws of target b of a batch (BatchRequest::draw): its own stream, apart from the restarts'.
+  static std::uint64_t draw_stream(std::uint64_t stream, long b) {
+    return stream ^ (std::uint64_t)(0x5851F42D4C957F2DULL * (std::uint64_t)(b + 1));
   }
   std::uint64_t call_stream() {  // the generator of one call: the seed, else the solver's own stream
     if (opt.seed) return *opt.seed;
@@ -405,10 +410,12 @@ Solver::~Solver() = default;
 void Solver::Impl::run(const BatchRequest& r, BatchResult& out, Work& w) {
   const long B = r.B;
   if (B < 1) throw InvalidTarget("targets is an empty batch; give at least one pose");
-  const bool probe = r.q_init && !r.noise && !r.seeds && r.S == 0;  // the q_init shortcut alone
+  const bool probe = r.q_init && !r.noise && !r.seeds && !r.draw && r.S == 0;  // the q_init shortcut alone
   if (r.S < 1 && !probe) throw InvalidArgument("samples must be an integer >= 1, got " + std::to_string(r.S));
   if (r.polish_steps < 0) throw InvalidArgument("polish_steps must be an integer >= 0");
-  if ((r.noise == nullptr) == (r.seeds == nullptr) && !probe) throw InvalidArgument("give either noise or seeds");
+  if (r.draw && (r.noise || r.seeds)) throw InvalidArgument("give noise, seeds, or draw, not two of them");
+  if ((r.noise == nullptr) == (r.seeds == nullptr) && !probe && !r.draw)
+    throw InvalidArgument("give either noise or seeds");
   if (r.noise != nullptr && !net) throw InvalidArgument("noise given to a solver without a network");
   if (r.q_init && r.q_init_rows != 1 && r.q_init_rows != B)
     throw InvalidArgument(std::to_string(r.q_init_rows) + " configurations for " + std::to_string(B) + " targets");
@@ -501,18 +508,37 @@ void Solver::Impl::run(const BatchRequest& r, BatchResult& out, Work& w) {
   out.cand_orientation_error.resize((size_t)B * S);
   out.cand_converged.resize((size_t)B * S);
   double* theta = out.theta.data();
-  if (r.noise) {
+  const float* noise = r.noise;
+  const double* seeds = r.seeds;
+  if (r.draw) {  // the seed source's draws, one stream per target: target b's draws whatever the batch size
+    if (opt.seeds == SeedSource::Model) {
+      w.drawn_z.resize((size_t)B * S0 * n_max);
+      for (long b = 0; b < B; ++b) {
+        std::uint64_t st = draw_stream(r.stream, b);
+        draw_noise(st, S0, opt.noise_scale, w.drawn_z.data() + (size_t)b * S0 * n_max);
+      }
+      noise = w.drawn_z.data();
+    } else {
+      w.drawn_seeds.resize((size_t)B * S0 * n);
+      for (long b = 0; b < B; ++b) {
+        std::uint64_t st = draw_stream(r.stream, b);
+        draw_uniform(st, S0, w.drawn_seeds.data() + (size_t)b * S0 * n);
+      }
+      seeds = w.drawn_seeds.data();
+    }
+  }
+  if (noise) {
     w.x.resize((size_t)B * S0 * n_max);
     if (S == S0) {
-      model_seeds(Tc, r.noise, B, S0, theta, w.x.data());
+      model_seeds(Tc, noise, B, S0, theta, w.x.data());
     } else {  // seeds then the extra candidates per target
       w.theta.resize((size_t)B * S0 * n);
-      model_seeds(Tc, r.noise, B, S0, w.theta.data(), w.x.data());
+      model_seeds(Tc, noise, B, S0, w.theta.data(), w.x.data());
       for (long b = 0; b < B; ++b)
         std::copy(w.theta.data() + b * S0 * n, w.theta.data() + (b + 1) * S0 * n, theta + b * S * n);
     }
   } else {
-    for (long b = 0; b < B; ++b) std::copy(r.seeds + b * S0 * n, r.seeds + (b + 1) * S0 * n, theta + b * S * n);
+    for (long b = 0; b < B; ++b) std::copy(seeds + b * S0 * n, seeds + (b + 1) * S0 * n, theta + b * S * n);
   }
   for (long b = 0; b < B; ++b) {
     int s = S0;

@@ -339,6 +339,46 @@ TEST_CASE("model seeds stay honest: with polish_steps = 0 the candidates are the
   CHECK(moved > 0);
 }
 
+TEST_CASE("seeds drawn in the library (BatchRequest::draw): reproducible, each target's own, either source") {
+  const ImportedChain ic = ur_like();
+  std::srand(21);
+  std::vector<double> T(16 * 3);
+  for (int b = 0; b < 3; ++b) {
+    Eigen::VectorXd q(6);
+    for (int i = 0; i < 6; ++i) q[i] = -2.0 + 4.0 * std::rand() / (double)RAND_MAX;
+    const Eigen::Matrix4d M = fk_of(ic, q);
+    for (int r = 0; r < 4; ++r)
+      for (int c = 0; c < 4; ++c) T[16 * b + 4 * r + c] = M(r, c);
+  }
+  for (SeedSource src : {SeedSource::Model, SeedSource::Uniform}) {
+    SolverOptions o;
+    o.seeds = src;
+    Solver s(ur_like(), o);
+    BatchRequest r;
+    r.targets = T.data();
+    r.S = 8;
+    r.draw = true;
+    r.stream = 12345;
+    BatchResult three, two, again, other;
+    r.B = 3;
+    s.solve_batch(r, three);
+    s.solve_batch(r, again);
+    CHECK(three.theta == again.theta);  // the same stream, the same draws and results
+    CHECK(three.q == again.q);
+    r.B = 2;
+    s.solve_batch(r, two);  // target b's draws do not depend on the batch around it
+    CHECK(std::equal(two.theta.begin(), two.theta.end(), three.theta.begin()));
+    r.B = 3;
+    r.stream = 54321;
+    s.solve_batch(r, other);
+    CHECK(other.theta != three.theta);
+    for (int b = 0; b < 3; ++b) CHECK(three.converged[b]);
+    std::vector<float> z(8 * (size_t)std::max(1, s.n_max()));
+    r.noise = z.data();  // draw and noise together: refused
+    CHECK_THROWS_AS(s.solve_batch(r, other), InvalidArgument);
+  }
+}
+
 TEST_CASE("the allocation counters see an allocation") {
   g_allocations = 0;
   g_mallocs = 0;
@@ -422,7 +462,7 @@ TEST_CASE("no heap allocation on a whole solve once warm (model seeds, no q_init
   CHECK(converged >= 99);
 }
 
-TEST_CASE("the Python pipeline, reproduced exactly from its noise and restart stream (fixtures)") {
+TEST_CASE("the Python pipeline, reproduced exactly from its stream (fixtures): the same draws, the same result") {
   for (const char* robot : {"panda", "ur5", "xarm7"}) {
     if (!fixtures::available(robot)) {
       MESSAGE("parity fixtures not written (MORPHIK_CPP_FIXTURES); skipped");
@@ -441,13 +481,11 @@ TEST_CASE("the Python pipeline, reproduced exactly from its noise and restart st
     const int nq = s.nq();
     const auto& T = f.a("targets");
     auto run = [&](const std::string& key, long b, const double* q_init) {
-      const auto& z = f.a(key + "_noise").v;
-      std::vector<float> noise(z.begin(), z.end());
       BatchRequest r;
       r.B = 1;
       r.targets = T.v.data() + 16 * b;
-      r.S = (int)f.a(key + "_noise").shape[1];
-      r.noise = noise.data();
+      r.S = (int)f.a(key + "_samples").v[0];
+      r.draw = true;  // the noise drawn here from the stream, as in the Python solve
       r.q_init = q_init;
       r.q_init_rows = q_init ? 1 : 0;
       r.polish_steps = 3;

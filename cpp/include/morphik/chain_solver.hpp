@@ -89,6 +89,9 @@ struct BatchRequest {
   long closest_rows = 0;
   int polish_steps = 3;
   std::uint64_t stream = 0;            // restart draws (target b: stream ^ 0xD1B54A32D192ED03 (b + 1))
+  bool draw = false;                   // neither noise nor seeds: the S seeds of every target are drawn here, from
+                                       // the seed source (the prior's noise at noise_scale, or uniform within the
+                                       // limits), target b from the stream stream ^ 0x5851F42D4C957F2D (b + 1)
 };
 
 struct BatchResult {

@@ -350,7 +350,8 @@ class Solver:
                        refine_steps=o.refine_steps, refine_candidates=o.refine_candidates, restarts=o.restarts,
                        restart_steps=o.restart_steps, restart_rounds=o.restart_rounds, final_steps=o.final_steps,
                        final_candidates=o.final_candidates, restart_targets=o.restart_targets,
-                       restart_share=o.restart_share, restart_yield=o.restart_yield, early_stop=o.early_stop, threads=0)
+                       restart_share=o.restart_share, restart_yield=o.restart_yield, early_stop=o.early_stop,
+                       noise_scale=o.noise_scale, threads=0)
         return _core.Solver(c.w, c.p, c.lower, c.upper, c.M, m.nq, m.idx_q, m.continuous, m.q_ref,
                             list(c.joint_names or [f"joint{i}" for i in range(c.n)]), c.name, self.base or "",
                             self.tip, weights=weights, seeds=kind, options=options)
@@ -546,19 +547,20 @@ class Solver:
         T = _pose_array(targets)
         B = T.shape[0]
         q_init, closest_to = _configurations(q_init), _configurations(closest_to)
-        if q_init is not None and not self._cpp_noise:  # a seed source is only called when q_init does not answer
+        in_cpp = self._cpp_noise or self._seed_kind == "uniform"  # the seeds are drawn in C++
+        if q_init is not None and not in_cpp:  # a Python seed source is only called when q_init does not answer
             out = self._cpp.solve(T, q_init=q_init, polish_steps=polish_steps)
             if out is not None:
                 return IKResult(*out[:5])
         rng = self.rng(seed)
-        if self._cpp_noise:
-            noise, seeds = self._model_seeds.noise(B, samples, rng), None
-        else:
-            Tc = self._cpp.to_canonical(T) if self._seed_kind != "uniform" else np.zeros((B, 4, 4))
-            noise, seeds = None, np.ascontiguousarray(self.seed_source(Tc, samples, rng).reshape(B, samples, -1))
+        stream = int(rng.integers(1 << 62))
+        if in_cpp:  # the seed source's own draws, in C++ from `stream`
+            draws: dict = dict(samples=samples)
+        else:  # a seed source of the caller's, or a network that C++ does not run
+            Tc = self._cpp.to_canonical(T)
+            draws = dict(seeds=np.ascontiguousarray(self.seed_source(Tc, samples, rng).reshape(B, samples, -1)))
         q, angles, ep, eo, ok, cand = self._cpp.solve(
-            T, noise=noise, seeds=seeds, q_init=q_init, closest_to=closest_to,
-            polish_steps=polish_steps, stream=int(rng.integers(1 << 62)))
+            T, q_init=q_init, closest_to=closest_to, polish_steps=polish_steps, stream=stream, **draws)
         samples_set = None if cand is None else SampleSet(*cand, self.to_user, self._continuous)
         return IKResult(q=q, joint_angles=angles, position_error=ep, orientation_error=eo, converged=ok,
                         samples=samples_set)
