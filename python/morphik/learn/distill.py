@@ -44,7 +44,7 @@ from .training.config import warmup_then_decay
 from .training.loop import SaveCadence, StopOnSignal
 from .training.loss import pose_losses
 from .training.monitor import sample_errors
-from .training.step import configure_optimizer, ema_decay_at, update_ema
+from .training.step import TrainStep
 from .onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
 from ..errors import InvalidArgument
 
@@ -437,8 +437,13 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
     teacher.to(dev)
     model.to(dev)
     ema.to(dev)
-    opt = configure_optimizer(model, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.99),
-                              **({"fused": True} if dev.type == "cuda" else {}))   # one kernel per step on a GPU
+    # training's step: the objective is the distillation loss (teacher_fn and net are set below, before any step)
+    stepper = TrainStep(model, grad_clip=cfg.grad_clip, ema_decay=cfg.ema_decay, ema=ema,
+                        optimizer=dict(lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.99),
+                                       **({"fused": True} if dev.type == "cuda" else {})),  # one kernel on a GPU
+                        objective=lambda net_, ch, targets, _theta, g: distillation_loss(
+                            net_, teacher, ch, targets, cfg, g, as_tensors=True, teacher_fn=teacher_fn))
+    opt = stepper.opt
     gen = torch.Generator(device=dev).manual_seed(cfg.seed * 1000 + rank)
     if state is not None:
         opt.load_state_dict(state["optimizer"])
@@ -458,6 +463,7 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
     if cfg.compile:   # fewer, fused kernels; the first steps pay the compilation (a minute or two)
         net = torch.compile(net)
         teacher_fn = torch.compile(teacher_map)
+    stepper.net = net
 
     full = train_pool()
     pool = full if cfg.pool <= 0 else full.subset(slice(0, min(cfg.pool, len(full))))
@@ -538,15 +544,9 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
     while prog["step"] < cfg.steps:
         step = prog["step"]
         lr = learning_rate(cfg, step, warmup_from)
-        for gp in opt.param_groups:
-            gp["lr"] = lr
-        ch, targets, _theta = data.batch(cfg.targets_per_step, gen)
-        loss, parts = distillation_loss(net, teacher, ch, targets, cfg, gen, as_tensors=True, teacher_fn=teacher_fn)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        gn = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-        opt.step()
-        update_ema(ema, model, ema_decay_at(step, cfg.ema_decay))
+        stepper.set_lr(lr)
+        parts = stepper(data.batch(cfg.targets_per_step, gen), gen, step, as_tensors=True)
+        gn = parts.pop("grad_norm")
         prog["step"] += 1
         prog["samples"] += per_step
         prog["wall_s"] = wall0 + time.time() - t0

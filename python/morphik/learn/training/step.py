@@ -104,10 +104,12 @@ class TrainStep:
             group["lr"] = lr
 
     def __call__(self, batch: tuple[ChainTensors, torch.Tensor, torch.Tensor], generator: torch.Generator,
-                 step: int) -> dict:
+                 step: int, as_tensors: bool = False) -> dict:
         """One step on `batch = (chains, targets, theta)`, the `step`-th of this EMA (its warm-up counts steps).
 
-        Returns the loss parts (floats: loss, fm, pos, ori) and `grad_norm` (before clipping).
+        Returns the objective's parts (flow matching: floats loss, fm, pos, ori) and `grad_norm` (before
+        clipping): a float, or with `as_tensors` a tensor (no device sync in the step; distillation logs it
+        every few steps).
         """
         chains, targets, theta = batch
         value, parts = self.objective(self.net, chains, targets, theta, generator)
@@ -116,4 +118,4 @@ class TrainStep:
         grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.grad_clip)
         self.opt.step()
         update_ema(self.ema, self.model, ema_decay_at(step, self.ema_decay))
-        return {**parts, "grad_norm": float(grad_norm)}
+        return {**parts, "grad_norm": grad_norm.detach() if as_tensors else float(grad_norm)}
