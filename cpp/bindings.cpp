@@ -444,6 +444,7 @@ std::unique_ptr<Solver> make_solver(const Arr& w, const Arr& p, const Arr& lower
     else if (k == "seed") { if (!v.is_none()) o.seed = v.cast<std::uint64_t>(); }
     else if (k == "threads") o.threads = v.cast<int>();
     else if (k == "isa") o.isa = v.cast<std::string>();
+    else if (k == "int8") o.int8 = v.cast<bool>();
     else throw InvalidArgument("unknown solver option '" + k + "'");
   }
   if (seeds == "uniform") {

@@ -1,6 +1,7 @@
 #include "morphik/onestep.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <stdexcept>
 #include <utility>
@@ -112,7 +113,26 @@ std::vector<std::string> OneStepForward::available_isas() {
   return out;
 }
 
-OneStepForward::OneStepForward(OneStepWeights w, const std::string& isa) : w_(std::move(w)) {
+// int8 copies of the row-major (in, out) matrix `a` appended to `q`, one scale per output column appended to
+// `scale` (max |column| / 127; 1 for a zero column): the offsets into both.
+std::pair<long, long> append_int8(const std::vector<float>& a, long out, std::vector<std::int8_t>& q,
+                                  std::vector<float>& scale) {
+  const long in = out > 0 ? (long)a.size() / out : 0;
+  const long q0 = (long)q.size(), s0 = (long)scale.size();
+  scale.resize(s0 + out);
+  for (long j = 0; j < out; ++j) {
+    float m = 0.0f;
+    for (long i = 0; i < in; ++i) m = std::max(m, std::abs(a[i * out + j]));
+    scale[s0 + j] = m > 0.0f ? m / 127.0f : 1.0f;
+  }
+  q.resize(q0 + a.size());
+  for (long i = 0; i < in; ++i)
+    for (long j = 0; j < out; ++j)
+      q[q0 + i * out + j] = (std::int8_t)std::lround(std::max(-127.0f, std::min(127.0f, a[i * out + j] / scale[s0 + j])));
+  return {q0, s0};
+}
+
+OneStepForward::OneStepForward(OneStepWeights w, const std::string& isa, bool int8) : w_(std::move(w)) {
   const OneStepSizes& s = w_.size;
   if (s.n_heads < 1 || s.d < 1 || s.d % s.n_heads != 0)
     throw std::invalid_argument("OneStepForward: n_heads must divide d_model");
@@ -183,6 +203,24 @@ OneStepForward::OneStepForward(OneStepWeights w, const std::string& isa) : w_(st
     auto view = [&](int i) { return at[i] < 0 ? nullptr : half_.data() + at[i]; };  // after the last resize
     v_.in_proj_h = view(0), v_.out_proj_h = view(1), v_.linear1_h = view(2), v_.linear2_h = view(3);
     v_.cond_h = view(4), v_.ada_h = view(5), v_.mlp1_h = view(6), v_.mlp2_h = view(7);
+    if (int8) {
+      const long d = s.d, L = s.layers, outs[8] = {3 * d, d, s.ff, d, s.cond, s.n_mod(), s.mlp, s.width};
+      const long per[8] = {L, L, L, L, 1, 1, s.blocks, s.blocks};  // matrices stacked per layer or block
+      std::pair<long, long> q_at[8];
+      for (int i = 0; i < 8; ++i) {  // each stacked matrix scaled on its own: per layer / block, per column
+        const std::vector<float>& m = *mats[i];
+        const long each = per[i] > 0 ? (long)m.size() / per[i] : 0;
+        q_at[i] = {(long)q8_.size(), (long)q8_scale_.size()};
+        for (long k = 0; k < per[i]; ++k)
+          append_int8(std::vector<float>(m.begin() + k * each, m.begin() + (k + 1) * each), outs[i], q8_, q8_scale_);
+      }
+      auto qv = [&](int i) { return q8_.data() + q_at[i].first; };
+      auto sv = [&](int i) { return q8_scale_.data() + q_at[i].second; };
+      v_.in_proj_q = qv(0), v_.out_proj_q = qv(1), v_.linear1_q = qv(2), v_.linear2_q = qv(3);
+      v_.cond_q = qv(4), v_.ada_q = qv(5), v_.mlp1_q = qv(6), v_.mlp2_q = qv(7);
+      v_.in_proj_s = sv(0), v_.out_proj_s = sv(1), v_.linear1_s = sv(2), v_.linear2_s = sv(3);
+      v_.cond_s = sv(4), v_.ada_s = sv(5), v_.mlp1_s = sv(6), v_.mlp2_s = sv(7);
+    }
   }
 }
 

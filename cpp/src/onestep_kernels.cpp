@@ -80,16 +80,64 @@ void linear_half(const MatF& x, const std::uint16_t* w, const float* b, Eigen::I
     }
   }
 }
+
+// out = x W + b with W (in, out) row-major as int8 q and per-column scales; the same shape rules as linear_half.
+void linear_int8(const MatF& x, const std::int8_t* q, const float* scale, const float* b, Eigen::Index n_out,
+                 MatF& out) {
+  const Eigen::Index R = x.rows(), in = x.cols();
+  out.setZero(R, n_out);
+  auto widen = [](const std::int8_t* p) {  // 8 int8 -> 8 floats
+    return _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64((const __m128i*)p)));
+  };
+  for (Eigen::Index i = 0; i < in; i += 4) {
+    const std::int8_t* q0 = q + i * n_out;
+    for (Eigen::Index j = 0; j < n_out; j += 8) {
+      const __m256 a0 = widen(q0 + j), a1 = widen(q0 + n_out + j), a2 = widen(q0 + 2 * n_out + j),
+                   a3 = widen(q0 + 3 * n_out + j);
+      for (Eigen::Index r = 0; r < R; ++r) {
+        const float* xr = x.data() + r * in + i;
+        float* o = out.data() + r * n_out + j;
+        __m256 acc = _mm256_loadu_ps(o);
+        acc = _mm256_fmadd_ps(_mm256_set1_ps(xr[0]), a0, acc);
+        acc = _mm256_fmadd_ps(_mm256_set1_ps(xr[1]), a1, acc);
+        acc = _mm256_fmadd_ps(_mm256_set1_ps(xr[2]), a2, acc);
+        acc = _mm256_fmadd_ps(_mm256_set1_ps(xr[3]), a3, acc);
+        _mm256_storeu_ps(o, acc);
+      }
+    }
+  }
+  for (Eigen::Index r = 0; r < R; ++r) {
+    float* o = out.data() + r * n_out;
+    for (Eigen::Index j = 0; j < n_out; j += 8)
+      _mm256_storeu_ps(o + j, _mm256_fmadd_ps(_mm256_loadu_ps(o + j), _mm256_loadu_ps(scale + j), _mm256_loadu_ps(b + j)));
+  }
+}
 #endif
 
-// out = x W + b, W (in, out) row-major at w; `wh`: the same W as halves, or null (see View)
-void linear(const MatF& x, const float* w, const float* b, Eigen::Index n_out, MatF& out,
-            const std::uint16_t* wh = nullptr) {
+// A matrix of the View in every form it is kept: float32, and where set, halves or int8 with column scales.
+struct Mat {
+  const float* w;
+  const std::uint16_t* h = nullptr;
+  const std::int8_t* q = nullptr;
+  const float* scale = nullptr;
+};
+
+// Matrix k of a stack (layer or block k) of (in, out) matrices, each form offset.
+Mat stacked(const float* w, const std::uint16_t* h, const std::int8_t* q, const float* scale, long k, long in,
+            long out) {
+  return Mat{w + k * in * out, h ? h + k * in * out : nullptr, q ? q + k * in * out : nullptr,
+             scale ? scale + k * out : nullptr};
+}
+
+// out = x W + b, W (in, out) row-major; a few rows read the int8 or half form where the View has one
+void linear(const MatF& x, const Mat& m, const float* b, Eigen::Index n_out, MatF& out) {
 #if defined(__F16C__) && defined(__FMA__)
-  if (wh && x.rows() <= kHalfRows && x.cols() % 4 == 0 && n_out % 8 == 0) return linear_half(x, wh, b, n_out, out);
-#else
-  (void)wh;
+  if (x.rows() <= kHalfRows && x.cols() % 4 == 0 && n_out % 8 == 0) {
+    if (m.q) return linear_int8(x, m.q, m.scale, b, n_out, out);
+    if (m.h) return linear_half(x, m.h, b, n_out, out);
+  }
 #endif
+  const float* w = m.w;
   out.noalias() = x * CMap(w, x.cols(), n_out);
   out.rowwise() += CRow(b, n_out);
 }
@@ -120,14 +168,14 @@ void modulation(const View& w, const double* Tc, long nb, float* ada_out) {
   for (long b = 0; b < nb; ++b)
     for (int k = 0; k < 9; ++k) feat(b, k) = (float)Tc[16 * b + kFeature[k]];
   att.resize(nb, d);
-  linear(feat, w.query_w, w.query_b, d, x);  // (nb, d)
+  linear(feat, Mat{w.query_w}, w.query_b, d, x);  // (nb, d)
   const CRow key_bias(w.key_bias, K);
   sc.resize(K);
   for (int l = 0; l < s.layers; ++l) {
     a = x;
     layer_norm(a, w.norm1_w + l * d, w.norm1_b + l * d, 1e-5f);
-    linear(a, w.in_proj_w + (long)l * d * 3 * d, w.in_proj_b + l * 3 * d, 3 * d, y,
-           w.in_proj_h ? w.in_proj_h + (long)l * d * 3 * d : nullptr);  // (nb, 3d): q | k | v
+    // (nb, 3d): q | k | v
+    linear(a, stacked(w.in_proj_w, w.in_proj_h, w.in_proj_q, w.in_proj_s, l, d, 3 * d), w.in_proj_b + l * 3 * d, 3 * d, y);
     for (long b = 0; b < nb; ++b) {
       for (int j = 0; j < h; ++j) {
         const long kv = ((long)l * h + j) * K * dh;
@@ -146,22 +194,19 @@ void modulation(const View& w, const double* Tc, long nb, float* ada_out) {
         o = (o + eq * v) / (sc.sum() + eq);
       }
     }
-    linear(att, w.out_proj_w + (long)l * d * d, w.out_proj_b + l * d, d, a,
-           w.out_proj_h ? w.out_proj_h + (long)l * d * d : nullptr);
+    linear(att, stacked(w.out_proj_w, w.out_proj_h, w.out_proj_q, w.out_proj_s, l, d, d), w.out_proj_b + l * d, d, a);
     x += a;
     a = x;
     layer_norm(a, w.norm2_w + l * d, w.norm2_b + l * d, 1e-5f);
-    linear(a, w.linear1_w + (long)l * d * ff, w.linear1_b + l * ff, ff, f,
-           w.linear1_h ? w.linear1_h + (long)l * d * ff : nullptr);
+    linear(a, stacked(w.linear1_w, w.linear1_h, w.linear1_q, w.linear1_s, l, d, ff), w.linear1_b + l * ff, ff, f);
     gelu_exact(f);
-    linear(f, w.linear2_w + (long)l * ff * d, w.linear2_b + l * d, d, a,
-           w.linear2_h ? w.linear2_h + (long)l * ff * d : nullptr);
+    linear(f, stacked(w.linear2_w, w.linear2_h, w.linear2_q, w.linear2_s, l, ff, d), w.linear2_b + l * d, d, a);
     x += a;
   }
   layer_norm(x, w.norm_w, w.norm_b, 1e-5f);
-  linear(x, w.cond_w, w.cond_part, s.cond, pre, w.cond_h);
+  linear(x, Mat{w.cond_w, w.cond_h, w.cond_q, w.cond_s}, w.cond_part, s.cond, pre);
   pre.array() = pre.array() / (1.0f + (-pre.array()).exp());  // SiLU
-  linear(pre, w.ada_w, w.ada_b, s.n_mod(), ada_m, w.ada_h);
+  linear(pre, Mat{w.ada_w, w.ada_h, w.ada_q, w.ada_s}, w.ada_b, s.n_mod(), ada_m);
   Eigen::Map<MatF>(ada_out, nb, s.n_mod()) = ada_m;
 }
 
@@ -172,7 +217,7 @@ void head(const View& w, const float* ada_all, long S, long r0, long r1, const f
   thread_local MatF zm, hid, y, a, dlt;  // per-thread scratch, as in modulation
   zm = CMap(z + r0 * n_max, R, n_max);
   zm.array().rowwise() *= mask.array();
-  linear(zm, w.x_w, w.x_b, W, hid);  // (R, W)
+  linear(zm, Mat{w.x_w}, w.x_b, W, hid);  // (R, W)
   // y = LN(hid) (1 + scale) + shift with the chunks [shift, scale] at offset o of each row's target
   auto modulate = [&](long o) {
     y = hid;
@@ -185,11 +230,9 @@ void head(const View& w, const float* ada_all, long S, long r0, long r1, const f
   for (int i = 0; i < s.blocks; ++i) {
     const long o = 3L * i * W;
     modulate(o);
-    linear(y, w.mlp1_w + (long)i * W * s.mlp, w.mlp1_b + (long)i * s.mlp, s.mlp, a,
-           w.mlp1_h ? w.mlp1_h + (long)i * W * s.mlp : nullptr);
+    linear(y, stacked(w.mlp1_w, w.mlp1_h, w.mlp1_q, w.mlp1_s, i, W, s.mlp), w.mlp1_b + (long)i * s.mlp, s.mlp, a);
     gelu_tanh(a);
-    linear(a, w.mlp2_w + (long)i * s.mlp * W, w.mlp2_b + (long)i * W, W, dlt,
-           w.mlp2_h ? w.mlp2_h + (long)i * s.mlp * W : nullptr);
+    linear(a, stacked(w.mlp2_w, w.mlp2_h, w.mlp2_q, w.mlp2_s, i, s.mlp, W), w.mlp2_b + (long)i * W, W, dlt);
     for (long r = 0; r < R; ++r) {  // hid += gate * mlp
       const float* gate = ada_all + ((r0 + r) / S) * n_mod + o + 2 * W;
       hid.row(r).array() += CRow(gate, W).array() * dlt.row(r).array();

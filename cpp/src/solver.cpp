@@ -350,7 +350,7 @@ Solver::Solver(ImportedChain chain, SolverOptions options, const OneStepModel& w
                                 " joint slots; chain '" + m.src.name + "' has " + std::to_string(n) + " joints",
                             weights.source);
     try {
-      m.net = std::make_unique<OneStepForward>(encode_robot(weights, m.canon), o.isa);
+      m.net = std::make_unique<OneStepForward>(encode_robot(weights, m.canon), o.isa, o.int8);
     } catch (const std::invalid_argument& e) {
       throw InvalidArgument(e.what());
     }

@@ -163,8 +163,12 @@ TEST_CASE("the half-weight kernels (one target, a few samples) give the float ke
   can.M[3] = 1.0;
   const OneStepForward fast(encode_robot(model, can), isas.back());
   const OneStepForward plain(encode_robot(model, can), "generic");
+  const OneStepForward q8(encode_robot(model, can), isas.back(), true);
   CHECK(fast.reads_halves());   // the shipped weights are stored as halves
   CHECK(!plain.reads_halves());
+  CHECK(q8.reads_int8());
+  CHECK(!fast.reads_int8());
+  CHECK(!OneStepForward(encode_robot(model, can), "generic", true).reads_int8());  // float kernels: no int8
   std::mt19937 gen(3);
   std::normal_distribution<float> normal;
   for (long S : {1L, 6L, 16L, 40L}) {
@@ -181,5 +185,17 @@ TEST_CASE("the half-weight kernels (one target, a few samples) give the float ke
     }
     CHECK(size > 0.1);   // the network moves the noise: the comparison is not of the identity
     CHECK(worst < 1e-5);
+    // int8: the rounding moves the outputs a little, never by much (seeds, polished afterwards; the raw accuracy
+    // over many targets is compared in tests/test_forward_int8.py)
+    std::vector<float> c(9 * S);
+    q8.forward(Tc, z.data(), 1, S, c.data(), 1);
+    double worst8 = 0.0, mean8 = 0.0;
+    for (long i = 0; i < 9 * S; ++i) {
+      worst8 = std::max(worst8, (double)std::abs(c[i] - b[i]));
+      mean8 += std::abs(c[i] - b[i]) / (9.0 * S);
+    }
+    CHECK(worst8 > 0.0);  // it is another computation
+    CHECK(worst8 < 0.25);
+    CHECK(mean8 < 0.02);
   }
 }

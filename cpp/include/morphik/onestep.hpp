@@ -63,6 +63,13 @@ struct View {
   // encoder pass) are memory-bound, and halves read half the bytes; the values, so the results, are unchanged.
   const std::uint16_t *in_proj_h = nullptr, *out_proj_h = nullptr, *linear1_h = nullptr, *linear2_h = nullptr,
                       *cond_h = nullptr, *ada_h = nullptr, *mlp1_h = nullptr, *mlp2_h = nullptr;
+  // The same matrices as int8 with one float scale per output column (W[i][j] ~ q[i][j] * scale[j]), or null:
+  // set where the forward pass is built with `int8` (the Solver's default). A quarter of float32's bytes, so one
+  // target's weights stay in a core's L2 cache; the seeds move by the rounding (tests/test_weights.cpp).
+  const std::int8_t *in_proj_q = nullptr, *out_proj_q = nullptr, *linear1_q = nullptr, *linear2_q = nullptr,
+                    *cond_q = nullptr, *ada_q = nullptr, *mlp1_q = nullptr, *mlp2_q = nullptr;
+  const float *in_proj_s = nullptr, *out_proj_s = nullptr, *linear1_s = nullptr, *linear2_s = nullptr,
+              *cond_s = nullptr, *ada_s = nullptr, *mlp1_s = nullptr, *mlp2_s = nullptr;
 };
 
 struct Kernels {
@@ -87,14 +94,18 @@ class OneStepForward {
  public:
   // isa: "auto" (the fastest this CPU runs), "generic", "avx2" or "avx512". Throws std::invalid_argument when
   // the arrays' sizes disagree with `w.size` or the instruction set is not available here.
-  explicit OneStepForward(OneStepWeights w, const std::string& isa = "auto");
+  // int8: small batches (one target's encoder pass and head) read int8 weights with per-column scales (AVX2 and
+  // AVX-512 kernels; the generic ones keep float32): faster, the outputs within the rounding; false: exact.
+  explicit OneStepForward(OneStepWeights w, const std::string& isa = "auto", bool int8 = false);
   OneStepForward(const OneStepForward&) = delete;
   OneStepForward& operator=(const OneStepForward&) = delete;
 
   const OneStepSizes& size() const { return w_.size; }
   const char* isa() const { return k_.isa; }
   // Whether small batches read the weights as halves (every encoder and head matrix exactly a half, F16C kernels).
-  bool reads_halves() const { return v_.ada_h != nullptr; }
+  bool reads_halves() const { return v_.ada_h != nullptr && v_.ada_q == nullptr; }
+  // Whether small batches read int8 weights (built with int8, on the AVX2 or AVX-512 kernels).
+  bool reads_int8() const { return v_.ada_q != nullptr; }
 
   // AdaLN modulation ada (B, n_mod) of canonical targets Tc (B, row-major 4x4).
   void modulation(const double* Tc, long B, float* ada, int threads = 0) const;
@@ -109,6 +120,8 @@ class OneStepForward {
  private:
   OneStepWeights w_;
   std::vector<std::uint16_t> half_;  // the View's half copies, one after another
+  std::vector<std::int8_t> q8_;      // the View's int8 copies, one after another
+  std::vector<float> q8_scale_;      // and their per-column scales
   onestep_detail::View v_;
   onestep_detail::Kernels k_;
 };

@@ -104,6 +104,10 @@ class SolverOptions:
             point) and, with `sample(turns=True)`, whole turns (2 pi k, uniformly among those within the limits).
             The same pose exactly, another configuration; for either seed source.
         bf16: run the model in torch with bfloat16 (GPUs); on the CPU the compiled float32 forward pass is faster.
+        int8: the compiled forward pass reads one target's weights as int8 with a scale per output column (x86-64
+            with AVX2): they stay in a core's L2 cache, so a single solve is faster, and the seeds move by the
+            rounding only (raw accuracy unchanged within noise: results/forward_int8.md). False: the weights as
+            stored (half precision for the shipped prior), bit for bit as torch within float32 rounding.
     """
 
     samples: Optional[int] = None
@@ -130,6 +134,7 @@ class SolverOptions:
     sample_noise_scale: Optional[float] = 3.0
     sample_symmetries: bool = True
     bf16: bool = False
+    int8: bool = True
 
 
 class SampleSet:
@@ -351,7 +356,7 @@ class Solver:
                        restart_steps=o.restart_steps, restart_rounds=o.restart_rounds, final_steps=o.final_steps,
                        final_candidates=o.final_candidates, restart_targets=o.restart_targets,
                        restart_share=o.restart_share, restart_yield=o.restart_yield, early_stop=o.early_stop,
-                       noise_scale=o.noise_scale, threads=0)
+                       noise_scale=o.noise_scale, int8=o.int8, threads=0)
         return _core.Solver(c.w, c.p, c.lower, c.upper, c.M, m.nq, m.idx_q, m.continuous, m.q_ref,
                             list(c.joint_names or [f"joint{i}" for i in range(c.n)]), c.name, self.base or "",
                             self.tip, weights=weights, seeds=kind, options=options)
