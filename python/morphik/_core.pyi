@@ -132,7 +132,7 @@ def self_collision_packed(w: ArrayLike, p: ArrayLike, M: ArrayLike, dof: ArrayLi
 _F32 = NDArray[np.float32]
 
 class _OneStepForward:
-    """The one-step network's forward pass for one cached robot: `morphik.fastpath.FastOneStep`'s C++ backend
+    """The one-step network's forward pass for one cached robot: `morphik.solve.fastpath.FastOneStep`'s C++ backend
     (build it with `FastOneStep(net, chain)`, or from `FastOneStep.cpp_arrays()`).
 
     float32 weights, matrices (in, out); per-layer arrays stacked on a first axis of L layers, head-block arrays on
