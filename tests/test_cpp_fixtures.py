@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import torch
 
-from morphik import Solver
+from morphik import Solver, SolverOptions
 from morphik.robots import real as robots
 from morphik.learn.checkpoint import default_checkpoint_path, load_checkpoint
 from morphik.robot.chain import pack
@@ -58,7 +58,9 @@ def read_fixture(path: Path) -> dict:
 def robot_entries(name: str, net: torch.nn.Module) -> dict:
     """One robot's fixture: chain, map, canonical form, encoding, forward pass and solves."""
     r = robots.get(name)
-    solver = Solver(r.urdf, r.tip, base=r.base, checkpoint=net)
+    # the weights as stored (int8=False): a build without the int8 kernels (the sanitizer build's generic ones)
+    # then reproduces the solves within rounding; the int8 pass has its own tests (tests/test_forward_int8.py)
+    solver = Solver(r.urdf, r.tip, base=r.base, checkpoint=net, options=SolverOptions(int8=False))
     ch, m, can = solver.chain, solver.chain.pinocchio_map, solver.canonical
     e: dict = dict(urdf=str(r.urdf), tip=r.tip, base=r.base or "", name=ch.name, isa=solver._cpp.isa,
                    w=ch.w, p=ch.p, lower=ch.lower, upper=ch.upper, M=ch.M, nq=m.nq, idx_q=m.idx_q,

@@ -472,6 +472,7 @@ TEST_CASE("the Python pipeline, reproduced exactly from its stream (fixtures): t
     const fixtures::Fixture f = fixtures::load(robot);
     SolverOptions o;
     o.threads = 0;
+    o.int8 = false;  // as the fixtures' Python solves (tests/test_cpp_fixtures.py)
     // the forward pass's instruction set of the Python run: the same kernels give the same bits; a build without
     // them (the sanitizer build compiles the generic ones only) is held to rounding instead
     const auto isas = OneStepForward::available_isas();
