@@ -17,6 +17,7 @@ import pytest
 import torch
 
 from morphik import Solver, SolverOptions
+from morphik.solve.solver import call_stream
 from morphik.robots import real as robots
 from morphik.learn.checkpoint import default_checkpoint_path, load_checkpoint
 from morphik.robot.chain import pack
@@ -87,7 +88,7 @@ def robot_entries(name: str, net: torch.nn.Module) -> dict:
     for k in range(T.shape[0]):
         g = np.random.default_rng(100 + k)
         e[f"solve{k}_samples"] = np.array([float(solver.default_samples)])
-        e[f"solve{k}_stream"] = str(int(g.integers(1 << 62)))  # a decimal string: 62 bits do not fit a float64
+        e[f"solve{k}_stream"] = str(call_stream(g))  # a decimal string: 62 bits do not fit a float64
         res = solver.solve(T[k], seed=100 + k)
         e[f"solve{k}_q"], e[f"solve{k}_ep"], e[f"solve{k}_eo"] = res.q[0], res.position_error, res.orientation_error
         e[f"solve{k}_ok"] = res.converged.astype(np.float64)
@@ -97,7 +98,7 @@ def robot_entries(name: str, net: torch.nn.Module) -> dict:
         g = np.random.default_rng(200 + k)
         e[f"track{k}_q_init"] = q_init
         e[f"track{k}_samples"] = np.array([float(solver.default_samples)])
-        e[f"track{k}_stream"] = str(int(g.integers(1 << 62)))
+        e[f"track{k}_stream"] = str(call_stream(g))
         res = solver.solve(T[k], q_init=q_init, seed=200 + k)
         e[f"track{k}_q"], e[f"track{k}_ep"], e[f"track{k}_eo"] = res.q[0], res.position_error, res.orientation_error
         e[f"track{k}_shortcut"] = np.array([float(res.samples is None)])
@@ -148,5 +149,5 @@ def test_fixture_stream_is_what_solve_hands_cpp(name):
     solver._cpp_real, solver._cpp = solver._cpp, Spy()
     solver.solve(T, seed=7)
     g = np.random.default_rng(7)
-    assert seen["stream"] == int(g.integers(1 << 62))
+    assert seen["stream"] == call_stream(g)
     assert seen["samples"] == solver.default_samples and "noise" not in seen and "seeds" not in seen

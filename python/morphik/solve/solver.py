@@ -558,7 +558,7 @@ class Solver:
             if out is not None:
                 return IKResult(*out[:5])
         rng = self.rng(seed)
-        stream = int(rng.integers(1 << 62))
+        stream = call_stream(rng)
         if in_cpp:  # the seed source's own draws, in C++ from `stream`
             draws: dict = dict(samples=samples)
         else:  # a seed source of the caller's, or a network that C++ does not run
@@ -668,6 +668,12 @@ class Solver:
         from ..robot.chain import pose_error
 
         return pose_error(self.forward(q), as_poses(targets))
+
+
+def call_stream(rng: np.random.Generator) -> int:
+    """The 62-bit stream of one solve's draws in C++, from the call's generator (its raw bits: a quarter of the
+    time of `rng.integers`, which a single-target solve notices)."""
+    return int(rng.bit_generator.random_raw()) >> 2
 
 
 def _pose_array(targets: Any) -> np.ndarray:
