@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <exception>
 #include <limits>
 #include <memory>
 #include <string>
@@ -460,9 +461,31 @@ std::unique_ptr<Solver> make_solver(const Arr& w, const Arr& p, const Arr& lower
   return std::make_unique<Solver>(std::move(ic), o);
 }
 
+// A Python veto `admissible(q (nq,)) -> bool` asked from the solve's threads: the GIL taken per call; the first
+// exception it raises is kept (that configuration and every later one count as rejected) and raised after the
+// solve.
+struct PyVeto {
+  py::object fn;
+  py::ssize_t nq = 0;
+  std::exception_ptr error;
+  static bool call(void* context, const double* q) {
+    auto* v = static_cast<PyVeto*>(context);
+    py::gil_scoped_acquire gil;
+    if (v->error) return false;
+    try {
+      py::array_t<double> a(v->nq);
+      std::copy(q, q + v->nq, a.mutable_data());
+      return v->fn(a).cast<bool>();
+    } catch (...) {
+      v->error = std::current_exception();
+      return false;
+    }
+  }
+};
+
 py::object run_solver(Solver& s, const Arr& targets, const py::object& noise, const py::object& seeds,
                      const py::object& q_init, const py::object& closest_to, int polish_steps, std::uint64_t stream,
-                     int samples) {
+                     int samples, const py::object& admissible) {
   require_shape(targets, {{kAny, "B"}, 4, 4}, "targets");
   const py::ssize_t B = targets.shape(0), n = s.n(), nq = s.nq();
   BatchRequest r;
@@ -507,11 +530,20 @@ py::object run_solver(Solver& s, const Arr& targets, const py::object& noise, co
     r.closest_to = ct.data();
     r.closest_rows = (long)ct.shape(0);
   }
+  PyVeto veto;
+  if (!admissible.is_none()) {
+    if (!PyCallable_Check(admissible.ptr())) throw InvalidArgument("admissible must be a callable q -> bool");
+    veto.fn = admissible;
+    veto.nq = nq;
+    r.admissible = &PyVeto::call;
+    r.admissible_context = &veto;
+  }
   BatchResult out;
   {
     py::gil_scoped_release release;
     s.solve_batch(r, out);
   }
+  if (veto.error) std::rethrow_exception(veto.error);
   auto arr = [](const std::vector<double>& v, std::vector<py::ssize_t> shape) {
     py::array_t<double> a(shape);
     std::copy(v.begin(), v.end(), a.mutable_data());
@@ -885,10 +917,12 @@ PYBIND11_MODULE(_core, m) {
       .def("solve", &run_solver, py::arg("targets"), py::kw_only(), py::arg("noise") = py::none(),
            py::arg("seeds") = py::none(), py::arg("q_init") = py::none(), py::arg("closest_to") = py::none(),
            py::arg("polish_steps") = 3, py::arg("stream") = 0, py::arg("samples") = 0,
+           py::arg("admissible") = py::none(),
            "B targets (B,4,4) in the base frame, with the prior's noise (B,S,n_max) float32 (temperature applied)\n"
            "or canonical seeds (B,S,n), or `samples` S seeds per target drawn here from `stream` by the seed\n"
            "source (the prior's noise at noise_scale, or uniform within the limits); q_init / closest_to\n"
-           "(rows, nq) with rows 1 or B. With q_init and neither\n"
+           "(rows, nq) with rows 1 or B; admissible: a veto q (nq,) -> bool asked of in-spec configurations (e.g.\n"
+           "self-collision), False: not converged in any stage. With q_init and neither\n"
            "noise nor seeds: the q_init shortcut alone, None where it does not answer. Returns (q (B,nq),\n"
            "joint_angles (B,n), pos_err (B,), rot_err (B,), converged (B,), candidates) with candidates None on\n"
            "the q_init shortcut, else (theta (B,S',n) canonical, pos_err (B,S'), rot_err (B,S'), converged (B,S')).")

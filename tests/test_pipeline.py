@@ -1,5 +1,6 @@
-"""The fused candidate stages (`_core.solve_candidates`, `Polisher.candidates`) against the step-by-step Python
-stages they replace (`Solver.refine`, `most_accurate`, the final polish), and their answers against Pinocchio."""
+"""The fused candidate stages (`_core.solve_candidates`, `Polisher.candidates`) against the step-by-step NumPy
+reference (`pipeline_reference`: refine, restarts, the most accurate pick, the final polish), and their answers
+against Pinocchio."""
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -8,6 +9,8 @@ from morphik import Solver, SolverOptions, _core
 from morphik.robots import real as robots
 from morphik.solve.polish import Polisher
 from morphik.solve.seeds import UniformSeeds
+
+import pipeline_reference as reference
 
 
 @pytest.fixture(scope="module")
@@ -27,10 +30,9 @@ def stepwise(solver, theta, Tc, steps, rng):
     B, S, n = theta.shape
     th, ep, eo = pol(theta.reshape(B * S, n), np.repeat(Tc, S, axis=0), steps)
     th, ep, eo = th.reshape(B, S, n), ep.reshape(B, S), eo.reshape(B, S)
-    solver.refine(th, ep, eo, Tc, rng)
+    reference.refine(solver, th, ep, eo, Tc, rng)
     ok = pol.in_spec(ep, eo)
-    res = solver._select(th, ep, eo, ok, None, Tc, steps)
-    return th, ep, eo, ok, res
+    return th, ep, eo, ok, reference.select(solver, th, ep, eo, ok, Tc, steps)
 
 
 def fused(solver, theta, Tc, steps, seed=0):
@@ -57,17 +59,17 @@ def test_fused_stages_match_the_python_stages_without_restarts(panda):
     np.testing.assert_allclose(ep_c, ep, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(eo_c, eo, rtol=1e-12, atol=1e-15)
     np.testing.assert_array_equal(ok_c, ok)
-    np.testing.assert_array_equal(ok_sel, res.converged)
+    np.testing.assert_array_equal(ok_sel, res[3])
     # the same candidate selected where the fused final polish took it (it may polish the next ones, or a
     # restart, where the first stops short of machine precision: then it is at least as accurate)
     first = pick == np.argmin(np.where(ok, solver.polisher.score(ep, eo), np.inf), axis=1)
     assert first[ok.any(axis=1)].mean() >= 0.75
-    score_c, score_p = solver.polisher.score(ep_sel, eo_sel), solver.polisher.score(res.position_error, res.orientation_error)
+    score_c, score_p = solver.polisher.score(ep_sel, eo_sel), solver.polisher.score(res[1], res[2])
     assert np.all(score_c[ok_sel] <= score_p[ok_sel] + 1e-9)
     assert np.all(ep_sel[ok_sel] < 1e-9) and np.all(eo_sel[ok_sel] < 1e-9)  # polished to machine precision
     same = first & ok_sel
     # from the same in-spec start, the two final polishes move < 0.05 rad (a 7-DoF arm: not to the same point)
-    np.testing.assert_allclose(solver.to_user(th_sel[same])[1], res.q[same], atol=0.05)
+    np.testing.assert_allclose(th_sel[same], res[0][same], atol=0.05)
 
 
 def test_fused_restarts_solve_what_bad_seeds_miss_and_reproduce(panda):

@@ -109,15 +109,12 @@ def test_closest_to_returns_nearest_converged_candidate(solvers):
 
 
 
-def test_closest_to_wraps_continuous_joints():
+def test_wrapped_distance_compares_continuous_joints_modulo_a_turn():
     """Continuous joints are compared modulo 2 pi: -3.1 rad is 0.08 rad from +3.1 rad, not 6.2."""
-    from morphik.solve.select import nearest
+    from morphik.solve.select import wrapped_distance
 
-    angles = np.array([[[3.1, 0.0], [0.5, 0.0]]])
-    ref = np.array([[-3.1, 0.0]])
-    ok = np.ones((1, 2), dtype=bool)
-    assert nearest(angles, ref, ok, np.zeros((1, 2)), continuous=np.array([True, False]))[0] == 0
-    assert nearest(angles, ref, ok, np.zeros((1, 2)), continuous=np.array([False, False]))[0] == 1
+    d = wrapped_distance(np.array([3.1, 3.1]), np.array([-3.1, -3.1]), continuous=np.array([True, False]))
+    np.testing.assert_allclose(d, [2 * np.pi - 6.2, 6.2], atol=1e-12)
 
 
 def test_q_init_that_solves_comes_back_unchanged_without_seeds(solvers):
@@ -224,11 +221,15 @@ def test_collision_filter_drops_self_colliding_configuration(net, panda_geometry
     aware = Solver(model, tip=e.tip, base=e.base, checkpoint=net, geometry_model=geom)
     theta = plain.canonical.to_canonical_q(bad)  # every seed is the colliding configuration itself
     plain = Solver(model, tip=e.tip, base=e.base, seeds=ConfigurationSeeds(theta))
-    aware = Solver(model, tip=e.tip, base=e.base, geometry_model=geom, seeds=ConfigurationSeeds(theta))
+    aware = Solver(model, tip=e.tip, base=e.base, geometry_model=geom, seeds=ConfigurationSeeds(theta),
+                   options=SolverOptions(restarts=0))  # no rescue can leave the colliding branch
     assert plain.solve(T).converged[0]
     r = aware.solve(T)
     assert not r.converged[0]
     assert not aware.sample(T, n=8).converged.any()
+    # tracking from the colliding solution: not returned as converged
+    r = aware.solve(T, q_init=chain.to_pinocchio_q(bad)[0])
+    assert not r.converged[0]
     # the real pipeline: converged solutions are collision-free
     aware = Solver(model, tip=e.tip, base=e.base, checkpoint=net, geometry_model=geom, options=SolverOptions(seed=0))
     targets = chain.fk(chain.random_q(16, np.random.default_rng(3)))
@@ -236,6 +237,59 @@ def test_collision_filter_drops_self_colliding_configuration(net, panda_geometry
     assert res.converged.any()
     for q in res.q[res.converged]:
         assert not pin.computeCollisions(model, data, geom, gdata, q, True)
+
+
+def test_collision_veto_sends_colliding_answers_to_the_rescue(panda_geometry):
+    """The collision check is the C++ stages' veto, not a filter after them: where every seed lands on an exact
+    but self-colliding solution, the uniform restarts run and find a collision-free one for some targets, which
+    Pinocchio/coal confirm; without the geometry model the colliding solution comes back converged."""
+    e, model, geom = panda_geometry
+    data, gdata = model.createData(), geom.createData()
+    chain = e.chain()
+    rng = np.random.default_rng(0)
+    bad = [th for th in chain.random_q(400, rng)
+           if pin.computeCollisions(model, data, geom, gdata, chain.to_pinocchio_q(th)[0], True)][:8]
+    rescued = 0
+    for th in bad:
+        T = chain.fk(th)
+        theta = Solver(model, tip=e.tip, base=e.base).canonical.to_canonical_q(th)
+        plain = Solver(model, tip=e.tip, base=e.base, seeds=ConfigurationSeeds(theta))
+        r0 = plain.solve(T)
+        assert r0.converged[0] and pin.computeCollisions(model, data, geom, gdata, r0.q[0], True)
+        aware = Solver(model, tip=e.tip, base=e.base, geometry_model=geom, seeds=ConfigurationSeeds(theta),
+                       options=SolverOptions(seed=0))
+        r = aware.solve(T)
+        if r.converged[0]:
+            rescued += 1
+            assert not pin.computeCollisions(model, data, geom, gdata, r.q[0], True)
+            assert r.position_error[0] < 1e-3 and r.orientation_error[0] < np.radians(1)
+    assert rescued >= 2
+
+
+def test_admissible_veto_in_the_core_call(solvers):
+    """`_core.Solver.solve(admissible=...)`: a veto that accepts all changes nothing (bit for bit), one that
+    refuses all leaves nothing converged, it is asked with Pinocchio configurations (nq,), and an exception it
+    raises comes out of the call."""
+    _, solver = solvers["panda"]
+    core = solver._cpp
+    T = solver.forward(solver.chain.to_pinocchio_q(solver.chain.random_q(6, np.random.default_rng(4))))
+    seen = []
+
+    def yes(q):
+        seen.append(q.shape)
+        return True
+
+    a = core.solve(T, samples=4, stream=11)
+    b = core.solve(T, samples=4, stream=11, admissible=yes)
+    for x, y in zip(a[:5], b[:5]):
+        np.testing.assert_array_equal(x, y)
+    assert seen and set(seen) == {(solver.pin_model.nq,)}
+    c = core.solve(T, samples=4, stream=11, admissible=lambda q: False)
+    assert not c[4].any() and not c[5][3].any()
+    with pytest.raises(ZeroDivisionError):
+        core.solve(T, samples=4, stream=11, admissible=lambda q: 1 / 0)
+    with pytest.raises(ValueError, match="callable"):
+        core.solve(T, samples=4, stream=11, admissible=3)
 
 
 def test_nan_or_inf_target_raises_invalid_target(solvers):

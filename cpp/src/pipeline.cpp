@@ -65,13 +65,20 @@ struct Target {
       : c(c_), lower(lo), upper(hi), theta(th), S(S_), T(T_), opt(o), ep(ep_), eo(eo_), ok(ok_),
         polish{c_, lo, hi}, score(S_) {}
 
+  // The flags and score of candidate s after its errors changed (the veto asked only of in-spec ones).
   void update(int s) {
-    ok[s] = in_spec(opt, ep[s], eo[s]);
+    ok[s] = in_spec(opt, ep[s], eo[s]) && opt.admissible(theta + s * c.n);
     score[s] = spec_score(opt, ep[s], eo[s]);
   }
+  // The scores of candidates whose flags an earlier stage wrote (ok kept: the veto is not asked again).
   void rescore() {
-    for (int s = 0; s < S; ++s) update(s);
+    for (int s = 0; s < S; ++s) score[s] = spec_score(opt, ep[s], eo[s]);
   }
+  bool accepted(const double* q, double e_p, double e_o) const { return in_spec(opt, e_p, e_o) && opt.admissible(q); }
+  // The score that the rescue ranks by: a vetoed candidate (in spec, refused by the veto) ranks behind every
+  // other, so the refinement skips it and restarts replace it first; without a veto, the score itself.
+  static constexpr double kVetoed = 1e12;
+  double rank(int s) const { return score[s] + (!ok[s] && in_spec(opt, ep[s], eo[s]) ? kVetoed : 0.0); }
   bool any_ok() const {
     for (int s = 0; s < S; ++s)
       if (ok[s]) return true;
@@ -94,7 +101,7 @@ struct Target {
     if (opt.refine_steps > 0) {
       Scratch<int, kRescueOrder> order(S);
       std::iota(order.begin(), order.end(), 0);
-      stable_order(order.data(), S, [&](int s) { return score[s]; });
+      stable_order(order.data(), S, [&](int s) { return rank(s); });
       for (int j = 0; j < std::min(opt.refine_candidates, S); ++j) {
         const int s = order[j];
         polish(theta + s * n, T, opt.dls, opt.refine_steps, ep[s], eo[s]);
@@ -123,12 +130,16 @@ struct Target {
       for (int j = 0; j < k; ++j) {
         uniform_start(starts.data() + j * n, stream, start_ep[j], start_eo[j]);
         start_score[j] = spec_score(opt, start_ep[j], start_eo[j]);
+        if (opt.admissible.accept && in_spec(opt, start_ep[j], start_eo[j]) && !opt.admissible(starts.data() + j * n))
+          start_score[j] += kVetoed;
       }
       std::iota(order.begin(), order.end(), 0);
       stable_order(order.data(), k, [&](int j) { return start_score[j]; });
       for (int j : order) {
-        const int s = (int)(std::max_element(score.begin(), score.end()) - score.begin());  // the current worst
-        if (!(start_score[j] < score[s])) break;
+        int s = 0;  // the current worst
+        for (int m = 1; m < S; ++m)
+          if (rank(m) > rank(s)) s = m;
+        if (!(start_score[j] < rank(s))) break;
         std::copy(starts.begin() + j * n, starts.begin() + (j + 1) * n, theta + s * n);
         ep[s] = start_ep[j];
         eo[s] = start_eo[j];
@@ -191,7 +202,7 @@ struct Target {
       std::copy(theta + s * n, theta + (s + 1) * n, start.begin());
       double e_p, e_o;
       polish_to_precision(start.data(), e_p, e_o);
-      const bool spec = in_spec(opt, e_p, e_o);
+      const bool spec = accepted(start.data(), e_p, e_o);
       if (spec_score(opt, e_p, e_o) < spec_score(opt, out.ep, out.eo) && (spec || !out.ok)) {
         std::copy(start.begin(), start.end(), selected);
         out.pick = s;
@@ -209,14 +220,14 @@ struct Target {
     int n_found = 0;
     for (int j = 0; j < k; ++j) {
       uniform_start(starts.data() + j * n, stream, s_ep[j], s_eo[j]);
-      if (in_spec(opt, s_ep[j], s_eo[j])) found[n_found++] = j;
+      if (accepted(starts.data() + j * n, s_ep[j], s_eo[j])) found[n_found++] = j;
     }
     stable_order(found.data(), n_found, [&](int j) { return spec_score(opt, s_ep[j], s_eo[j]); });
     for (int m = 0; m < n_found && m < std::max(1, opt.final_candidates) && !exact(out.ep, out.eo); ++m) {
       double* q = starts.data() + found[m] * n;
       double e_p, e_o;
       polish_to_precision(q, e_p, e_o);
-      if (in_spec(opt, e_p, e_o) && spec_score(opt, e_p, e_o) < spec_score(opt, out.ep, out.eo)) {
+      if (accepted(q, e_p, e_o) && spec_score(opt, e_p, e_o) < spec_score(opt, out.ep, out.eo)) {
         std::copy(q, q + n, selected);
         out.pick = -1;  // a restart of the final stage, not one of the candidates
         out.ep = e_p;

@@ -15,6 +15,7 @@
 #include "morphik/random.hpp"
 #include "morphik/symmetry.hpp"
 #include "morphik/weights.hpp"
+#include "scratch.hpp"
 
 namespace morphik {
 
@@ -156,6 +157,10 @@ void require_poses(const double* T, long B) {
 
 }  // namespace
 
+// Scratch tags of this file (scratch.hpp), apart from pipeline.cpp's (0 to 99), whose buffers are alive while
+// the veto runs.
+enum : int { kVetoAngles = 100, kVetoQ };
+
 struct Solver::Impl {
   ImportedChain src;
   SolverOptions opt;
@@ -211,6 +216,19 @@ struct Solver::Impl {
       angles[i] = std::min(std::max(theta[i] * flips[i] + offsets[i], src.chain.lower[i]), src.chain.upper[i]);
     src.map.to_q(angles, q);
   }
+  // The request's veto, asked of canonical angles (PipelineOptions::admissible's context: the request).
+  struct Veto {
+    const Impl* impl;
+    const BatchRequest* request;
+    bool operator()(const double* theta) const {
+      if (request->admissible == nullptr) return true;
+      Scratch<double, kVetoAngles> angles(impl->n);
+      Scratch<double, kVetoQ> q(impl->nq);
+      impl->to_user(theta, angles.data(), q.data());
+      return request->admissible(request->admissible_context, q.data());
+    }
+    static bool call(void* context, const double* theta) { return (*static_cast<const Veto*>(context))(theta); }
+  };
   void from_user(const double* q, double* theta) const {  // (angles - offsets) * flips
     src.map.from_q(q, theta);
     for (int i = 0; i < n; ++i) theta[i] = (theta[i] - offsets[i]) * flips[i];
@@ -431,6 +449,7 @@ void Solver::Impl::run(const BatchRequest& r, BatchResult& out, Work& w) {
   w.Tc.resize(16 * B);
   for (long b = 0; b < B; ++b) to_canonical(r.targets + 16 * b, w.Tc.data() + 16 * b);
   const double* Tc = w.Tc.data();
+  const Veto veto{this, &r};
   out.shortcut = false;
   out.q.resize(B * nq);
   out.angles.resize(B * n);
@@ -457,7 +476,7 @@ void Solver::Impl::run(const BatchRequest& r, BatchResult& out, Work& w) {
         th[i] = c;
       }
       polish(th, Tc + 16 * b, 0, true, w.ep0[b], w.eo0[b], w.pe, w.re);
-      w.ok0[b] = in_spec_user(w.ep0[b], w.eo0[b]);
+      w.ok0[b] = in_spec_user(w.ep0[b], w.eo0[b]) && veto(th);
       w.untouched[b] = w.ok0[b] && inside;
       all = all && w.ok0[b];
     }
@@ -466,7 +485,7 @@ void Solver::Impl::run(const BatchRequest& r, BatchResult& out, Work& w) {
       for (long b = 0; b < B; ++b) {
         if (!w.ok0[b]) {
           polish(w.th0.data() + b * n, Tc + 16 * b, r.polish_steps, true, w.ep0[b], w.eo0[b], w.pe, w.re);
-          w.ok0[b] = in_spec_user(w.ep0[b], w.eo0[b]);
+          w.ok0[b] = in_spec_user(w.ep0[b], w.eo0[b]) && veto(w.th0.data() + b * n);
         }
         all = all && w.ok0[b];
       }
@@ -549,6 +568,7 @@ void Solver::Impl::run(const BatchRequest& r, BatchResult& out, Work& w) {
   PipelineOptions po = popt;
   po.polish_steps = r.polish_steps;
   po.select = r.closest_to == nullptr;
+  if (r.admissible) po.admissible = Admissible{&Veto::call, const_cast<Veto*>(&veto)};
   double* ep = out.cand_position_error.data();
   double* eo = out.cand_orientation_error.data();
   if (w.okc_size < (size_t)B * S) {
@@ -611,7 +631,7 @@ void Solver::Impl::run(const BatchRequest& r, BatchResult& out, Work& w) {
         w.ang_row.assign(sel, sel + n);
         double e2p, e2o;
         polish(w.ang_row.data(), Tc + 16 * b, opt.final_steps, false, e2p, e2o, w.pe, w.re);
-        const bool spec = in_spec_user(e2p, e2o);
+        const bool spec = in_spec_user(e2p, e2o) && veto(w.ang_row.data());
         if (score_user(e2p, e2o) < score_user(sep, seo) && (spec || !sok)) {
           std::copy(w.ang_row.begin(), w.ang_row.end(), sel);
           sep = e2p;

@@ -379,6 +379,57 @@ TEST_CASE("seeds drawn in the library (BatchRequest::draw): reproducible, each t
   }
 }
 
+TEST_CASE("a veto (BatchRequest::admissible): refusing a region sends its candidates to the rescue") {
+  const ImportedChain ic = ur_like();
+  Eigen::VectorXd q0(6);
+  q0 << 0.4, -1.1, 1.3, 0.2, 0.9, -0.5;
+  const Eigen::Matrix4d M = fk_of(ic, q0);
+  double T[16];
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) T[4 * r + c] = M(r, c);
+  SolverOptions o;
+  o.seeds = SeedSource::Uniform;
+  Solver s(ur_like(), o);
+  BatchRequest r;
+  r.B = 1;
+  r.targets = T;
+  r.S = 8;
+  r.draw = true;
+  r.stream = 99;
+  BatchResult plain, all, none, half;
+  s.solve_batch(r, plain);
+  struct Count {
+    int asked = 0;
+    bool (*rule)(const double*) = nullptr;
+  } count;
+  auto veto = [](void* ctx, const double* q) {
+    auto* c = static_cast<Count*>(ctx);
+    ++c->asked;
+    return c->rule(q);
+  };
+  r.admissible = veto;
+  r.admissible_context = &count;
+  count.rule = [](const double*) { return true; };
+  s.solve_batch(r, all);  // a veto that accepts everything changes nothing
+  CHECK(count.asked > 0);
+  CHECK(all.q == plain.q);
+  CHECK(all.theta == plain.theta);
+  count.rule = [](const double*) { return false; };
+  s.solve_batch(r, none);  // one that refuses everything: nothing converged, the best effort returned
+  CHECK_FALSE(none.converged[0]);
+  for (unsigned char k : none.cand_converged) CHECK_FALSE(k);
+  // refusing the half-space of the answer's first joint: the answer comes from the other half, in spec
+  static double first;
+  first = plain.q[0];
+  count.rule = [](const double* q) { return (q[0] - first) * (q[0] - first) > 0.25; };
+  s.solve_batch(r, half);
+  CHECK(half.converged[0]);
+  CHECK(std::abs(half.q[0] - first) > 0.5);
+  CHECK(half.position_error[0] < o.position_tolerance);
+  for (size_t i = 0; i < half.cand_converged.size(); ++i)
+    if (half.cand_converged[i]) CHECK(std::abs(half.theta[i * 6] * s.flips()[0] + s.offsets()[0] - first) > 0.5);
+}
+
 TEST_CASE("the allocation counters see an allocation") {
   g_allocations = 0;
   g_mallocs = 0;

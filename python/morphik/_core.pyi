@@ -7,7 +7,7 @@ chains, configurations and targets raise ValueError too. Batched calls release t
 
 Shapes: n joints, B batch items; packed chains pad every chain to N joint slots (`dof` of them used).
 """
-from typing import Literal, Optional, TypedDict, overload
+from typing import Callable, Literal, Optional, TypedDict, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -179,11 +179,14 @@ class Solver:
                  idx_q: ArrayLike, continuous: ArrayLike, q_ref: ArrayLike, joint_names: list[str], name: str,
                  base: str, tip: str, *, weights: object = None, seeds: str = "model", options: dict = {}) -> None: ...
     def solve(self, targets: ArrayLike, *, noise: object = None, seeds: object = None, q_init: object = None,
-              closest_to: object = None, polish_steps: int = 3, stream: int = 0, samples: int = 0
+              closest_to: object = None, polish_steps: int = 3, stream: int = 0, samples: int = 0,
+              admissible: Optional[Callable[[_F], bool]] = None
               ) -> Optional[tuple[_F, _F, _F, _F, NDArray[np.bool_], Optional[tuple[_F, _F, _F, NDArray[np.bool_]]]]]:
         """B targets (B,4,4) in the base frame with the prior's noise (B,S,n_max) float32 (temperature applied) or
         canonical seeds (B,S,n), or `samples` S seeds per target drawn in C++ from `stream` by the seed source
-        (the prior's noise at noise_scale, or uniform within the limits); q_init / closest_to (rows, nq), rows 1 or B. With q_init and neither noise nor
+        (the prior's noise at noise_scale, or uniform within the limits); q_init / closest_to (rows, nq), rows 1 or B;
+        admissible: a veto q (nq,) -> bool asked of in-spec configurations (e.g. self-collision), False: not
+        converged in any stage. With q_init and neither noise nor
         seeds: the q_init shortcut alone, None where it does not answer. Returns (q (B,nq), joint_angles
         (B,n), pos_err, rot_err, converged (B,), candidates): candidates None on the q_init shortcut, else
         (theta (B,S',n) canonical, pos_err (B,S'), rot_err (B,S'), converged (B,S'))."""

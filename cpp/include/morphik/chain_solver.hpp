@@ -93,7 +93,12 @@ struct BatchRequest {
   std::uint64_t stream = 0;            // restart draws (target b: stream ^ 0xD1B54A32D192ED03 (b + 1))
   bool draw = false;                   // neither noise nor seeds: the S seeds of every target are drawn here, from
                                        // the seed source (the prior's noise at noise_scale, or uniform within the
-                                       // limits), target b from the stream stream ^ 0x5851F42D4C957F2D (b + 1)
+                                       // limits), target b from the stream stream ^ 0x5851F42D4C957F2D (b + 1)  // A veto beyond the tolerances (e.g. self-collision, which the caller checks with its own geometry):
+  // admissible(admissible_context, q) with q (nq) in the model's layout; false: that configuration does not
+  // count as converged, in every stage (the q_init shortcut, rescue, selection, final polish). Asked only of
+  // in-spec configurations, possibly from several threads at once. nullptr: no veto.
+  bool (*admissible)(void* context, const double* q) = nullptr;
+  void* admissible_context = nullptr;
 };
 
 struct BatchResult {

@@ -10,6 +10,15 @@
 
 namespace morphik {
 
+// A veto beyond the tolerances (e.g. self-collision): accept(context, theta) with a candidate's canonical angles
+// (n); false makes an in-spec candidate count as out of spec in every stage (rescue, selection, final polish).
+// It is called only on in-spec candidates, possibly from several threads at once. accept nullptr: no veto.
+struct Admissible {
+  bool (*accept)(void* context, const double* theta) = nullptr;
+  void* context = nullptr;
+  bool operator()(const double* theta) const { return accept == nullptr || accept(context, theta); }
+};
+
 struct PipelineOptions {
   DLSOptions dls;          // damping, weights, adaptive; pos_tol/rot_tol: early stop (0: off)
   double pos_spec = 1e-3;  // in spec: position error < pos_spec (chain units) where pos_weight > 0 ...
@@ -31,6 +40,7 @@ struct PipelineOptions {
   double restart_share = 0.05;
   double restart_yield = 0.25;
   bool select = true;      // false: candidates only (the caller selects, e.g. nearest a reference)
+  Admissible admissible;   // in spec also needs this veto's consent (none by default)
 };
 
 // The final polish's goal: position (chain units) and orientation [rad] errors below it count as exact.

@@ -9,21 +9,23 @@ A thin stateful wrapper over public stages, batched end to end:
 4. **polish** (`morphik.solve.polish.Polisher`): C++ DLS on every seed; targets no seed reached get
    `refine_steps` more on their best `refine_candidates`, then `restarts` uniform restarts (the same for
    every seed source, so comparisons are fair);
-5. **select** (`morphik.solve.select`): the most accurate in-spec sample, or the in-spec sample nearest a
-   reference configuration (`closest_to`), then `final_steps` DLS steps on the selected ones;
+5. **select** (C++): the most accurate in-spec sample, or the in-spec sample nearest a reference configuration
+   (`closest_to`), then `final_steps` DLS steps on the selected ones;
 6. **map back** to the robot's joint convention and Pinocchio's q.
 
 `q_init` is the tracking path: it is checked first and returned unchanged when it already solves the target,
 polished when it nearly does, and otherwise joins the candidates.
 
-Without a geometry model, `solve` is one call of the C++ `morphik::Solver` (`_core.Solver`, the same class C++
-programs use): Python draws the noise (or the seeds) and the restart stream from the call's generator, and C++
-runs the canonical map, the q_init shortcut, the forward pass, the candidate pipeline, the selection and the map
-back to Pinocchio's q.
+`solve` is one call of the C++ `morphik::Solver` (`_core.Solver`, the same class C++ programs use): Python draws
+the call's stream from its generator (and the seeds, for a seed source of the caller's), and C++ runs the
+canonical map, the q_init shortcut, the forward pass, the candidate pipeline, the selection and the map back to
+Pinocchio's q. With a geometry model, Pinocchio's collision check is the pipeline's veto: an in-spec candidate
+in self-collision counts as unsolved in every stage (so it gets the rescue, and selection passes it over).
 """
 from __future__ import annotations
 
 import os
+import threading
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, Optional, Union
 
@@ -34,7 +36,7 @@ from ..robot.chain import DEFAULT_DAMPING, PackedChains, pack
 from ..robot.poses import as_poses
 from .polish import Polisher
 from .seeds import MODEL_CHUNK, ConfigurationSeeds, ModelSeeds, SeedSource, UniformSeeds
-from .select import most_accurate, nearest, wrapped_distance
+from .select import wrapped_distance
 from ..robot.symmetry import ChainSymmetries
 from ..errors import InvalidArgument
 
@@ -241,7 +243,8 @@ class Solver:
         device: torch device of the network.
         options: `SolverOptions`.
         geometry_model: optional `pinocchio.GeometryModel` with collision pairs: solutions in self-collision
-            (`pinocchio.computeCollisions`) are never selected and count as not converged.
+            (`pinocchio.computeCollisions`, the C++ stages' veto) count as not converged in every stage, so
+            their targets get the refinement and restarts, and they are never selected.
         q_ref: configuration of the joints off the chain (default: neutral).
         adapt: use this robot's fine-tuned weights from the cache (keyed by the canonical fingerprint and the
             base weights), or fine-tune for the default budget first and cache them.
@@ -272,6 +275,7 @@ class Solver:
         self.uniform = UniformSeeds(self.canonical.chain)
         self.geometry_model = geometry_model
         self._geometry_data = geometry_model.createData() if geometry_model is not None else None
+        self._collision_lock = threading.Lock()
         self._pin_data = self.pin_model.createData()
         self._continuous = np.asarray(getattr(self.chain.pinocchio_map, "continuous", np.zeros(self.chain.n, bool)))
         self._lower, self._upper = self.chain.lower, self.chain.upper
@@ -411,56 +415,14 @@ class Solver:
             raise InvalidArgument(f"{angles.shape[0]} configurations for {batch} targets")
         return np.array(np.broadcast_to(self.canonical.to_canonical_q(angles), (batch, self.chain.n)))
 
-    def refine(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, rng: np.random.Generator) -> None:
-        """The rescue of targets that no seed reached yet (in place, on `(B,S,...)` arrays): more DLS on their best
-        few seeds, then uniform random restarts for those still failing; in chunks, nearest to spec first, the
-        next chunk only while the last one paid (`SolverOptions.restart_targets`, as the fused C++ stages)."""
-        opt, pol = self.options, self.polisher
-        failing = np.flatnonzero(~pol.in_spec(ep, eo).any(axis=1))
-        if not failing.size:
-            return
-        best = pol.score(ep[failing], eo[failing]).min(axis=1)
-        order = failing[np.argsort(best, kind="stable")]
-        cap = max(1, opt.restart_targets, int(np.ceil(opt.restart_share * theta.shape[0])))
-        for lo in range(0, order.size, cap):
-            chunk = np.sort(order[lo:lo + cap])
-            self._refine(theta, ep, eo, Tc, chunk)
-            still = chunk[~pol.in_spec(ep[chunk], eo[chunk]).any(axis=1)]
-            if opt.restarts > 0 and still.size:
-                self._restart(theta, ep, eo, Tc, rng, still)
-            if pol.in_spec(ep[chunk], eo[chunk]).any(axis=1).sum() < opt.restart_yield * chunk.size:
-                break
+    def _admissible(self, q: np.ndarray) -> bool:
+        """The C++ stages' veto with a geometry model: one Pinocchio configuration free of self-collision
+        (under a lock: the stages may ask from several threads, and the Pinocchio data is shared)."""
+        import pinocchio as pin
 
-    def _refine(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, failing: np.ndarray) -> None:
-        """`refine_steps` more DLS steps on the best `refine_candidates` seeds of the targets `failing` (in place)."""
-        opt, pol = self.options, self.polisher
-        if opt.refine_steps <= 0 or not failing.size:
-            return
-        k = min(opt.refine_candidates, theta.shape[1])
-        rows = np.repeat(failing, k)
-        cols = np.argsort(pol.score(ep[failing], eo[failing]), axis=1)[:, :k].ravel()
-        th, e_p, e_o = pol(theta[rows, cols], Tc[rows], opt.refine_steps)
-        theta[rows, cols], ep[rows, cols], eo[rows, cols] = th, e_p, e_o
-
-    def _restart(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, Tc: np.ndarray, rng: np.random.Generator,
-                 failing: np.ndarray) -> None:
-        """Up to `restart_rounds` rounds of uniform restarts on the targets `failing` (in place)."""
-        opt, pol = self.options, self.polisher
-        for _ in range(opt.restart_rounds if opt.restarts > 0 else 0):
-            if not failing.size:
-                break
-            k, S = opt.restarts, theta.shape[1]
-            starts = self.uniform(Tc[failing], k, rng).reshape(-1, self.chain.n)
-            rows = np.repeat(failing, k)
-            th, e_p, e_o = pol(starts, Tc[rows], opt.restart_steps)
-            th, e_p, e_o = th.reshape(failing.size, k, -1), e_p.reshape(failing.size, k), e_o.reshape(failing.size, k)
-            # the best S of the candidates and the starts (as the C++ stages: starts best first replace the worst)
-            pool_th = np.concatenate([theta[failing], th], axis=1)
-            pool_ep, pool_eo = np.concatenate([ep[failing], e_p], axis=1), np.concatenate([eo[failing], e_o], axis=1)
-            keep = np.sort(np.argsort(pol.score(pool_ep, pool_eo), axis=1, kind="stable")[:, :S], axis=1)
-            r = np.arange(failing.size)[:, None]
-            theta[failing], ep[failing], eo[failing] = pool_th[r, keep], pool_ep[r, keep], pool_eo[r, keep]
-            failing = failing[~pol.in_spec(ep[failing], eo[failing]).any(axis=1)]
+        with self._collision_lock:
+            return not pin.computeCollisions(self.pin_model, self._pin_data, self.geometry_model,
+                                             self._geometry_data, q, True)
 
     def _collision_free(self, q_pin: np.ndarray) -> np.ndarray:
         import pinocchio as pin
@@ -502,59 +464,19 @@ class Solver:
         """
         samples = self.default_samples if samples is None else _count(samples, "samples")
         polish_steps = _count(polish_steps, "polish_steps", 0)
-        if self.geometry_model is None:  # every stage in one C++ call (collision checks need pinocchio)
-            return self._solve_cpp(targets, samples, polish_steps, closest_to, q_init, seed)
-        T, Tc = self.to_canonical(targets)
-        B, n = T.shape[0], self.chain.n
-        rng = self.rng(seed)
-        pol = self.polisher
-        extra: list[np.ndarray] = []
-        if q_init is not None:
-            th0 = self.from_user(q_init, B)
-            ep0, eo0 = pol.errors(th0, Tc)
-            ok0 = self._converged(th0, ep0, eo0)
-            untouched = ok0.copy()
-            if polish_steps > 0 and not ok0.all():
-                bad = np.flatnonzero(~ok0)
-                th0[bad], ep0[bad], eo0[bad] = pol(th0[bad], Tc[bad], polish_steps)
-                ok0[bad] = self._converged(th0[bad], ep0[bad], eo0[bad])
-            if ok0.all():
-                angles, q = self.to_user(th0)
-                if untouched.any():  # in spec as given: returned bit for bit
-                    q_user = np.broadcast_to(np.asarray(q_init, dtype=np.float64).reshape(-1, q.shape[1]), q.shape)
-                    q[untouched] = q_user[untouched]
-                    angles[untouched] = self.chain.from_pinocchio_q(q_user[untouched])
-                return IKResult(q=q, joint_angles=angles, position_error=ep0, orientation_error=eo0, converged=ok0)
-            extra.append(th0)
-        ref = None
-        if closest_to is not None:
-            ref = self.from_user(closest_to, B)
-            extra.append(ref.copy())
-        theta = self.seed_source(Tc, samples, rng).reshape(B, samples, n)
-        if extra:
-            theta = np.concatenate([theta] + [e[:, None, :] for e in extra], axis=1)
-        S = theta.shape[1]
-        Tk = np.repeat(Tc, S, axis=0)
-        if polish_steps > 0:
-            th, ep, eo = pol(theta.reshape(B * S, n), Tk, polish_steps)
-        else:
-            th = theta.reshape(B * S, n)
-            ep, eo = pol.errors(th, Tk)
-        theta, ep, eo = th.reshape(B, S, n), ep.reshape(B, S), eo.reshape(B, S)
-        if polish_steps > 0:
-            self.refine(theta, ep, eo, Tc, rng)
-        ok = self._converged(theta, ep, eo)
-        return self._select(theta, ep, eo, ok, ref, Tc, polish_steps)
+        return self._solve_cpp(targets, samples, polish_steps, closest_to, q_init, seed)
 
     def _solve_cpp(self, targets: Any, samples: int, polish_steps: int, closest_to: Optional[Any],
                    q_init: Optional[Any], seed: Optional[int]) -> IKResult:
-        """`solve` without a geometry model: the call's random draws here, every stage in one C++ call."""
+        """`solve`: the call's random draws here, every stage in one C++ call (with a geometry model, its
+        collision check vetoes in-spec candidates there)."""
         T = _pose_array(targets)
         B = T.shape[0]
         q_init, closest_to = _configurations(q_init), _configurations(closest_to)
         in_cpp = self._cpp_noise or self._seed_kind == "uniform"  # the seeds are drawn in C++
+        veto = None if self.geometry_model is None else self._admissible
         if q_init is not None and not in_cpp:  # a Python seed source is only called when q_init does not answer
-            out = self._cpp.solve(T, q_init=q_init, polish_steps=polish_steps)
+            out = self._cpp.solve(T, q_init=q_init, polish_steps=polish_steps, admissible=veto)
             if out is not None:
                 return IKResult(*out[:5])
         rng = self.rng(seed)
@@ -565,32 +487,11 @@ class Solver:
             Tc = self._cpp.to_canonical(T)
             draws = dict(seeds=np.ascontiguousarray(self.seed_source(Tc, samples, rng).reshape(B, samples, -1)))
         q, angles, ep, eo, ok, cand = self._cpp.solve(
-            T, q_init=q_init, closest_to=closest_to, polish_steps=polish_steps, stream=stream, **draws)
+            T, q_init=q_init, closest_to=closest_to, polish_steps=polish_steps, stream=stream, admissible=veto,
+            **draws)
         samples_set = None if cand is None else SampleSet(*cand, self.to_user, self._continuous)
         return IKResult(q=q, joint_angles=angles, position_error=ep, orientation_error=eo, converged=ok,
                         samples=samples_set)
-
-    def _select(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray, ok: np.ndarray,
-                ref: Optional[np.ndarray], Tc: np.ndarray, polish_steps: int) -> IKResult:
-        """The select stage in Python (nearest `ref`, or the most accurate without one), the final polish and
-        the map back."""
-        pol, B = self.polisher, theta.shape[0]
-        accuracy = pol.score(ep, eo)
-        if ref is not None:
-            pick = nearest(self.canonical.to_original_q(theta), self.canonical.to_original_q(ref), ok, accuracy,
-                           self._continuous)
-        else:
-            pick = most_accurate(accuracy, ok)
-        r = np.arange(B)
-        th_sel, ep_sel, eo_sel, ok_sel = theta[r, pick], ep[r, pick], eo[r, pick], ok[r, pick]
-        if polish_steps > 0 and self.options.final_steps > 0:
-            th2, ep2, eo2 = pol(th_sel, Tc, self.options.final_steps, early_stop=False)
-            spec = self._converged(th2, ep2, eo2)
-            better = (pol.score(ep2, eo2) < pol.score(ep_sel, eo_sel)) & (spec | ~ok_sel)
-            th_sel[better], ep_sel[better], eo_sel[better], ok_sel[better] = th2[better], ep2[better], eo2[better], spec[better]
-        angles, q = self.to_user(th_sel)
-        return IKResult(q=q, joint_angles=angles, position_error=ep_sel, orientation_error=eo_sel, converged=ok_sel,
-                        samples=SampleSet(theta, ep, eo, ok, self.to_user, self._continuous))
 
     def sample(self, target: Any, n: int = 128, polish_steps: int = SAMPLE_POLISH_STEPS,
                seed: Optional[int] = None, turns: bool = False) -> SampleSet:
