@@ -297,7 +297,8 @@ def test_a_writer_killed_at_random_moments_never_leaves_a_torn_file(tmp_path):
             finally:
                 proc.kill()
                 out, _ = proc.communicate()
-        done = [int(line.split()[1]) for line in ["wrote 0"] + out.splitlines() if line.startswith("wrote")]
+        complete = out.split("\n")[:-1]  # a kill can cut the last line short ("wrote", or "wrote 1" of 12)
+        done = [int(line.split()[1]) for line in ["wrote 0"] + complete if line.startswith("wrote")]
         data = path.read_bytes()
         assert len(data) == 4_000_000 and data.count(data[:1]) == len(data), "a torn file"
         assert data[0] in (done[-1] % 256, (done[-1] + 1) % 256), (data[0], done[-1])
