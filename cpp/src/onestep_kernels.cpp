@@ -82,13 +82,85 @@ void linear_half(const MatF& x, const std::uint16_t* w, const float* b, Eigen::I
 }
 
 // out = x W + b with W (in, out) row-major as int8 q and per-column scales; the same shape rules as linear_half.
+inline __m256 widen8(const std::int8_t* p) {  // 8 int8 -> 8 floats
+  return _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64((const __m128i*)p)));
+}
+
+// One row (a single target's encoder pass and modulation): the outputs in blocks of 64 (one cache line of int8
+// per input row) with eight accumulators in registers, so the FMAs run as eight independent chains instead of
+// one chain through `out` in memory. Each output sums over the inputs in the same order as the general kernel
+// below, with the same FMAs: the results are the same, bit for bit.
+void linear_int8_row(const float* x, Eigen::Index in, const std::int8_t* q, const float* scale, const float* b,
+                     Eigen::Index n_out, float* o) {
+  Eigen::Index j = 0;
+  for (; j + 64 <= n_out; j += 64) {
+    __m256 acc[8];
+    for (int k = 0; k < 8; ++k) acc[k] = _mm256_setzero_ps();
+    const std::int8_t* p = q + j;
+    for (Eigen::Index i = 0; i < in; ++i, p += n_out) {
+      const __m256 xi = _mm256_set1_ps(x[i]);
+      for (int k = 0; k < 8; ++k) acc[k] = _mm256_fmadd_ps(xi, widen8(p + 8 * k), acc[k]);
+    }
+    for (int k = 0; k < 8; ++k)
+      _mm256_storeu_ps(o + j + 8 * k, _mm256_fmadd_ps(acc[k], _mm256_loadu_ps(scale + j + 8 * k),
+                                                      _mm256_loadu_ps(b + j + 8 * k)));
+  }
+  for (; j < n_out; j += 8) {
+    __m256 acc = _mm256_setzero_ps();
+    const std::int8_t* p = q + j;
+    for (Eigen::Index i = 0; i < in; ++i, p += n_out) acc = _mm256_fmadd_ps(_mm256_set1_ps(x[i]), widen8(p), acc);
+    _mm256_storeu_ps(o + j, _mm256_fmadd_ps(acc, _mm256_loadu_ps(scale + j), _mm256_loadu_ps(b + j)));
+  }
+}
+
+// R rows (a target's samples through the head), outputs in blocks of 8 * JB, R * JB accumulators in registers
+// (at most 12 of the 16 ymm); the same order and FMAs per output as the general kernel: the same results.
+template <int R, int JB>
+void linear_int8_rows(const float* x, Eigen::Index in, const std::int8_t* q, const float* scale, const float* b,
+                      Eigen::Index n_out, float* o) {
+  for (Eigen::Index j = 0; j < n_out; j += 8 * JB) {
+    __m256 acc[R][JB];
+    for (int r = 0; r < R; ++r)
+      for (int k = 0; k < JB; ++k) acc[r][k] = _mm256_setzero_ps();
+    const std::int8_t* p = q + j;
+    for (Eigen::Index i = 0; i < in; ++i, p += n_out) {
+      __m256 w[JB];
+      for (int k = 0; k < JB; ++k) w[k] = widen8(p + 8 * k);
+      for (int r = 0; r < R; ++r) {
+        const __m256 xi = _mm256_set1_ps(x[r * in + i]);
+        for (int k = 0; k < JB; ++k) acc[r][k] = _mm256_fmadd_ps(xi, w[k], acc[r][k]);
+      }
+    }
+    for (int r = 0; r < R; ++r)
+      for (int k = 0; k < JB; ++k)
+        _mm256_storeu_ps(o + r * n_out + j + 8 * k, _mm256_fmadd_ps(acc[r][k], _mm256_loadu_ps(scale + j + 8 * k),
+                                                                    _mm256_loadu_ps(b + j + 8 * k)));
+  }
+}
+
 void linear_int8(const MatF& x, const std::int8_t* q, const float* scale, const float* b, Eigen::Index n_out,
                  MatF& out) {
   const Eigen::Index R = x.rows(), in = x.cols();
+  if (R == 1) {
+    out.resize(1, n_out);
+    return linear_int8_row(x.data(), in, q, scale, b, n_out, out.data());
+  }
+  if (R <= 8 && n_out % 16 == 0) {
+    out.resize(R, n_out);
+    const float* xd = x.data();
+    float* od = out.data();
+    switch (R) {
+      case 2: return linear_int8_rows<2, 2>(xd, in, q, scale, b, n_out, od);
+      case 3: return linear_int8_rows<3, 2>(xd, in, q, scale, b, n_out, od);
+      case 4: return linear_int8_rows<4, 2>(xd, in, q, scale, b, n_out, od);
+      case 5: return linear_int8_rows<5, 2>(xd, in, q, scale, b, n_out, od);
+      case 6: return linear_int8_rows<6, 2>(xd, in, q, scale, b, n_out, od);
+      case 7: return linear_int8_rows<7, 1>(xd, in, q, scale, b, n_out, od);
+      default: return linear_int8_rows<8, 1>(xd, in, q, scale, b, n_out, od);
+    }
+  }
   out.setZero(R, n_out);
-  auto widen = [](const std::int8_t* p) {  // 8 int8 -> 8 floats
-    return _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64((const __m128i*)p)));
-  };
+  auto widen = widen8;
   for (Eigen::Index i = 0; i < in; i += 4) {
     const std::int8_t* q0 = q + i * n_out;
     for (Eigen::Index j = 0; j < n_out; j += 8) {
