@@ -278,108 +278,31 @@ void require_finite32(const Arr32& a, const char* name) {
     if (!std::isfinite(d[i])) throw py::value_error(std::string(name) + " contains NaN or inf");
 }
 
-std::vector<float> vec_of(const Arr32& a) { return std::vector<float>(a.data(), a.data() + a.size()); }
 
-std::unique_ptr<OneStepForward> make_onestep(
-    int n_heads, const Arr32& query_w, const Arr32& query_b, const Arr32& norm1_w, const Arr32& norm1_b,
-    const Arr32& in_proj_w, const Arr32& in_proj_b, const Arr32& out_proj_w, const Arr32& out_proj_b,
-    const Arr32& norm2_w, const Arr32& norm2_b, const Arr32& linear1_w, const Arr32& linear1_b,
-    const Arr32& linear2_w, const Arr32& linear2_b, const Arr32& keys, const Arr32& values, const BoolArr& key_valid,
-    const Arr32& norm_w, const Arr32& norm_b, const Arr32& cond_w, const Arr32& cond_part, const Arr32& ada_w,
-    const Arr32& ada_b, const Arr32& x_w, const Arr32& x_b, const Arr32& mlp1_w, const Arr32& mlp1_b,
-    const Arr32& mlp2_w, const Arr32& mlp2_b, const Arr32& out_w, const Arr32& out_b, const Arr32& mask,
-    const std::string& isa) {
-  require(n_heads >= 1, "n_heads must be >= 1");
-  require_shape(query_w, {9, {kAny, "d"}}, "query_w");
-  const py::ssize_t d = query_w.shape(1);
-  require(d >= 1 && d % n_heads == 0, "n_heads must divide d_model (d=" + std::to_string(d) + ")");
-  const py::ssize_t h = n_heads, dh = d / n_heads, d3 = 3 * d;
-  require_shape(in_proj_w, {{kAny, "L"}, {d, "d"}, {d3, "3d"}}, "in_proj_w");
-  const py::ssize_t L = in_proj_w.shape(0);
-  require_shape(linear1_w, {{L, "L"}, {d, "d"}, {kAny, "ff"}}, "linear1_w");
-  const py::ssize_t ff = linear1_w.shape(2);
-  require_shape(key_valid, {{kAny, "K"}}, "key_valid");
-  const py::ssize_t K = key_valid.shape(0);
-  require_shape(cond_w, {{d, "d"}, {kAny, "C"}}, "cond_w");
-  const py::ssize_t C = cond_w.shape(1);
-  require_shape(x_w, {{kAny, "n_max"}, {kAny, "W"}}, "x_w");
-  const py::ssize_t n_max = x_w.shape(0), W = x_w.shape(1);
-  require_shape(mlp1_w, {{kAny, "blocks"}, {W, "W"}, {kAny, "mlp"}}, "mlp1_w");
-  const py::ssize_t nb = mlp1_w.shape(0), mlp = mlp1_w.shape(2), n_mod = (3 * nb + 2) * W;
-  const std::vector<std::pair<const Arr32*, const char*>> all = {
-      {&query_w, "query_w"}, {&query_b, "query_b"}, {&norm1_w, "norm1_w"}, {&norm1_b, "norm1_b"},
-      {&in_proj_w, "in_proj_w"}, {&in_proj_b, "in_proj_b"}, {&out_proj_w, "out_proj_w"},
-      {&out_proj_b, "out_proj_b"}, {&norm2_w, "norm2_w"}, {&norm2_b, "norm2_b"}, {&linear1_w, "linear1_w"},
-      {&linear1_b, "linear1_b"}, {&linear2_w, "linear2_w"}, {&linear2_b, "linear2_b"}, {&keys, "keys"},
-      {&values, "values"}, {&norm_w, "norm_w"}, {&norm_b, "norm_b"}, {&cond_w, "cond_w"},
-      {&cond_part, "cond_part"}, {&ada_w, "ada_w"}, {&ada_b, "ada_b"}, {&x_w, "x_w"}, {&x_b, "x_b"},
-      {&mlp1_w, "mlp1_w"}, {&mlp1_b, "mlp1_b"}, {&mlp2_w, "mlp2_w"}, {&mlp2_b, "mlp2_b"}, {&out_w, "out_w"},
-      {&out_b, "out_b"}, {&mask, "mask"}};
-  require_shape(query_b, {{d, "d"}}, "query_b");
-  for (auto [a, name] : {std::make_pair(&norm1_w, "norm1_w"), std::make_pair(&norm1_b, "norm1_b"),
-                         std::make_pair(&out_proj_b, "out_proj_b"), std::make_pair(&norm2_w, "norm2_w"),
-                         std::make_pair(&norm2_b, "norm2_b"), std::make_pair(&linear2_b, "linear2_b")})
-    require_shape(*a, {{L, "L"}, {d, "d"}}, name);
-  require_shape(in_proj_b, {{L, "L"}, {d3, "3d"}}, "in_proj_b");
-  require_shape(out_proj_w, {{L, "L"}, {d, "d"}, {d, "d"}}, "out_proj_w");
-  require_shape(linear1_b, {{L, "L"}, {ff, "ff"}}, "linear1_b");
-  require_shape(linear2_w, {{L, "L"}, {ff, "ff"}, {d, "d"}}, "linear2_w");
-  require_shape(keys, {{L, "L"}, {h, "h"}, {K, "K"}, {dh, "dh"}}, "keys");
-  require_shape(values, {{L, "L"}, {h, "h"}, {K, "K"}, {dh, "dh"}}, "values");
-  require_shape(norm_w, {{d, "d"}}, "norm_w");
-  require_shape(norm_b, {{d, "d"}}, "norm_b");
-  require_shape(cond_part, {{C, "C"}}, "cond_part");
-  require_shape(ada_w, {{C, "C"}, {n_mod, "n_mod"}}, "ada_w");
-  require_shape(ada_b, {{n_mod, "n_mod"}}, "ada_b");
-  require_shape(x_b, {{W, "W"}}, "x_b");
-  require_shape(mlp1_b, {{nb, "blocks"}, {mlp, "mlp"}}, "mlp1_b");
-  require_shape(mlp2_w, {{nb, "blocks"}, {mlp, "mlp"}, {W, "W"}}, "mlp2_w");
-  require_shape(mlp2_b, {{nb, "blocks"}, {W, "W"}}, "mlp2_b");
-  require_shape(out_w, {{W, "W"}, {n_max, "n_max"}}, "out_w");
-  require_shape(out_b, {{n_max, "n_max"}}, "out_b");
-  require_shape(mask, {{n_max, "n_max"}}, "mask");
-  for (const auto& [a, name] : all) require_finite32(*a, name);
-
-  OneStepWeights w;
-  w.size = OneStepSizes{n_heads, (int)d, (int)L, (int)ff, (int)K, (int)C, (int)W, (int)nb, (int)mlp, (int)n_max};
-  w.query_w = vec_of(query_w);
-  w.query_b = vec_of(query_b);
-  w.norm1_w = vec_of(norm1_w);
-  w.norm1_b = vec_of(norm1_b);
-  w.in_proj_w = vec_of(in_proj_w);
-  w.in_proj_b = vec_of(in_proj_b);
-  w.out_proj_w = vec_of(out_proj_w);
-  w.out_proj_b = vec_of(out_proj_b);
-  w.norm2_w = vec_of(norm2_w);
-  w.norm2_b = vec_of(norm2_b);
-  w.linear1_w = vec_of(linear1_w);
-  w.linear1_b = vec_of(linear1_b);
-  w.linear2_w = vec_of(linear2_w);
-  w.linear2_b = vec_of(linear2_b);
-  w.keys = vec_of(keys);
-  w.values = vec_of(values);
-  for (py::ssize_t k = 0; k < K; ++k)
-    w.key_bias.push_back(key_valid.data()[k] ? 0.0f : -std::numeric_limits<float>::infinity());
-  w.norm_w = vec_of(norm_w);
-  w.norm_b = vec_of(norm_b);
-  w.cond_w = vec_of(cond_w);
-  w.cond_part = vec_of(cond_part);
-  w.ada_w = vec_of(ada_w);
-  w.ada_b = vec_of(ada_b);
-  w.x_w = vec_of(x_w);
-  w.x_b = vec_of(x_b);
-  w.mlp1_w = vec_of(mlp1_w);
-  w.mlp1_b = vec_of(mlp1_b);
-  w.mlp2_w = vec_of(mlp2_w);
-  w.mlp2_b = vec_of(mlp2_b);
-  w.out_w = vec_of(out_w);
-  w.out_b = vec_of(out_b);
-  w.mask = vec_of(mask);
-  try {
-    return std::make_unique<OneStepForward>(std::move(w), isa);
-  } catch (const std::invalid_argument& e) {
-    throw py::value_error(e.what());
-  }
+// The forward pass for one chain from a network's weights in one structure (the safetensors bytes of
+// `morphik.learn.weights.weights_bytes`): parsed and checked (CheckpointError), the robot encoded in C++
+// (encode_robot), as the Solver does.
+std::unique_ptr<OneStepForward> make_onestep(const py::bytes& weights, const Arr& w, const Arr& p, const Arr& lower,
+                                             const Arr& upper, const Arr& M, const std::string& isa, bool int8) {
+  require_shape(lower, {{kAny, "n"}}, "lower");
+  const py::ssize_t n = lower.shape(0);
+  require_shape(w, {{n, "n"}, 3}, "w");
+  require_shape(p, {{n, "n"}, 3}, "p");
+  require_shape(upper, {{n, "n"}}, "upper");
+  require_shape(M, {4, 4}, "M");
+  for (const auto& [a, name] : {std::make_pair(&w, "w"), std::make_pair(&p, "p"), std::make_pair(&lower, "lower"),
+                                std::make_pair(&upper, "upper"), std::make_pair(&M, "M")})
+    require_finite(*a, name);
+  Chain c;
+  c.n = (int)n;
+  c.w.assign(w.data(), w.data() + 3 * n);
+  c.p.assign(p.data(), p.data() + 3 * n);
+  c.lower.assign(lower.data(), lower.data() + n);
+  c.upper.assign(upper.data(), upper.data() + n);
+  std::copy(M.data(), M.data() + 16, c.M.begin());
+  const std::string bytes = weights;
+  const OneStepModel model = parse_weights(bytes.data(), bytes.size(), "<network>");
+  return std::make_unique<OneStepForward>(encode_robot(model, c), isa, int8);
 }
 
 
@@ -796,18 +719,12 @@ PYBIND11_MODULE(_core, m) {
      "Capsule self-collision of packed chains, one q each.");
 
   py::class_<OneStepForward>(m, "_OneStepForward",
-      "The one-step network's forward pass for one cached robot (morphik.fastpath.FastOneStep's C++ backend).\n"
-      "Weights float32, matrices (in, out); per-layer arrays stacked on a first axis of L layers, head-block\n"
-      "arrays on one of `blocks`; keys/values (L, h, K, dh) and key_valid (K,) from OneStepIK.robot_cache.\n"
-      "isa: auto (the fastest this CPU runs), generic, avx2 or avx512.")
-      .def(py::init(&make_onestep), py::kw_only(), py::arg("n_heads"), py::arg("query_w"), py::arg("query_b"),
-           py::arg("norm1_w"), py::arg("norm1_b"), py::arg("in_proj_w"), py::arg("in_proj_b"), py::arg("out_proj_w"),
-           py::arg("out_proj_b"), py::arg("norm2_w"), py::arg("norm2_b"), py::arg("linear1_w"),
-           py::arg("linear1_b"), py::arg("linear2_w"), py::arg("linear2_b"), py::arg("keys"), py::arg("values"),
-           py::arg("key_valid"), py::arg("norm_w"), py::arg("norm_b"), py::arg("cond_w"), py::arg("cond_part"),
-           py::arg("ada_w"), py::arg("ada_b"), py::arg("x_w"), py::arg("x_b"), py::arg("mlp1_w"), py::arg("mlp1_b"),
-           py::arg("mlp2_w"), py::arg("mlp2_b"), py::arg("out_w"), py::arg("out_b"), py::arg("mask"),
-           py::arg("isa") = "auto")
+      "The one-step network's forward pass for one chain (morphik.solve.fastpath.FastOneStep's C++ backend),\n"
+      "from the network's weights as safetensors bytes (morphik.learn.weights.weights_bytes) and the chain\n"
+      "(w, p (n,3), lower, upper (n,), M (4,4)): the robot is encoded here, as the Solver does. isa: auto (the\n"
+      "fastest this CPU runs), generic, avx2 or avx512; int8: one target's pass on int8 weights.")
+      .def(py::init(&make_onestep), py::arg("weights"), py::arg("w"), py::arg("p"), py::arg("lower"),
+           py::arg("upper"), py::arg("M"), py::kw_only(), py::arg("isa") = "auto", py::arg("int8") = false)
       .def_property_readonly("n_max", [](const OneStepForward& f) { return f.size().n_max; })
       .def_property_readonly("n_mod", [](const OneStepForward& f) { return f.size().n_mod(); })
       .def_property_readonly("isa", [](const OneStepForward& f) { return std::string(f.isa()); },

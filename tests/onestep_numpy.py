@@ -1,10 +1,13 @@
 """The one-step network's forward pass in NumPy: the reference the compiled `_OneStepForward` and the torch
 model are held to in tests/test_fastpath.py (the package runs the C++ pass, `morphik.solve.fastpath`)."""
+import copy
 import math
 
 import numpy as np
+import torch
 
-from morphik.solve.fastpath import FastOneStep
+from morphik.learn.tokens import chain_tensors
+from morphik.robot.chain import pack
 
 try:  # exact GELU needs erf; SciPy is a dependency of Pinocchio's stack but keep a fallback
     from scipy.special import erf as _erf
@@ -37,11 +40,42 @@ def _rot6d(R: np.ndarray) -> np.ndarray:
     return R[..., :, :2].transpose(0, 2, 1).reshape(R.shape[0], 6)
 
 
-class NumpyOneStep(FastOneStep):
-    """`FastOneStep`'s weight arrays run by NumPy (float32), step by step as the torch model does."""
+class NumpyOneStep:
+    """The network's weights as float32 arrays and the robot's encoding by torch (`OneStepIK.robot_cache`), run
+    by NumPy step by step as the torch model does: independent of the C++ encoding and kernels."""
 
     def __init__(self, net, chain):
-        super().__init__(net, chain)
+        c = net.config
+        self.n_heads, self.d, self.W = c.n_heads, c.d_model, c.head_width
+        self.blocks = c.head_blocks
+        f32 = lambda t: t.detach().float().cpu().numpy().copy()  # noqa: E731
+        if any(t.dtype != torch.float32 for t in net.parameters()):
+            net = copy.deepcopy(net).float()
+        sd = {k: f32(v) for k, v in net.state_dict().items()}
+        with torch.inference_mode():
+            cache = net.robot_cache(chain_tensors(pack([chain]), dtype=torch.float32))
+        self.mask = cache.mask[0].numpy().astype(np.float32)                       # (9,)
+        self.valid = cache.valid[0].numpy()
+        self.keys = [f32(k[0]) for k in cache.keys]                                 # (h, L_r, dh)
+        self.values = [f32(v[0]) for v in cache.values]
+        self.cond_part = f32(cache.cond_part[0])                                    # (cond,)
+        self.q_w, self.q_b = sd["query_in.weight"].T.copy(), sd["query_in.bias"]
+        self.layers = []
+        for i in range(c.n_layers):
+            p = f"encoder.layers.{i}."
+            self.layers.append(dict(
+                g1=sd[p + "norm1.weight"], b1=sd[p + "norm1.bias"], g2=sd[p + "norm2.weight"], b2=sd[p + "norm2.bias"],
+                w_in=sd[p + "self_attn.in_proj_weight"].T.copy(), b_in=sd[p + "self_attn.in_proj_bias"],
+                w_o=sd[p + "self_attn.out_proj.weight"].T.copy(), b_o=sd[p + "self_attn.out_proj.bias"],
+                w1=sd[p + "linear1.weight"].T.copy(), c1=sd[p + "linear1.bias"],
+                w2=sd[p + "linear2.weight"].T.copy(), c2=sd[p + "linear2.bias"]))
+        self.gn, self.bn = sd["encoder.norm.weight"], sd["encoder.norm.bias"]
+        self.cond_wq = sd["cond.0.weight"][:, -self.d:].T.copy()                    # (d, cond)
+        self.ada_w, self.ada_b = sd["ada.weight"].T.copy(), sd["ada.bias"]
+        self.x_w, self.x_b = sd["x_in.weight"].T.copy(), sd["x_in.bias"]
+        self.head = [(sd[f"blocks.{i}.mlp.0.weight"].T.copy(), sd[f"blocks.{i}.mlp.0.bias"],
+                      sd[f"blocks.{i}.mlp.2.weight"].T.copy(), sd[f"blocks.{i}.mlp.2.bias"]) for i in range(self.blocks)]
+        self.out_w, self.out_b = sd["out.weight"].T.copy(), sd["out.bias"]
         self.key_bias = np.where(self.valid, 0.0, -np.inf).astype(np.float32)            # (L_r,)
         self.scale = np.float32(1.0 / math.sqrt(self.d // self.n_heads))
 

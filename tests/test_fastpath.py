@@ -1,6 +1,7 @@
 """The one-step model's fast path (morphik.solve.fastpath): the C++ forward pass (`_core._OneStepForward`, every
 instruction set this CPU runs) and the NumPy reference (onestep_numpy.py) agree with the torch model, through
-`encode` + `head` and through `robot_cache` + `encode_query` + `head`, to 1e-4; bad input raises ValueError."""
+`encode` + `head` and through `robot_cache` + `encode_query` + `head`, to 1e-4; bad input raises ValueError or,
+for bad weights, CheckpointError."""
 import numpy as np
 import pytest
 import torch
@@ -76,9 +77,8 @@ def test_cpp_numpy_and_torch_agree(default_net, dof):
     assert np.abs(ada).max() > 0.1 and np.abs(x_full - z).max() > 0.1  # the head is exercised
     assert np.abs(x_full - x_query).max() <= TOL
     assert np.abs(x_np - x_full).max() <= TOL and np.abs(ref.modulation(Tc) - ada).max() <= TOL
-    arrays = ref.cpp_arrays()
     for isa in ISAS:
-        f = _core._OneStepForward(**arrays, isa=isa)
+        f = FastOneStep(default_net, chain, isa=isa).cpp
         assert f.isa == isa
         x = f.forward(Tc, z)
         assert x.dtype == np.float32 and x.shape == (5, 7, 9)
@@ -99,7 +99,7 @@ def test_tiny_preset_agrees():
     assert np.abs(x - x_full).max() <= TOL and np.abs(x - x_query).max() <= TOL
     assert np.abs(x - NumpyOneStep(net, chain)(Tc, z)).max() <= TOL
     for isa in ISAS:
-        f = _core._OneStepForward(**fast.cpp_arrays(), isa=isa)
+        f = FastOneStep(net, chain, isa=isa).cpp
         assert np.abs(f.forward(Tc, z) - x_full).max() <= TOL, isa
 
 
@@ -150,25 +150,31 @@ def test_wrong_call_shapes_raise(default_net):
             fast(T, zz)
 
 
-def test_wrong_weight_shapes_raise(default_net):
-    """Every weight array of the wrong shape raises ValueError (not a crash); so do NaN weights and an unknown
-    instruction set."""
-    arrays = FastOneStep(default_net, CHAINS[7]).cpp_arrays()
-    _core._OneStepForward(**arrays)
-    for name, a in arrays.items():
-        if name == "n_heads":
-            continue
-        for bad in (a.reshape(-1)[:-1] if a.ndim == 1 else a[..., :-1], a[None], a.reshape(-1)[None]):
-            with pytest.raises(ValueError, match=r"must have shape \(|n_heads must divide"):
-                _core._OneStepForward(**dict(arrays, **{name: bad}))
-    with pytest.raises(ValueError, match="n_heads must divide"):
-        _core._OneStepForward(**dict(arrays, n_heads=3))
-    nan = arrays["ada_w"].copy()
-    nan[0, 0] = np.nan
-    with pytest.raises(ValueError, match="ada_w contains NaN or inf"):
-        _core._OneStepForward(**dict(arrays, ada_w=nan))
+def test_bad_weights_or_chain_raise(default_net):
+    """The weights reach C++ in one structure (safetensors bytes): truncated bytes, a NaN weight or a tensor of the
+    wrong shape raise CheckpointError; a chain of the wrong shape and an unknown instruction set ValueError."""
+    from morphik.errors import CheckpointError
+    from morphik.learn.weights import weights_bytes
+
+    c = CHAINS[7]
+    data = weights_bytes(default_net.state_dict(), default_net.config_dict(), "F32")
+    _core._OneStepForward(data, c.w, c.p, c.lower, c.upper, c.M)
+    with pytest.raises(CheckpointError):
+        _core._OneStepForward(data[: len(data) // 2], c.w, c.p, c.lower, c.upper, c.M)
+    sd = {k: v.clone() for k, v in default_net.state_dict().items()}
+    sd["ada.weight"][0, 0] = float("nan")
+    with pytest.raises(CheckpointError, match="NaN or inf in tensor .ada.weight."):
+        _core._OneStepForward(weights_bytes(sd, default_net.config_dict(), "F32"), c.w, c.p, c.lower, c.upper, c.M)
+    sd = {k: v.clone() for k, v in default_net.state_dict().items()}
+    sd["ada.weight"] = sd["ada.weight"][:-1]
+    with pytest.raises(CheckpointError, match="ada.weight"):
+        _core._OneStepForward(weights_bytes(sd, default_net.config_dict(), "F32"), c.w, c.p, c.lower, c.upper, c.M)
+    for args, name in [((c.w[:-1], c.p, c.lower, c.upper, c.M), "w"), ((c.w, c.p[:, :2], c.lower, c.upper, c.M), "p"),
+                       ((c.w, c.p, c.lower, c.upper[:-1], c.M), "upper"), ((c.w, c.p, c.lower, c.upper, c.M[:3]), "M")]:
+        with pytest.raises(ValueError, match=rf"^{name} must have shape \("):
+            _core._OneStepForward(data, *args)
     with pytest.raises(ValueError, match="isa 'sse9' is not available"):
-        _core._OneStepForward(**arrays, isa="sse9")
+        _core._OneStepForward(data, c.w, c.p, c.lower, c.upper, c.M, isa="sse9")
 
 
 def test_model_seeds_use_the_cpp_backend(default_net):

@@ -132,22 +132,17 @@ def self_collision_packed(w: ArrayLike, p: ArrayLike, M: ArrayLike, dof: ArrayLi
 _F32 = NDArray[np.float32]
 
 class _OneStepForward:
-    """The one-step network's forward pass for one cached robot: `morphik.solve.fastpath.FastOneStep`'s C++ backend
-    (build it with `FastOneStep(net, chain)`, or from `FastOneStep.cpp_arrays()`).
+    """The one-step network's forward pass for one chain: `morphik.solve.fastpath.FastOneStep`'s C++ backend (build
+    it with `FastOneStep(net, chain)`).
 
-    float32 weights, matrices (in, out); per-layer arrays stacked on a first axis of L layers, head-block arrays on
-    one of `blocks`; keys/values (L, h, K, dh) and key_valid (K,) from `OneStepIK.robot_cache`. isa: "auto" (the
-    fastest this CPU runs), "generic", "avx2" or "avx512"; ValueError for one not available here.
+    weights: the network's safetensors bytes (`morphik.learn.weights.weights_bytes`), checked (CheckpointError);
+    w, p (n, 3), lower, upper (n,), M (4, 4): the chain, encoded here as the C++ Solver encodes its robot. isa:
+    "auto" (the fastest this CPU runs), "generic", "avx2" or "avx512"; ValueError for one not available here.
+    int8: one target's pass on int8 weights with a scale per output column.
     """
 
-    def __init__(self, *, n_heads: int, query_w: ArrayLike, query_b: ArrayLike, norm1_w: ArrayLike,
-                 norm1_b: ArrayLike, in_proj_w: ArrayLike, in_proj_b: ArrayLike, out_proj_w: ArrayLike,
-                 out_proj_b: ArrayLike, norm2_w: ArrayLike, norm2_b: ArrayLike, linear1_w: ArrayLike,
-                 linear1_b: ArrayLike, linear2_w: ArrayLike, linear2_b: ArrayLike, keys: ArrayLike, values: ArrayLike,
-                 key_valid: ArrayLike, norm_w: ArrayLike, norm_b: ArrayLike, cond_w: ArrayLike, cond_part: ArrayLike,
-                 ada_w: ArrayLike, ada_b: ArrayLike, x_w: ArrayLike, x_b: ArrayLike, mlp1_w: ArrayLike,
-                 mlp1_b: ArrayLike, mlp2_w: ArrayLike, mlp2_b: ArrayLike, out_w: ArrayLike, out_b: ArrayLike,
-                 mask: ArrayLike, isa: str = "auto") -> None: ...
+    def __init__(self, weights: bytes, w: ArrayLike, p: ArrayLike, lower: ArrayLike, upper: ArrayLike,
+                 M: ArrayLike, *, isa: str = "auto", int8: bool = False) -> None: ...
     @property
     def n_max(self) -> int: ...
     @property
