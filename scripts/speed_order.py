@@ -10,24 +10,31 @@ call over every dev-set target. Pause any training run first (SIGSTOP).
 from __future__ import annotations
 
 import argparse
-import sys
+import importlib.util
 import time
 from pathlib import Path
 
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent.parent / "shared" / "acceptance"))
+
+
+def load_check(path: Path):
+    """The acceptance check as a module, loaded from its file (no import path edited)."""
+    spec = importlib.util.spec_from_file_location("check", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def main() -> None:
-    import check
-    from trac_ik import TracIK
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--manifest", default=str(HERE.parent.parent / "shared" / "robots" / "manifest.json"))
+    ap.add_argument("--check", default=str(HERE.parent.parent / "shared" / "acceptance" / "check.py"))
     ap.add_argument("--targets", type=int, default=16)
     args = ap.parse_args()
+    check = load_check(Path(args.check))
+    from trac_ik import TracIK
     rng = np.random.default_rng(4)
     flush_buffer = np.ones(1 << 20)  # 8 MB: more than this CPU's L2 and its share of L3
     times: dict[str, list] = {}

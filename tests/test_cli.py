@@ -84,9 +84,10 @@ def _script_commands() -> dict:
 SCRIPTS = _script_commands()
 
 
-DEV_TOOLS = {"mutate"}
+DEV_TOOLS = {"mutate", "speed_order"}
 """Scripts that are tools of the checkout, not package features (scripts/mutate.py edits a copy of the source
-tree): exempt from being thin, still barred from sys.path."""
+tree; scripts/speed_order.py times the acceptance check's own calls): exempt from being thin, still barred from
+sys.path."""
 
 
 def test_every_script_is_a_thin_entry_point():
