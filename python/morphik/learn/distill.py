@@ -41,7 +41,7 @@ from .flow import euler
 from .model import MorphIK
 from .tokens import ChainTensors, chain_tensors
 from .training.config import warmup_then_decay
-from .training.loop import SaveCadence, StopOnSignal
+from .training.loop import SaveCadence, StopOnSignal, finish_run
 from .training.loss import pose_losses
 from .training.monitor import sample_errors
 from .training.step import TrainStep
@@ -578,12 +578,7 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
         if stop:
             stop_reason = "signal" if stopper.flag else "time"
             break
-    if bar is not None:
-        bar.close()
-    if stop_reason == "steps":
-        save(export=True)
-    for s, h in old.items():
-        signal.signal(s, h)
+    finish_run(bar, stop_reason, save, old)
     return {"progress": dict(prog), "metrics": history[-1] if history else {}, "stop": stop_reason, "ema": ema,
             "device": str(dev), "data": data_kind}
 

@@ -57,6 +57,21 @@ class StopOnSignal:
         self.flag = True
 
 
+def finish_run(bar: Any, stop_reason: str, save: Callable[..., None], handlers: dict,
+               final_eval: Optional[Callable[[], None]] = None) -> None:
+    """The end of a training loop (training and distillation): the progress bar closed; when the step budget ran
+    out (not a signal or the clock, which saved already), a last evaluation and the final export; the signal
+    handlers the loop replaced restored."""
+    if bar is not None:
+        bar.close()
+    if stop_reason == "steps":
+        if final_eval is not None:
+            final_eval()
+        save(export=True)
+    for s, h in handlers.items():
+        signal.signal(s, h)
+
+
 class SaveCadence:
     """When a run writes its state (`last.pt`) and when it exports: every `ckpt_minutes` and `export_minutes` of
     the run's wall time, and whenever it stops (an export then too). One rule for training and distillation."""
@@ -292,14 +307,7 @@ def train(cfg: TrainConfig, model_cfg: Optional[ModelConfig] = None, resume: boo
             if stop:
                 stop_reason = "signal" if stopper.flag else "time"
                 break
-    if bar is not None:
-        bar.close()
-    if stop_reason == "steps":
-        if is_main:
-            do_eval()
-        save(export=True)
-    for s, h in old_handlers.items():
-        signal.signal(s, h)
+    finish_run(bar, stop_reason, save, old_handlers, do_eval if is_main else None)
     out = {"progress": dict(prog), "metrics": history[-1] if history else {}, "stop": stop_reason}
     out["model"], out["ema"] = model, ema
     if world > 1:
