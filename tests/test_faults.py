@@ -267,14 +267,23 @@ def test_a_kill_inside_the_checkpoint_write_leaves_the_previous_checkpoint(kille
 WRITER = textwrap.dedent('''
     """Writes 4 MB blobs k = 0, 1, ... to one path through morphik's atomic write, loaded from its file so the
     child starts in milliseconds (fault tests' child)."""
-    import importlib.util, sys
-    from pathlib import Path
+    import importlib.util, sys, time
     spec = importlib.util.spec_from_file_location("files", sys.argv[1])
     files = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(files)
     path = sys.argv[2]
+
+    def write(tmp, k):
+        """4 MB in 16 flushed pieces with a pause after each, as a large torch.save spends its time writing
+        (a single write_bytes is over in a fraction of the rename that follows it, on ext4 the longer part)."""
+        with open(tmp, "wb") as f:
+            for _ in range(16):
+                f.write(bytes([k % 256]) * 250_000)
+                f.flush()
+                time.sleep(0.0005)
+
     for k in range(10**6):
-        files.atomic_write(path, lambda tmp: Path(tmp).write_bytes(bytes([k % 256]) * 4_000_000))
+        files.atomic_write(path, lambda tmp: write(tmp, k))
         print("wrote", k, flush=True)
 ''')
 
@@ -302,7 +311,7 @@ def test_a_writer_killed_at_random_moments_never_leaves_a_torn_file(tmp_path):
         data = path.read_bytes()
         assert len(data) == 4_000_000 and data.count(data[:1]) == len(data), "a torn file"
         assert data[0] in (done[-1] % 256, (done[-1] + 1) % 256), (data[0], done[-1])
-        torn = len(list(tmp_path.glob(".blob.*.tmp.bin")))
+        torn = len(list(tmp_path.glob(".blob.*.tmp.bin")))  # the torn temporary files so far, one per kill inside a write
     assert torn > 0, "no kill landed inside a write"
 
 
