@@ -81,54 +81,32 @@ void linear_half(const MatF& x, const std::uint16_t* w, const float* b, Eigen::I
   }
 }
 
-// out = x W + b with W (in, out) row-major as int8 q and per-column scales; the same shape rules as linear_half.
 inline __m256 widen8(const std::int8_t* p) {  // 8 int8 -> 8 floats
   return _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64((const __m128i*)p)));
 }
 
-// One row (a single target's encoder pass and modulation): the outputs in blocks of 64 (one cache line of int8
-// per input row) with eight accumulators in registers, so the FMAs run as eight independent chains instead of
-// one chain through `out` in memory. Each output sums over the inputs in the same order as the general kernel
-// below, with the same FMAs: the results are the same, bit for bit.
-void linear_int8_row(const float* x, Eigen::Index in, const std::int8_t* q, const float* scale, const float* b,
-                     Eigen::Index n_out, float* o) {
-  Eigen::Index j = 0;
-  for (; j + 64 <= n_out; j += 64) {
-    __m256 acc[8];
-    for (int k = 0; k < 8; ++k) acc[k] = _mm256_setzero_ps();
-    const std::int8_t* p = q + j;
-    for (Eigen::Index i = 0; i < in; ++i, p += n_out) {
-      const __m256 xi = _mm256_set1_ps(x[i]);
-      for (int k = 0; k < 8; ++k) acc[k] = _mm256_fmadd_ps(xi, widen8(p + 8 * k), acc[k]);
-    }
-    for (int k = 0; k < 8; ++k)
-      _mm256_storeu_ps(o + j + 8 * k, _mm256_fmadd_ps(acc[k], _mm256_loadu_ps(scale + j + 8 * k),
-                                                      _mm256_loadu_ps(b + j + 8 * k)));
-  }
-  for (; j < n_out; j += 8) {
-    __m256 acc = _mm256_setzero_ps();
-    const std::int8_t* p = q + j;
-    for (Eigen::Index i = 0; i < in; ++i, p += n_out) acc = _mm256_fmadd_ps(_mm256_set1_ps(x[i]), widen8(p), acc);
-    _mm256_storeu_ps(o + j, _mm256_fmadd_ps(acc, _mm256_loadu_ps(scale + j), _mm256_loadu_ps(b + j)));
-  }
-}
-
-// R rows (a target's samples through the head), outputs in blocks of 8 * JB, R * JB accumulators in registers
-// (at most 12 of the 16 ymm); the same order and FMAs per output as the general kernel: the same results.
+// Outputs [j0, j1) of R rows, in blocks of 8 * JB, with R * JB accumulators in registers (at most 12 of the 16
+// ymm), so the FMAs run as independent chains rather than one chain through `out` in memory. Every output sums
+// over the inputs in order with one FMA each, whatever R and JB: the same results, bit for bit, for any split.
 template <int R, int JB>
-void linear_int8_rows(const float* x, Eigen::Index in, const std::int8_t* q, const float* scale, const float* b,
-                      Eigen::Index n_out, float* o) {
-  for (Eigen::Index j = 0; j < n_out; j += 8 * JB) {
+void linear_int8_block(const float* x, Eigen::Index in, const std::int8_t* q, const float* scale, const float* b,
+                       Eigen::Index n_out, float* o, Eigen::Index j0, Eigen::Index j1) {
+  for (Eigen::Index j = j0; j < j1; j += 8 * JB) {
     __m256 acc[R][JB];
     for (int r = 0; r < R; ++r)
       for (int k = 0; k < JB; ++k) acc[r][k] = _mm256_setzero_ps();
     const std::int8_t* p = q + j;
     for (Eigen::Index i = 0; i < in; ++i, p += n_out) {
-      __m256 w[JB];
-      for (int k = 0; k < JB; ++k) w[k] = widen8(p + 8 * k);
-      for (int r = 0; r < R; ++r) {
-        const __m256 xi = _mm256_set1_ps(x[r * in + i]);
-        for (int k = 0; k < JB; ++k) acc[r][k] = _mm256_fmadd_ps(xi, w[k], acc[r][k]);
+      if constexpr (R == 1) {  // widened as used: JB weights kept beside JB accumulators would spill
+        const __m256 xi = _mm256_set1_ps(x[i]);
+        for (int k = 0; k < JB; ++k) acc[0][k] = _mm256_fmadd_ps(xi, widen8(p + 8 * k), acc[0][k]);
+      } else {  // each weight widened once for the R rows
+        __m256 w[JB];
+        for (int k = 0; k < JB; ++k) w[k] = widen8(p + 8 * k);
+        for (int r = 0; r < R; ++r) {
+          const __m256 xi = _mm256_set1_ps(x[r * in + i]);
+          for (int k = 0; k < JB; ++k) acc[r][k] = _mm256_fmadd_ps(xi, w[k], acc[r][k]);
+        }
       }
     }
     for (int r = 0; r < R; ++r)
@@ -138,50 +116,39 @@ void linear_int8_rows(const float* x, Eigen::Index in, const std::int8_t* q, con
   }
 }
 
+// R rows, all outputs: blocks of 16 where they fit in registers and divide n_out, else of 8.
+template <int R>
+void linear_int8_rows(const float* x, Eigen::Index in, const std::int8_t* q, const float* scale, const float* b,
+                      Eigen::Index n_out, float* o) {
+  if (R <= 6 && n_out % 16 == 0)
+    linear_int8_block<R, 2>(x, in, q, scale, b, n_out, o, 0, n_out);
+  else
+    linear_int8_block<R, 1>(x, in, q, scale, b, n_out, o, 0, n_out);
+}
+
+// out = x W + b with W (in, out) row-major as int8 q and per-column scales; at most kHalfRows rows, n_out a
+// multiple of 8 (linear's rule). One row (a single target's encoder pass and modulation) takes 64 outputs per
+// block: one cache line of int8 per input row, eight accumulators.
 void linear_int8(const MatF& x, const std::int8_t* q, const float* scale, const float* b, Eigen::Index n_out,
                  MatF& out) {
   const Eigen::Index R = x.rows(), in = x.cols();
-  if (R == 1) {
-    out.resize(1, n_out);
-    return linear_int8_row(x.data(), in, q, scale, b, n_out, out.data());
-  }
-  if (R <= 8 && n_out % 16 == 0) {
-    out.resize(R, n_out);
-    const float* xd = x.data();
-    float* od = out.data();
-    switch (R) {
-      case 2: return linear_int8_rows<2, 2>(xd, in, q, scale, b, n_out, od);
-      case 3: return linear_int8_rows<3, 2>(xd, in, q, scale, b, n_out, od);
-      case 4: return linear_int8_rows<4, 2>(xd, in, q, scale, b, n_out, od);
-      case 5: return linear_int8_rows<5, 2>(xd, in, q, scale, b, n_out, od);
-      case 6: return linear_int8_rows<6, 2>(xd, in, q, scale, b, n_out, od);
-      case 7: return linear_int8_rows<7, 1>(xd, in, q, scale, b, n_out, od);
-      default: return linear_int8_rows<8, 1>(xd, in, q, scale, b, n_out, od);
+  out.resize(R, n_out);
+  const float* xd = x.data();
+  float* od = out.data();
+  switch (R) {
+    case 0: return;  // an empty batch
+    case 1: {
+      const Eigen::Index j64 = n_out / 64 * 64;
+      linear_int8_block<1, 8>(xd, in, q, scale, b, n_out, od, 0, j64);
+      return linear_int8_block<1, 1>(xd, in, q, scale, b, n_out, od, j64, n_out);
     }
-  }
-  out.setZero(R, n_out);
-  auto widen = widen8;
-  for (Eigen::Index i = 0; i < in; i += 4) {
-    const std::int8_t* q0 = q + i * n_out;
-    for (Eigen::Index j = 0; j < n_out; j += 8) {
-      const __m256 a0 = widen(q0 + j), a1 = widen(q0 + n_out + j), a2 = widen(q0 + 2 * n_out + j),
-                   a3 = widen(q0 + 3 * n_out + j);
-      for (Eigen::Index r = 0; r < R; ++r) {
-        const float* xr = x.data() + r * in + i;
-        float* o = out.data() + r * n_out + j;
-        __m256 acc = _mm256_loadu_ps(o);
-        acc = _mm256_fmadd_ps(_mm256_set1_ps(xr[0]), a0, acc);
-        acc = _mm256_fmadd_ps(_mm256_set1_ps(xr[1]), a1, acc);
-        acc = _mm256_fmadd_ps(_mm256_set1_ps(xr[2]), a2, acc);
-        acc = _mm256_fmadd_ps(_mm256_set1_ps(xr[3]), a3, acc);
-        _mm256_storeu_ps(o, acc);
-      }
-    }
-  }
-  for (Eigen::Index r = 0; r < R; ++r) {
-    float* o = out.data() + r * n_out;
-    for (Eigen::Index j = 0; j < n_out; j += 8)
-      _mm256_storeu_ps(o + j, _mm256_fmadd_ps(_mm256_loadu_ps(o + j), _mm256_loadu_ps(scale + j), _mm256_loadu_ps(b + j)));
+    case 2: return linear_int8_rows<2>(xd, in, q, scale, b, n_out, od);
+    case 3: return linear_int8_rows<3>(xd, in, q, scale, b, n_out, od);
+    case 4: return linear_int8_rows<4>(xd, in, q, scale, b, n_out, od);
+    case 5: return linear_int8_rows<5>(xd, in, q, scale, b, n_out, od);
+    case 6: return linear_int8_rows<6>(xd, in, q, scale, b, n_out, od);
+    case 7: return linear_int8_rows<7>(xd, in, q, scale, b, n_out, od);
+    default: return linear_int8_rows<8>(xd, in, q, scale, b, n_out, od);
   }
 }
 #endif

@@ -15,7 +15,7 @@ namespace {
 // Scratch tags: one per buffer that may be alive at the same time as another on one thread (scratch.hpp).
 enum : int { kPolishPE, kPolishRE, kScore, kRescueOrder, kRestartOrder, kRestartEP, kRestartEO, kRestartScore,
              kRestartStarts, kLastStep, kSelectOrder, kSelectStart, kFinalStarts, kFinalEP, kFinalEO, kFinalFound,
-             kBatchBest, kBatchFailing, kBatchFail, kBatchSolved };
+             kBatchBest, kBatchFailing, kBatchFail, kBatchSolved, kRestartOK };
 
 struct Polish {
   const ChainView& c;
@@ -126,12 +126,13 @@ struct Target {
     Scratch<double, kRestartEO> start_eo(k);
     Scratch<double, kRestartScore> start_score(k);
     Scratch<double, kRestartStarts> starts(k * n);
+    Scratch<char, kRestartOK> start_ok(k);
     for (int round = 0; k > 0 && round < opt.restart_rounds && !any_ok(); ++round) {
-      for (int j = 0; j < k; ++j) {
+      for (int j = 0; j < k; ++j) {  // each start's flag and rank, the veto asked once
         uniform_start(starts.data() + j * n, stream, start_ep[j], start_eo[j]);
-        start_score[j] = spec_score(opt, start_ep[j], start_eo[j]);
-        if (opt.admissible.accept && in_spec(opt, start_ep[j], start_eo[j]) && !opt.admissible(starts.data() + j * n))
-          start_score[j] += kVetoed;
+        const bool spec = in_spec(opt, start_ep[j], start_eo[j]);
+        start_ok[j] = spec && opt.admissible(starts.data() + j * n);
+        start_score[j] = spec_score(opt, start_ep[j], start_eo[j]) + (spec && !start_ok[j] ? kVetoed : 0.0);
       }
       std::iota(order.begin(), order.end(), 0);
       stable_order(order.data(), k, [&](int j) { return start_score[j]; });
@@ -143,7 +144,8 @@ struct Target {
         std::copy(starts.begin() + j * n, starts.begin() + (j + 1) * n, theta + s * n);
         ep[s] = start_ep[j];
         eo[s] = start_eo[j];
-        update(s);
+        ok[s] = start_ok[j];
+        score[s] = spec_score(opt, ep[s], eo[s]);
       }
     }
   }

@@ -449,7 +449,7 @@ void Solver::Impl::run(const BatchRequest& r, BatchResult& out, Work& w) {
   w.Tc.resize(16 * B);
   for (long b = 0; b < B; ++b) to_canonical(r.targets + 16 * b, w.Tc.data() + 16 * b);
   const double* Tc = w.Tc.data();
-  const Veto veto{this, &r};
+  Veto veto{this, &r};
   out.shortcut = false;
   out.q.resize(B * nq);
   out.angles.resize(B * n);
@@ -568,7 +568,7 @@ void Solver::Impl::run(const BatchRequest& r, BatchResult& out, Work& w) {
   PipelineOptions po = popt;
   po.polish_steps = r.polish_steps;
   po.select = r.closest_to == nullptr;
-  if (r.admissible) po.admissible = Admissible{&Veto::call, const_cast<Veto*>(&veto)};
+  if (r.admissible) po.admissible = Admissible{&Veto::call, &veto};
   double* ep = out.cand_position_error.data();
   double* eo = out.cand_orientation_error.data();
   if (w.okc_size < (size_t)B * S) {

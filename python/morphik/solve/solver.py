@@ -425,13 +425,8 @@ class Solver:
                                              self._geometry_data, q, True)
 
     def _collision_free(self, q_pin: np.ndarray) -> np.ndarray:
-        import pinocchio as pin
-
-        free = np.ones(len(q_pin), dtype=bool)
-        for i, q in enumerate(q_pin):
-            free[i] = not pin.computeCollisions(self.pin_model, self._pin_data, self.geometry_model,
-                                                self._geometry_data, q, True)
-        return free
+        """`_admissible` of each Pinocchio configuration of `q_pin (B,nq)`."""
+        return np.array([self._admissible(q) for q in q_pin], dtype=bool)
 
     def _converged(self, theta: np.ndarray, ep: np.ndarray, eo: np.ndarray) -> np.ndarray:
         """In spec, and collision-free when a geometry model is given; any leading shape."""
