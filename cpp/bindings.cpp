@@ -359,6 +359,7 @@ std::unique_ptr<Solver> make_solver(const Arr& w, const Arr& p, const Arr& lower
     else if (k == "restart_share") o.restart_share = v.cast<double>();
     else if (k == "restart_yield") o.restart_yield = v.cast<double>();
     else if (k == "early_stop") o.early_stop = v.cast<bool>();
+    else if (k == "lazy_polish") o.lazy_polish = v.cast<bool>();
     else if (k == "noise_scale") o.noise_scale = v.cast<double>();
     else if (k == "sample_noise_scale") o.sample_noise_scale = v.is_none() ? NAN : v.cast<double>();
     else if (k == "sample_symmetries") o.sample_symmetries = v.cast<bool>();
@@ -537,7 +538,7 @@ PYBIND11_MODULE(_core, m) {
                                int refine_steps, int refine_candidates, int restarts, int restart_rounds,
                                int restart_steps, int final_steps, bool select, double scale, std::uint64_t seed,
                                int final_candidates, int restart_targets, double restart_share,
-                               double restart_yield) {
+                               double restart_yield, bool lazy) {
     const ChainView c = chain_of(w, p, M);
     PipelineOptions opt;
     // early stop at the spec tolerances (a part of weight 0 counts as met); tolerances 0 turn it off
@@ -557,6 +558,7 @@ PYBIND11_MODULE(_core, m) {
     opt.restart_share = restart_share;
     opt.restart_yield = restart_yield;
     opt.select = select;
+    opt.lazy = lazy;
     return run_pipeline(c, lower, upper, theta, targets, opt, scale, seed);
   }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("lower"), py::arg("upper"), py::arg("theta"),
      py::arg("targets"), py::kw_only(), py::arg("polish_steps"), py::arg("damping"), py::arg("pos_weight"),
@@ -564,7 +566,7 @@ PYBIND11_MODULE(_core, m) {
      py::arg("refine_candidates"), py::arg("restarts"), py::arg("restart_rounds"), py::arg("restart_steps"),
      py::arg("final_steps"), py::arg("select") = true, py::arg("scale") = 1.0, py::arg("seed") = 0,
      py::arg("final_candidates") = 4, py::arg("restart_targets") = 8, py::arg("restart_share") = 0.05,
-     py::arg("restart_yield") = 0.25,
+     py::arg("restart_yield") = 0.25, py::arg("lazy") = false,
      "The candidate stages of a solve per target (polish, refine, uniform restarts, select, final polish) on\n"
      "canonical candidates theta (B,S,n) towards targets (B,4,4); tolerances pos_spec (chain units), rot_spec [rad].\n"
      "Returns (theta (B,S,n), pos_err (B,S), rot_err (B,S), ok (B,S)) and, with select, (pick (B,), selected (B,n),\n"
@@ -573,7 +575,8 @@ PYBIND11_MODULE(_core, m) {
      "up to final_steps steps towards machine precision on the best in-spec candidate, then on the next ones (up to\n"
      "final_candidates) while it stops short; the targets no candidate reached get restarts in chunks of\n"
      "max(restart_targets, ceil(restart_share * B)), nearest to spec first, the next chunk only while at least\n"
-     "restart_yield of the last one got solved.");
+     "restart_yield of the last one got solved. lazy (with select): the seeds polished best first by their own\n"
+     "errors, the first in spec that polishes to machine precision selected at once, the others left as seeded.");
 
   m.def("dls", [](const Arr& w, const Arr& p, const Arr& M, const Arr& lower, const Arr& upper, const Arr& q0,
                   const Arr& targets, int steps, double damping, double pos_weight, double rot_weight, bool adaptive,

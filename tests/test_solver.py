@@ -84,6 +84,30 @@ def test_converged_solutions_pass_pinocchio_fk_and_limits(solvers, name, dof):
         assert in_model_limits(model, solver, q)
 
 
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_lazy_polish_converges_where_every_seed_polished_does_and_leaves_seeds_unpolished(net, name):
+    """`lazy_polish` (the default) against every seed polished, on the same seeds (same `seed`): the same targets
+    converge, each lazy answer reaches its target under Pinocchio's FK to machine precision, and where a target's
+    best seed did it, the other seeds come back as seeded (the raw seeds of `polish_steps=0`), not polished."""
+    e = robots.get(name)
+    model = e.pinocchio_model()
+    data = model.createData()
+    lazy = Solver(model, tip=e.tip, base=e.base, checkpoint=net, options=SolverOptions(seed=3))
+    eager = Solver(model, tip=e.tip, base=e.base, checkpoint=net, options=SolverOptions(seed=3, lazy_polish=False))
+    T = pin_targets(e, model, 24, np.random.default_rng(5))
+    raw = lazy.solve(T, polish_steps=0)
+    a, b = lazy.solve(T), eager.solve(T)
+    assert a.converged.all() and b.converged.all()
+    untouched = np.all(a.samples.joint_angles == raw.samples.joint_angles, axis=-1)  # (B, S): seeds left as drawn
+    assert untouched.any(axis=1).sum() >= 4, "the best seed should settle some targets with the others unpolished"
+    assert not np.all(b.samples.joint_angles == raw.samples.joint_angles, axis=-1).any(axis=1).all()
+    for q, X in zip(a.q, T):
+        P = pin_pose(model, data, q, e.base, e.tip)
+        assert np.linalg.norm(P.translation - X[:3, 3]) < 1e-9
+        assert np.linalg.norm(pin.log3(P.rotation.T @ X[:3, :3])) < 1e-9
+        assert in_model_limits(model, lazy, q)
+
+
 def test_closest_to_returns_nearest_converged_candidate(solvers):
     """With `closest_to`, solve() returns the converged candidate nearest that configuration: no converged
     sample of the same solve is nearer, and a reference that already solves the target comes back itself."""

@@ -214,6 +214,25 @@ OneStepForward::OneStepForward(OneStepWeights w, const std::string& isa, bool in
         for (long k = 0; k < per[i]; ++k)
           append_int8(std::vector<float>(m.begin() + k * each, m.begin() + (k + 1) * each), outs[i], q8_, q8_scale_);
       }
+      // the pair-interleaved copies, at the same offsets after the standard ones (an odd row count has none:
+      // linear's fast path needs a multiple of 4 inputs)
+      const long N = (long)q8_.size();
+      q8_.resize(2 * N);
+      for (int i = 0; i < 8; ++i) {
+        const long each = per[i] > 0 ? (long)mats[i]->size() / per[i] : 0, out = outs[i];
+        const long in = out > 0 ? each / out : 0;
+        if (in % 2) continue;
+        for (long k = 0; k < per[i]; ++k) {
+          const std::int8_t* src = q8_.data() + q_at[i].first + k * each;
+          std::int8_t* dst = q8_.data() + N + q_at[i].first + k * each;
+          for (long p = 0; p < in / 2; ++p)
+            for (long j = 0; j < out; ++j) {
+              dst[p * 2 * out + 2 * j] = src[(2 * p) * out + j];
+              dst[p * 2 * out + 2 * j + 1] = src[(2 * p + 1) * out + j];
+            }
+        }
+      }
+      v_.q8_pairs = N;
       auto qv = [&](int i) { return q8_.data() + q_at[i].first; };
       auto sv = [&](int i) { return q8_scale_.data() + q_at[i].second; };
       v_.in_proj_q = qv(0), v_.out_proj_q = qv(1), v_.linear1_q = qv(2), v_.linear2_q = qv(3);

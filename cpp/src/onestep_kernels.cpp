@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #if defined(__F16C__) && defined(__FMA__)
 #include <immintrin.h>
 #endif
@@ -126,15 +127,73 @@ void linear_int8_rows(const float* x, Eigen::Index in, const std::int8_t* q, con
     linear_int8_block<R, 1>(x, in, q, scale, b, n_out, o, 0, n_out);
 }
 
+// One row, outputs [j0, j1) in blocks of 8 * JB: x rounded to 16-bit integers on a scale of its own (its largest
+// entry to +-32767, or less where `in` products could overflow 32 bits: ~100x finer than the weights' int8
+// rounding), weights `q2` in the pair-interleaved layout (View::q8_pairs), so that one 16-bit multiply-add
+// (vpmaddwd) takes two inputs for 8 outputs, summed exactly in 32-bit integers, with no widening to float.
+template <int JB>
+void linear_int16x_block(const std::int16_t* xq, float sx, Eigen::Index in, const std::int8_t* q2, const float* scale,
+                         const float* b, Eigen::Index n_out, float* o, Eigen::Index j0, Eigen::Index j1) {
+  const __m256 vsx = _mm256_set1_ps(sx);
+  for (Eigen::Index j = j0; j < j1; j += 8 * JB) {
+    __m256i acc[JB];
+    for (int k = 0; k < JB; ++k) acc[k] = _mm256_setzero_si256();
+    const std::int8_t* p = q2 + 2 * j;
+    for (Eigen::Index i = 0; i < in; i += 2, p += 2 * n_out) {
+      std::int32_t pair;
+      std::memcpy(&pair, xq + i, sizeof pair);
+      const __m256i xi = _mm256_set1_epi32(pair);
+      for (int k = 0; k < JB; ++k)
+        acc[k] = _mm256_add_epi32(
+            acc[k], _mm256_madd_epi16(xi, _mm256_cvtepi8_epi16(_mm_loadu_si128((const __m128i*)(p + 16 * k)))));
+    }
+    for (int k = 0; k < JB; ++k)
+      _mm256_storeu_ps(o + j + 8 * k, _mm256_fmadd_ps(_mm256_cvtepi32_ps(acc[k]),
+                                                      _mm256_mul_ps(vsx, _mm256_loadu_ps(scale + j + 8 * k)),
+                                                      _mm256_loadu_ps(b + j + 8 * k)));
+  }
+}
+
+// out = x W + b for one row x (1, in), in even and at most kMaxPairedInputs, through linear_int16x_block.
+constexpr Eigen::Index kMaxPairedInputs = 4096;
+void linear_int16x(const float* x, Eigen::Index in, const std::int8_t* q2, const float* scale, const float* b,
+                   Eigen::Index n_out, float* o) {
+  const Eigen::Index in8 = in / 8 * 8;
+  const __m256 sign = _mm256_set1_ps(-0.0f);
+  __m256 vm = _mm256_setzero_ps();
+  for (Eigen::Index i = 0; i < in8; i += 8) vm = _mm256_max_ps(vm, _mm256_andnot_ps(sign, _mm256_loadu_ps(x + i)));
+  float lanes[8];
+  _mm256_storeu_ps(lanes, vm);
+  float m = 0.0f;
+  for (float v : lanes) m = std::max(m, v);
+  for (Eigen::Index i = in8; i < in; ++i) m = std::max(m, std::abs(x[i]));
+  // |sum| <= in * 127 * L < 2^31
+  const float L = std::min(32767.0f, std::floor(2147483647.0f / (127.0f * (float)in)));
+  const float inv = m > 0.0f ? L / m : 0.0f;
+  std::int16_t xq[kMaxPairedInputs];
+  const __m256 vinv = _mm256_set1_ps(inv);
+  for (Eigen::Index i = 0; i < in8; i += 8) {  // rounded to nearest (even), as lrint
+    const __m256i v = _mm256_cvtps_epi32(_mm256_mul_ps(_mm256_loadu_ps(x + i), vinv));
+    _mm_storeu_si128((__m128i*)(xq + i), _mm_packs_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1)));
+  }
+  for (Eigen::Index i = in8; i < in; ++i) xq[i] = (std::int16_t)_mm_cvtss_si32(_mm_set_ss(x[i] * inv));
+  const float sx = m > 0.0f ? m / L : 0.0f;
+  const Eigen::Index j64 = n_out / 64 * 64;
+  linear_int16x_block<8>(xq, sx, in, q2, scale, b, n_out, o, 0, j64);
+  linear_int16x_block<1>(xq, sx, in, q2, scale, b, n_out, o, j64, n_out);
+}
+
 // out = x W + b with W (in, out) row-major as int8 q and per-column scales; at most kHalfRows rows, n_out a
 // multiple of 8 (linear's rule). One row (a single target's encoder pass and modulation) takes 64 outputs per
 // block: one cache line of int8 per input row, eight accumulators.
 void linear_int8(const MatF& x, const std::int8_t* q, const float* scale, const float* b, Eigen::Index n_out,
-                 MatF& out) {
+                 MatF& out, std::ptrdiff_t pairs) {
   const Eigen::Index R = x.rows(), in = x.cols();
   out.resize(R, n_out);
   const float* xd = x.data();
   float* od = out.data();
+  if (R == 1 && pairs != 0 && in % 2 == 0 && in <= kMaxPairedInputs)
+    return linear_int16x(xd, in, q + pairs, scale, b, n_out, od);
   switch (R) {
     case 0: return;  // an empty batch
     case 1: {
@@ -159,20 +218,21 @@ struct Mat {
   const std::uint16_t* h = nullptr;
   const std::int8_t* q = nullptr;
   const float* scale = nullptr;
+  std::ptrdiff_t pairs = 0;  // View::q8_pairs
 };
 
 // Matrix k of a stack (layer or block k) of (in, out) matrices, each form offset.
 Mat stacked(const float* w, const std::uint16_t* h, const std::int8_t* q, const float* scale, long k, long in,
-            long out) {
+            long out, std::ptrdiff_t pairs) {
   return Mat{w + k * in * out, h ? h + k * in * out : nullptr, q ? q + k * in * out : nullptr,
-             scale ? scale + k * out : nullptr};
+             scale ? scale + k * out : nullptr, pairs};
 }
 
 // out = x W + b, W (in, out) row-major; a few rows read the int8 or half form where the View has one
 void linear(const MatF& x, const Mat& m, const float* b, Eigen::Index n_out, MatF& out) {
 #if defined(__F16C__) && defined(__FMA__)
   if (x.rows() <= kHalfRows && x.cols() % 4 == 0 && n_out % 8 == 0) {
-    if (m.q) return linear_int8(x, m.q, m.scale, b, n_out, out);
+    if (m.q) return linear_int8(x, m.q, m.scale, b, n_out, out, m.pairs);
     if (m.h) return linear_half(x, m.h, b, n_out, out);
   }
 #endif
@@ -214,7 +274,7 @@ void modulation(const View& w, const double* Tc, long nb, float* ada_out) {
     a = x;
     layer_norm(a, w.norm1_w + l * d, w.norm1_b + l * d, 1e-5f);
     // (nb, 3d): q | k | v
-    linear(a, stacked(w.in_proj_w, w.in_proj_h, w.in_proj_q, w.in_proj_s, l, d, 3 * d), w.in_proj_b + l * 3 * d, 3 * d, y);
+    linear(a, stacked(w.in_proj_w, w.in_proj_h, w.in_proj_q, w.in_proj_s, l, d, 3 * d, w.q8_pairs), w.in_proj_b + l * 3 * d, 3 * d, y);
     for (long b = 0; b < nb; ++b) {
       for (int j = 0; j < h; ++j) {
         const long kv = ((long)l * h + j) * K * dh;
@@ -233,19 +293,19 @@ void modulation(const View& w, const double* Tc, long nb, float* ada_out) {
         o = (o + eq * v) / (sc.sum() + eq);
       }
     }
-    linear(att, stacked(w.out_proj_w, w.out_proj_h, w.out_proj_q, w.out_proj_s, l, d, d), w.out_proj_b + l * d, d, a);
+    linear(att, stacked(w.out_proj_w, w.out_proj_h, w.out_proj_q, w.out_proj_s, l, d, d, w.q8_pairs), w.out_proj_b + l * d, d, a);
     x += a;
     a = x;
     layer_norm(a, w.norm2_w + l * d, w.norm2_b + l * d, 1e-5f);
-    linear(a, stacked(w.linear1_w, w.linear1_h, w.linear1_q, w.linear1_s, l, d, ff), w.linear1_b + l * ff, ff, f);
+    linear(a, stacked(w.linear1_w, w.linear1_h, w.linear1_q, w.linear1_s, l, d, ff, w.q8_pairs), w.linear1_b + l * ff, ff, f);
     gelu_exact(f);
-    linear(f, stacked(w.linear2_w, w.linear2_h, w.linear2_q, w.linear2_s, l, ff, d), w.linear2_b + l * d, d, a);
+    linear(f, stacked(w.linear2_w, w.linear2_h, w.linear2_q, w.linear2_s, l, ff, d, w.q8_pairs), w.linear2_b + l * d, d, a);
     x += a;
   }
   layer_norm(x, w.norm_w, w.norm_b, 1e-5f);
-  linear(x, Mat{w.cond_w, w.cond_h, w.cond_q, w.cond_s}, w.cond_part, s.cond, pre);
+  linear(x, Mat{w.cond_w, w.cond_h, w.cond_q, w.cond_s, w.q8_pairs}, w.cond_part, s.cond, pre);
   pre.array() = pre.array() / (1.0f + (-pre.array()).exp());  // SiLU
-  linear(pre, Mat{w.ada_w, w.ada_h, w.ada_q, w.ada_s}, w.ada_b, s.n_mod(), ada_m);
+  linear(pre, Mat{w.ada_w, w.ada_h, w.ada_q, w.ada_s, w.q8_pairs}, w.ada_b, s.n_mod(), ada_m);
   Eigen::Map<MatF>(ada_out, nb, s.n_mod()) = ada_m;
 }
 
@@ -269,9 +329,9 @@ void head(const View& w, const float* ada_all, long S, long r0, long r1, const f
   for (int i = 0; i < s.blocks; ++i) {
     const long o = 3L * i * W;
     modulate(o);
-    linear(y, stacked(w.mlp1_w, w.mlp1_h, w.mlp1_q, w.mlp1_s, i, W, s.mlp), w.mlp1_b + (long)i * s.mlp, s.mlp, a);
+    linear(y, stacked(w.mlp1_w, w.mlp1_h, w.mlp1_q, w.mlp1_s, i, W, s.mlp, w.q8_pairs), w.mlp1_b + (long)i * s.mlp, s.mlp, a);
     gelu_tanh(a);
-    linear(a, stacked(w.mlp2_w, w.mlp2_h, w.mlp2_q, w.mlp2_s, i, s.mlp, W), w.mlp2_b + (long)i * W, W, dlt);
+    linear(a, stacked(w.mlp2_w, w.mlp2_h, w.mlp2_q, w.mlp2_s, i, s.mlp, W, w.q8_pairs), w.mlp2_b + (long)i * W, W, dlt);
     for (long r = 0; r < R; ++r) {  // hid += gate * mlp
       const float* gate = ada_all + ((r0 + r) / S) * n_mod + o + 2 * W;
       hid.row(r).array() += CRow(gate, W).array() * dlt.row(r).array();

@@ -15,7 +15,7 @@ namespace {
 // Scratch tags: one per buffer that may be alive at the same time as another on one thread (scratch.hpp).
 enum : int { kPolishPE, kPolishRE, kScore, kRescueOrder, kRestartOrder, kRestartEP, kRestartEO, kRestartScore,
              kRestartStarts, kLastStep, kSelectOrder, kSelectStart, kFinalStarts, kFinalEP, kFinalEO, kFinalFound,
-             kBatchBest, kBatchFailing, kBatchFail, kBatchSolved, kRestartOK };
+             kBatchBest, kBatchFailing, kBatchFail, kBatchSolved, kRestartOK, kLazyOrder, kLazyStart, kBatchDone };
 
 struct Polish {
   const ChainView& c;
@@ -95,6 +95,46 @@ struct Target {
     }
   }
 
+  // `polish_seeds` best first by the seeds' own errors, stopping at the first seed in spec after `polish_steps`
+  // that the final polish takes to kPrecision (written to `selected`, true). Where none does, every seed is
+  // polished as `polish_seeds` polishes it and false returned: the stages after it then run unchanged, on the
+  // same candidates. A good prior's best seed is usually the first one polished, so the others cost one FK each.
+  bool polish_seeds_lazily(double* selected, Selected& out) {
+    const int n = c.n;
+    for (int s = 0; s < S; ++s) {
+      polish(theta + s * n, T, opt.dls, 0, ep[s], eo[s]);
+      ok[s] = false;
+      score[s] = spec_score(opt, ep[s], eo[s]);
+    }
+    Scratch<int, kLazyOrder> order(S);
+    std::iota(order.begin(), order.end(), 0);
+    stable_order(order.data(), S, [&](int s) { return score[s]; });
+    int done = 0;  // order[0, done) polished
+    while (done < S) {
+      const int s = order[done++];
+      polish(theta + s * n, T, opt.dls, opt.polish_steps, ep[s], eo[s]);
+      update(s);
+      if (!ok[s]) continue;
+      if (opt.final_steps == 0) break;
+      Scratch<double, kLazyStart> start(n);
+      std::copy(theta + s * n, theta + (s + 1) * n, start.begin());
+      double e_p, e_o;
+      polish_to_precision(start.data(), e_p, e_o);
+      if (exact(e_p, e_o) && accepted(start.data(), e_p, e_o)) {
+        std::copy(start.begin(), start.end(), selected);
+        out = Selected{s, e_p, e_o, true};
+        return true;
+      }
+      break;
+    }
+    for (int j = done; j < S; ++j) {
+      const int s = order[j];
+      polish(theta + s * n, T, opt.dls, opt.polish_steps, ep[s], eo[s]);
+      update(s);
+    }
+    return false;
+  }
+
   // A target none of whose seeds reached it: `refine_steps` more on its best few, then the restarts.
   void rescue(std::uint64_t stream) {
     const int n = c.n;
@@ -106,6 +146,7 @@ struct Target {
         const int s = order[j];
         polish(theta + s * n, T, opt.dls, opt.refine_steps, ep[s], eo[s]);
         update(s);
+        if (ok[s] && opt.lazy && opt.select) break;  // lazy: the first in spec is the one selected
       }
     }
     if (opt.restarts > 0 && !any_ok()) restart(stream);
@@ -250,7 +291,12 @@ Selected solve_candidates(const ChainView& c, const double* lower, const double*
                           const Pose& T, const PipelineOptions& opt, std::uint64_t stream, double* ep, double* eo,
                           bool* ok, double* selected) {
   Target t(c, lower, upper, theta, S, T, opt, ep, eo, ok);
-  t.polish_seeds();
+  if (opt.lazy && opt.select && opt.polish_steps > 0) {
+    Selected out;
+    if (t.polish_seeds_lazily(selected, out)) return out;
+  } else {
+    t.polish_seeds();
+  }
   if (t.failing()) t.rescue(stream);
   return opt.select ? t.select(selected, final_stream(stream)) : Selected{};
 }
@@ -265,9 +311,12 @@ void solve_batch(const ChainView& c, const double* lower, const double* upper, d
   const long grain = std::max<long>(1, 256 / S);
   Scratch<double, kBatchBest> best(B);
   Scratch<char, kBatchFailing> failing(B);
+  Scratch<char, kBatchDone> done(B);  // selected by the lazy polish
+  const bool lazy = opt.lazy && opt.select && opt.polish_steps > 0;
   parallel_for(B, [&](long b) {
     Target t = target(b);
-    t.polish_seeds();
+    done[b] = lazy && t.polish_seeds_lazily(selected + b * n, picks[b]);
+    if (!lazy) t.polish_seeds();
     failing[b] = t.failing();
     best[b] = t.best_score();
   }, grain);
@@ -298,6 +347,7 @@ void solve_batch(const ChainView& c, const double* lower, const double* upper, d
   }
   if (!opt.select) return;
   parallel_for(B, [&](long b) {
+    if (done[b]) return;
     Target t = target(b);
     t.rescore();
     picks[b] = t.select(selected + b * n, final_stream(target_stream(seed, b)));

@@ -346,6 +346,7 @@ Solver::Solver(ImportedChain chain, SolverOptions options, const OneStepModel& w
   p.dls.pos_tol = o.early_stop ? p.pos_spec : 0.0;
   p.dls.rot_tol = o.early_stop ? p.rot_spec : 0.0;
   p.polish_steps = o.polish_steps;
+  p.lazy = o.lazy_polish;
   p.refine_steps = o.refine_steps;
   p.refine_candidates = o.refine_candidates;
   p.restarts = o.restarts;

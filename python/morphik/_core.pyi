@@ -55,7 +55,7 @@ def solve_candidates(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike,
                      pos_spec: float, rot_spec: float, early_stop: bool, refine_steps: int, refine_candidates: int,
                      restarts: int, restart_rounds: int, restart_steps: int, final_steps: int, select: bool = True,
                      scale: float = 1.0, seed: int = 0, final_candidates: int = 4, restart_targets: int = 8,
-                     restart_share: float = 0.05, restart_yield: float = 0.25) -> tuple:
+                     restart_share: float = 0.05, restart_yield: float = 0.25, lazy: bool = False) -> tuple:
     """A solve's candidate stages per target on canonical candidates theta (B, S, n) towards targets (B, 4, 4):
     polish_steps DLS steps on each (early stop at pos_spec / rot_spec when early_stop), refine_steps more on
     the best refine_candidates of a target none reached, up to restart_rounds rounds of restarts uniform seeds
@@ -63,7 +63,9 @@ def solve_candidates(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike,
     failing targets in chunks of max(restart_targets, ceil(restart_share * B)), nearest to spec first, the next
     chunk only while at least restart_yield of the last got solved; then with select the most accurate in-spec
     candidate and up to final_steps steps on it towards machine precision (active set, kept where better; the
-    next in-spec candidates up to final_candidates, then one round of restarts, where it stops short).
+    next in-spec candidates up to final_candidates, then one round of restarts, where it stops short). lazy
+    (with select): the seeds polished best first by their own errors, the first in spec that polishes to
+    machine precision selected at once, the others left as seeded.
 
     Returns (theta (B, S, n), pos_err (B, S), rot_err (B, S), ok (B, S) bool) and, with select, (pick (B,) int64,
     selected (B, n), pos_err (B,), rot_err (B,), ok (B,)); position errors divided by scale."""

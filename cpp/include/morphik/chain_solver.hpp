@@ -50,12 +50,14 @@ struct SolverOptions {
   double restart_share = 0.05;   // ceil(restart_share * B)), the next chunk only while restart_yield of the
   double restart_yield = 0.25;   // last one got solved (a single target always gets them)
   bool early_stop = true;        // each sample stops iterating once it is within the tolerances
+  bool lazy_polish = true;       // solve(): seeds polished best first, the first in spec that polishes exactly
+                                 // returned (the rest unpolished); false: every seed polished, the most accurate
   double noise_scale = 1.25;     // the prior's temperature in solve(): noise = noise_scale * N(0, I)
   double sample_noise_scale = 3.0;  // ... in sample() (NaN: noise_scale)
   bool sample_symmetries = true;    // sample() maps samples through the chain's wrist flips (and whole turns)
   // the Python solve() / sample() arguments
   int samples = 0;               // seeds per solve (0: 6 with model seeds, 16 with uniform ones, as in Python)
-  int polish_steps = 3;          // DLS steps on every seed (0: the best raw seed, no DLS at all)
+  int polish_steps = 3;          // DLS steps on each seed polished (0: the best raw seed, no DLS at all)
   int sample_polish_steps = 10;  // DLS steps on every sample()
   SeedSource seeds = SeedSource::Model;
   std::optional<std::uint64_t> seed;  // every call starts from this seed; none: one fresh stream per Solver

@@ -70,6 +70,9 @@ struct View {
                     *cond_q = nullptr, *ada_q = nullptr, *mlp1_q = nullptr, *mlp2_q = nullptr;
   const float *in_proj_s = nullptr, *out_proj_s = nullptr, *linear1_s = nullptr, *linear2_s = nullptr,
               *cond_s = nullptr, *ada_s = nullptr, *mlp1_s = nullptr, *mlp2_s = nullptr;
+  // Where set, each int8 matrix has a copy `q8_pairs` entries after it with its input rows interleaved in
+  // pairs (pair row p holds q[2p][j], q[2p+1][j] side by side for every j): the one-row kernel's layout.
+  std::ptrdiff_t q8_pairs = 0;
 };
 
 struct Kernels {

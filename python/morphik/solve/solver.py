@@ -6,7 +6,8 @@ A thin stateful wrapper over public stages, batched end to end:
 2. **canonical form** (C++): computed once; targets are mapped into the canonical frame;
 3. **seeds** (`morphik.solve.seeds`): `samples` starting configurations per target from the model, uniform within
    the limits, or any `SeedSource`;
-4. **polish** (`morphik.solve.polish.Polisher`): C++ DLS on every seed; targets no seed reached get
+4. **polish** (`morphik.solve.polish.Polisher`): C++ DLS on the seeds, best first by their own errors until one
+   is in spec and polishes exactly (`SolverOptions.lazy_polish`; off: every seed); targets no seed reached get
    `refine_steps` more on their best `refine_candidates`, then `restarts` uniform restarts (the same for
    every seed source, so comparisons are fair);
 5. **select** (C++): the most accurate in-spec sample, or the in-spec sample nearest a reference configuration
@@ -93,6 +94,13 @@ class SolverOptions:
             batch (one chunk), a batch the seeds serve badly still gets every rescue, and the bound is a count,
             not a time: a given seed reproduces the same result.
         early_stop: each sample stops iterating once it is within the tolerances.
+        lazy_polish: `solve()` polishes the seeds best first by their own errors and returns the first that is
+            in spec after `polish_steps` and polishes to machine precision; the refinement of a failing target
+            also stops at the first in spec. A good prior's best seed is usually that one, so the other seeds
+            cost one FK each (the seeds left unpolished keep their raw errors in `IKResult.samples`). Where no
+            seed does, every seed is polished and the stages run as without it. False: every seed polished,
+            the most accurate one selected (same convergence; the pick may differ). `closest_to` and
+            `sample()` polish every seed either way.
         seed: default seed of a call's random draws (None: a fresh draw every call); `seed=` of a call wins.
         threads: torch threads for the model (None: leave torch's setting alone; switching per call costs).
         noise_scale: the one-step prior's temperature: its noise draws are `noise_scale * N(0, I)` (a flow
@@ -130,6 +138,7 @@ class SolverOptions:
     restart_share: float = 0.05
     restart_yield: float = 0.25
     early_stop: bool = True
+    lazy_polish: bool = True
     seed: Optional[int] = None
     threads: Optional[int] = None
     noise_scale: float = 1.25
@@ -360,7 +369,7 @@ class Solver:
                        restart_steps=o.restart_steps, restart_rounds=o.restart_rounds, final_steps=o.final_steps,
                        final_candidates=o.final_candidates, restart_targets=o.restart_targets,
                        restart_share=o.restart_share, restart_yield=o.restart_yield, early_stop=o.early_stop,
-                       noise_scale=o.noise_scale, int8=o.int8, threads=0)
+                       lazy_polish=o.lazy_polish, noise_scale=o.noise_scale, int8=o.int8, threads=0)
         return _core.Solver(c.w, c.p, c.lower, c.upper, c.M, m.nq, m.idx_q, m.continuous, m.q_ref,
                             list(c.joint_names or [f"joint{i}" for i in range(c.n)]), c.name, self.base or "",
                             self.tip, weights=weights, seeds=kind, options=options)
@@ -446,7 +455,8 @@ class Solver:
         Args:
             samples: seeds per target from the seed source (None: `SolverOptions.samples`, whose default depends
                 on the seed source: 6 model seeds, 16 uniform ones).
-            polish_steps: DLS steps on every seed; 0 returns the raw best-of-`samples` seeds (no DLS, no
+            polish_steps: DLS steps on each seed polished (every seed, or best first until one converges:
+                `SolverOptions.lazy_polish`); 0 returns the raw best-of-`samples` seeds (no DLS, no
                 refinement, no restarts, no final polish).
             closest_to: a Pinocchio q `(nq,)` or `(B,nq)`: pick the converged candidate nearest to it in joint
                 space (continuous joints modulo 2 pi) instead of the most accurate one; the configuration
