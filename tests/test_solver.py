@@ -88,7 +88,8 @@ def test_converged_solutions_pass_pinocchio_fk_and_limits(solvers, name, dof):
 def test_lazy_polish_converges_where_every_seed_polished_does_and_leaves_seeds_unpolished(net, name):
     """`lazy_polish` (the default) against every seed polished, on the same seeds (same `seed`): the same targets
     converge, each lazy answer reaches its target under Pinocchio's FK to machine precision, and where a target's
-    best seed did it, the other seeds come back as seeded (the raw seeds of `polish_steps=0`), not polished."""
+    best seed did it, the other seeds come back as seeded (the raw seeds of `polish_steps=0`), not polished.
+    Where no candidate polishes exactly (one final step), the answer is exactly the eager one."""
     e = robots.get(name)
     model = e.pinocchio_model()
     data = model.createData()
@@ -106,6 +107,17 @@ def test_lazy_polish_converges_where_every_seed_polished_does_and_leaves_seeds_u
         assert np.linalg.norm(P.translation - X[:3, 3]) < 1e-9
         assert np.linalg.norm(pin.log3(P.rotation.T @ X[:3, :3])) < 1e-9
         assert in_model_limits(model, lazy, q)
+    # One final step seldom reaches machine precision: the lazy polish then stops early only where it did, and
+    # elsewhere falls back to every seed polished, the answer exactly the eager one.
+    short = dict(seed=3, final_steps=1)
+    a = Solver(model, tip=e.tip, base=e.base, checkpoint=net, options=SolverOptions(**short)).solve(T)
+    b = Solver(model, tip=e.tip, base=e.base, checkpoint=net, options=SolverOptions(**short, lazy_polish=False)).solve(T)
+    untouched = np.all(a.samples.joint_angles == raw.samples.joint_angles, axis=-1).any(axis=1)
+    assert (~untouched).sum() >= len(T) // 2  # mostly the fallback: the comparison below has substance
+    for k in np.flatnonzero(untouched):
+        P = pin_pose(model, data, a.q[k], e.base, e.tip)
+        assert np.linalg.norm(P.translation - T[k][:3, 3]) < 1e-9, "stopped early on an inexact answer"
+    np.testing.assert_array_equal(a.q[~untouched], b.q[~untouched])
 
 
 def test_closest_to_returns_nearest_converged_candidate(solvers):

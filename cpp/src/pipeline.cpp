@@ -115,17 +115,10 @@ struct Target {
       polish(theta + s * n, T, opt.dls, opt.polish_steps, ep[s], eo[s]);
       update(s);
       if (!ok[s]) continue;
-      if (opt.final_steps == 0) break;
-      Scratch<double, kLazyStart> start(n);
-      std::copy(theta + s * n, theta + (s + 1) * n, start.begin());
-      double e_p, e_o;
-      polish_to_precision(start.data(), e_p, e_o);
-      if (exact(e_p, e_o) && accepted(start.data(), e_p, e_o)) {
-        std::copy(start.begin(), start.end(), selected);
-        out = Selected{s, e_p, e_o, true};
-        return true;
-      }
-      break;
+      if (opt.final_steps == 0 || !settle(s)) break;
+      std::copy(theta + s * n, theta + (s + 1) * n, selected);
+      out = Selected{s, ep[s], eo[s], true};
+      return true;
     }
     for (int j = done; j < S; ++j) {
       const int s = order[j];
@@ -133,6 +126,22 @@ struct Target {
       update(s);
     }
     return false;
+  }
+
+  // Whether in-spec candidate s polishes to kPrecision (and the veto still accepts it); if so it is replaced by
+  // that polish, so that the selection picks it and its own final polish has nothing left to do.
+  bool settle(int s) {
+    const int n = c.n;
+    Scratch<double, kLazyStart> start(n);
+    std::copy(theta + s * n, theta + (s + 1) * n, start.begin());
+    double e_p, e_o;
+    polish_to_precision(start.data(), e_p, e_o);
+    if (!exact(e_p, e_o) || !accepted(start.data(), e_p, e_o)) return false;
+    std::copy(start.begin(), start.end(), theta + s * n);
+    ep[s] = e_p;
+    eo[s] = e_o;
+    score[s] = spec_score(opt, e_p, e_o);
+    return true;
   }
 
   // A target none of whose seeds reached it: `refine_steps` more on its best few, then the restarts.
@@ -146,7 +155,7 @@ struct Target {
         const int s = order[j];
         polish(theta + s * n, T, opt.dls, opt.refine_steps, ep[s], eo[s]);
         update(s);
-        if (ok[s] && opt.lazy && opt.select) break;  // lazy: the first in spec is the one selected
+        if (ok[s] && opt.lazy && opt.select && settle(s)) break;  // lazy: the first that polishes exactly
       }
     }
     if (opt.restarts > 0 && !any_ok()) restart(stream);

@@ -41,8 +41,9 @@ struct PipelineOptions {
   double restart_yield = 0.25;
   bool select = true;      // false: candidates only (the caller selects, e.g. nearest a reference)
   // With `select`: the seeds polished best first by their own errors, the first in spec that polishes to
-  // kPrecision selected at once (the rest keep their seeds and errors, not in spec); where none does, the
-  // stages run as without it. Off: every seed polished, the most accurate selected.
+  // kPrecision selected at once (the rest keep their seeds and errors, not in spec); the refinement of a failing
+  // target stops at its first candidate that polishes to kPrecision; where none does, the stages run exactly as
+  // without it. Off: every seed polished, the most accurate selected.
   bool lazy = false;
   Admissible admissible;   // in spec also needs this veto's consent (none by default)
 };

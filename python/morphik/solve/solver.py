@@ -96,9 +96,9 @@ class SolverOptions:
         early_stop: each sample stops iterating once it is within the tolerances.
         lazy_polish: `solve()` polishes the seeds best first by their own errors and returns the first that is
             in spec after `polish_steps` and polishes to machine precision; the refinement of a failing target
-            also stops at the first in spec. A good prior's best seed is usually that one, so the other seeds
+            stops the same way. A good prior's best seed is usually that one, so the other seeds
             cost one FK each (the seeds left unpolished keep their raw errors in `IKResult.samples`). Where no
-            seed does, every seed is polished and the stages run as without it. False: every seed polished,
+            candidate does, every seed is polished and the stages run exactly as without it. False: every seed polished,
             the most accurate one selected (same convergence; the pick may differ). `closest_to` and
             `sample()` polish every seed either way.
         seed: default seed of a call's random draws (None: a fresh draw every call); `seed=` of a call wins.
