@@ -53,7 +53,7 @@ struct SolverOptions {
   bool lazy_polish = true;       // solve(): seeds polished best first, the first in spec that polishes exactly
                                  // returned (the rest unpolished); false: every seed polished, the most accurate
   double noise_scale = 1.25;     // the prior's temperature in solve(): noise = noise_scale * N(0, I)
-  double sample_noise_scale = 3.0;  // ... in sample() (NaN: noise_scale)
+  double sample_noise_scale = 4.0;  // ... in sample() (NaN: noise_scale)
   bool sample_symmetries = true;    // sample() maps samples through the chain's wrist flips (and whole turns)
   // the Python solve() / sample() arguments
   int samples = 0;               // seeds per solve (0: 6 with model seeds, 16 with uniform ones, as in Python)

@@ -107,8 +107,8 @@ class SolverOptions:
             model's ODE always starts from N(0, I)). Above 1 spreads the samples over more solution branches
             at fewer samples in spec; 1.25 measured best on the dev arms (results/noise_scale.md).
         sample_noise_scale: the same temperature for `sample()`, which explores rather than solves: a hotter
-            prior spreads its samples over more solution branches (None: `noise_scale`; measured in
-            results/noise_scale.md).
+            prior spreads its samples over more solution branches (None: `noise_scale`; 4.0 measured best for
+            distinct arm shapes, results/noise_scale.md).
         sample_symmetries: `sample()` maps each sample through the chain's exact symmetries at random
             (`symmetry.ChainSymmetries`): the flip of each spherical wrist or shoulder (three axes through one
             point) and, with `sample(turns=True)`, whole turns (2 pi k, uniformly among those within the limits).
@@ -142,7 +142,7 @@ class SolverOptions:
     seed: Optional[int] = None
     threads: Optional[int] = None
     noise_scale: float = 1.25
-    sample_noise_scale: Optional[float] = 3.0
+    sample_noise_scale: Optional[float] = 4.0
     sample_symmetries: bool = True
     bf16: bool = False
     int8: bool = True
