@@ -9,30 +9,17 @@ Uses the acceptance check's own helpers (`../shared/acceptance/check.py`: its so
 """
 from __future__ import annotations
 
-import argparse
-import importlib.util
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-
-
-def load_check(path: Path):
-    """The acceptance check as a module, loaded from its file (no import path edited)."""
-    spec = importlib.util.spec_from_file_location("check", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from speed_order import check_arguments, load_check  # its neighbour in scripts/ (the script's own folder)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--manifest", default=str(HERE.parent.parent / "shared" / "robots" / "manifest.json"))
-    ap.add_argument("--check", default=str(HERE.parent.parent / "shared" / "acceptance" / "check.py"))
-    ap.add_argument("--targets", type=int, default=16)
+    ap = check_arguments(__doc__)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     check = load_check(Path(args.check))

@@ -27,12 +27,18 @@ def load_check(path: Path):
     return module
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def check_arguments(doc: str) -> argparse.ArgumentParser:
+    """A parser with the arguments of a tool that times the acceptance check's calls: the manifest, the check's
+    file and the targets per robot (scripts/single_target.py shares them)."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--manifest", default=str(HERE.parent.parent / "shared" / "robots" / "manifest.json"))
     ap.add_argument("--check", default=str(HERE.parent.parent / "shared" / "acceptance" / "check.py"))
     ap.add_argument("--targets", type=int, default=16)
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = check_arguments(__doc__).parse_args()
     check = load_check(Path(args.check))
     from trac_ik import TracIK
     rng = np.random.default_rng(4)

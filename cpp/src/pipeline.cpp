@@ -47,6 +47,9 @@ double spec_score(const PipelineOptions& opt, double ep, double eo) {
 
 namespace {
 
+// Whether the lazy polish applies: asked for, a selection to make, and seeds to polish.
+bool lazy(const PipelineOptions& opt) { return opt.lazy && opt.select && opt.polish_steps > 0; }
+
 // One target's candidates through the stages; the scores are kept beside the errors.
 struct Target {
   const ChainView& c;
@@ -109,21 +112,17 @@ struct Target {
     Scratch<int, kLazyOrder> order(S);
     std::iota(order.begin(), order.end(), 0);
     stable_order(order.data(), S, [&](int s) { return score[s]; });
-    int done = 0;  // order[0, done) polished
-    while (done < S) {
-      const int s = order[done++];
+    bool looking = true;  // until the first seed in spec: settled, or not (then the rest are only polished)
+    for (int s : order) {
       polish(theta + s * n, T, opt.dls, opt.polish_steps, ep[s], eo[s]);
       update(s);
-      if (!ok[s]) continue;
-      if (opt.final_steps == 0 || !settle(s)) break;
-      std::copy(theta + s * n, theta + (s + 1) * n, selected);
-      out = Selected{s, ep[s], eo[s], true};
-      return true;
-    }
-    for (int j = done; j < S; ++j) {
-      const int s = order[j];
-      polish(theta + s * n, T, opt.dls, opt.polish_steps, ep[s], eo[s]);
-      update(s);
+      if (!looking || !ok[s]) continue;
+      if (opt.final_steps > 0 && settle(s)) {
+        std::copy(theta + s * n, theta + (s + 1) * n, selected);
+        out = Selected{s, ep[s], eo[s], true};
+        return true;
+      }
+      looking = false;
     }
     return false;
   }
@@ -155,7 +154,7 @@ struct Target {
         const int s = order[j];
         polish(theta + s * n, T, opt.dls, opt.refine_steps, ep[s], eo[s]);
         update(s);
-        if (ok[s] && opt.lazy && opt.select && settle(s)) break;  // lazy: the first that polishes exactly
+        if (ok[s] && lazy(opt) && settle(s)) break;  // the first that polishes exactly
       }
     }
     if (opt.restarts > 0 && !any_ok()) restart(stream);
@@ -300,7 +299,7 @@ Selected solve_candidates(const ChainView& c, const double* lower, const double*
                           const Pose& T, const PipelineOptions& opt, std::uint64_t stream, double* ep, double* eo,
                           bool* ok, double* selected) {
   Target t(c, lower, upper, theta, S, T, opt, ep, eo, ok);
-  if (opt.lazy && opt.select && opt.polish_steps > 0) {
+  if (lazy(opt)) {
     Selected out;
     if (t.polish_seeds_lazily(selected, out)) return out;
   } else {
@@ -321,11 +320,10 @@ void solve_batch(const ChainView& c, const double* lower, const double* upper, d
   Scratch<double, kBatchBest> best(B);
   Scratch<char, kBatchFailing> failing(B);
   Scratch<char, kBatchDone> done(B);  // selected by the lazy polish
-  const bool lazy = opt.lazy && opt.select && opt.polish_steps > 0;
   parallel_for(B, [&](long b) {
     Target t = target(b);
-    done[b] = lazy && t.polish_seeds_lazily(selected + b * n, picks[b]);
-    if (!lazy) t.polish_seeds();
+    done[b] = lazy(opt) && t.polish_seeds_lazily(selected + b * n, picks[b]);
+    if (!lazy(opt)) t.polish_seeds();
     failing[b] = t.failing();
     best[b] = t.best_score();
   }, grain);
