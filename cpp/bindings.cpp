@@ -836,7 +836,7 @@ PYBIND11_MODULE(_core, m) {
            py::arg("seeds") = "model", py::arg("options") = py::dict())
       .def("solve", &run_solver, py::arg("targets"), py::kw_only(), py::arg("noise") = py::none(),
            py::arg("seeds") = py::none(), py::arg("q_init") = py::none(), py::arg("closest_to") = py::none(),
-           py::arg("polish_steps") = 3, py::arg("stream") = 0, py::arg("samples") = 0,
+           py::arg("polish_steps") = 8, py::arg("stream") = 0, py::arg("samples") = 0,
            py::arg("admissible") = py::none(),
            "B targets (B,4,4) in the base frame, with the prior's noise (B,S,n_max) float32 (temperature applied)\n"
            "or canonical seeds (B,S,n), or `samples` S seeds per target drawn here from `stream` by the seed\n"

@@ -176,7 +176,7 @@ class Solver:
                  idx_q: ArrayLike, continuous: ArrayLike, q_ref: ArrayLike, joint_names: list[str], name: str,
                  base: str, tip: str, *, weights: object = None, seeds: str = "model", options: dict = {}) -> None: ...
     def solve(self, targets: ArrayLike, *, noise: object = None, seeds: object = None, q_init: object = None,
-              closest_to: object = None, polish_steps: int = 3, stream: int = 0, samples: int = 0,
+              closest_to: object = None, polish_steps: int = 8, stream: int = 0, samples: int = 0,
               admissible: Optional[Callable[[_F], bool]] = None
               ) -> Optional[tuple[_F, _F, _F, _F, NDArray[np.bool_], Optional[tuple[_F, _F, _F, NDArray[np.bool_]]]]]:
         """B targets (B,4,4) in the base frame with the prior's noise (B,S,n_max) float32 (temperature applied) or

@@ -57,7 +57,7 @@ struct SolverOptions {
   bool sample_symmetries = true;    // sample() maps samples through the chain's wrist flips (and whole turns)
   // the Python solve() / sample() arguments
   int samples = 0;               // seeds per solve (0: 6 with model seeds, 16 with uniform ones, as in Python)
-  int polish_steps = 3;          // DLS steps on each seed polished (0: the best raw seed, no DLS at all)
+  int polish_steps = 8;          // DLS steps on each seed polished (0: the best raw seed, no DLS at all)
   int sample_polish_steps = 10;  // DLS steps on every sample()
   SeedSource seeds = SeedSource::Model;
   std::optional<std::uint64_t> seed;  // every call starts from this seed; none: one fresh stream per Solver
@@ -91,7 +91,7 @@ struct BatchRequest {
   long q_init_rows = 0;
   const double* closest_to = nullptr;  // (closest_rows, nq): pick the converged candidate nearest it
   long closest_rows = 0;
-  int polish_steps = 3;
+  int polish_steps = 8;
   std::uint64_t stream = 0;            // restart draws (target b: stream ^ 0xD1B54A32D192ED03 (b + 1))
   bool draw = false;                   // neither noise nor seeds: the S seeds of every target are drawn here, from
                                        // the seed source (the prior's noise at noise_scale, or uniform within the

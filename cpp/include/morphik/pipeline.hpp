@@ -23,7 +23,7 @@ struct PipelineOptions {
   DLSOptions dls;          // damping, weights, adaptive; pos_tol/rot_tol: early stop (0: off)
   double pos_spec = 1e-3;  // in spec: position error < pos_spec (chain units) where pos_weight > 0 ...
   double rot_spec = 0.0174532925199432957;  // ... and orientation error < rot_spec [rad] where rot_weight > 0
-  int polish_steps = 3;    // 0: errors of the seeds only, no refinement, no restarts, no final polish
+  int polish_steps = 8;    // 0: errors of the seeds only, no refinement, no restarts, no final polish
   int refine_steps = 30;   // more steps on the best `refine_candidates` seeds of a target none reached
   int refine_candidates = 4;
   int restarts = 16;       // uniform seeds within the limits replacing the worst candidates, per round

@@ -28,7 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "distill": ("morphik.commands.distill", "distil the flow model into the one-step student (scripts/distill.py)"),
     "sampler-table": ("morphik.commands.sampler_table", "seed sources side by side: uniform, flow, one-step (scripts/sampler_table.py)"),
     "robots-manifest": ("morphik.commands.robots_manifest", "the catalogue's arms as a manifest for the acceptance checks"),
-    "seed-budget": ("morphik.commands.seed_budget", "seeds per target: model counts vs uniform seeds (scripts/seed_budget.py)"),
+    "seed-budget": ("morphik.commands.seed_budget", "seeds and DLS steps per target, for each seed source (scripts/seed_budget.py)"),
     "orientation-diagnosis": ("morphik.commands.orientation_diagnosis", "the orientation gap, part by part (scripts/orientation_diagnosis.py, results/orientation.md)"),
     "precision": ("morphik.commands.precision", "exactness of solutions, cost of unreachable batches (scripts/precision.py)"),
     "scaling": ("morphik.commands.scaling", "the scaling study: held-out error against samples per model size (scripts/scaling.py)"),

@@ -1,9 +1,13 @@
-"""How many model seeds a `solve()` needs: single-target time and solve rate, and batch-512 throughput, for
-model seeds at several sample counts beside the uniform-seeded pipeline at its default (16), on one manifest's
-arms, each figure measured in the same run with the solvers interleaved per target (`SolverOptions.samples`
-and `solver.MODEL_SAMPLES` come from this table):
+"""How many seeds a `solve()` needs, and how many DLS steps each: single-target time and solve rate, and
+batch-512 throughput, for each seed source at several (samples, polish steps), on one manifest's arms, each
+figure measured in the same run with the solvers interleaved per target (the per-source defaults
+`solver.MODEL_SAMPLES`, `UNIFORM_SAMPLES`, `MODEL_POLISH_STEPS` and `UNIFORM_POLISH_STEPS` come from this table):
 
     morphik seed-budget --manifest ../shared/robots/manifest.json --out results/seed_budget.md
+    morphik seed-budget --configs uniform:16:3,uniform:16:6,model:6:3,model:2:6 --flush-mb 16
+
+`--flush-mb` overwrites a buffer that size before every single-target call, so each starts as cold as a call
+between other work does (`check.py speed` interleaves two solvers and TRAC-IK).
 """
 from __future__ import annotations
 
@@ -21,7 +25,9 @@ def build_parser(prog: str = "morphik seed-budget") -> Parser:
     ap = Parser(prog=prog, description=__doc__)
     ap.add_argument("--manifest", default=os.path.join("..", "shared", "robots", "manifest.json"))
     ap.add_argument("--targets", type=positive_int, default=24, help="single targets per arm")
-    ap.add_argument("--samples", default="16,8,6,4", help="model sample counts (comma list)")
+    ap.add_argument("--configs", default="uniform:16:3,model:16:3,model:8:3,model:6:3,model:4:3",
+                    help="comma list of seeds:samples:polish_steps; the first is the reference")
+    ap.add_argument("--flush-mb", type=float, default=0.0, help="overwrite this many MB before each single call")
     ap.add_argument("--batch", type=positive_int, default=512)
     ap.add_argument("--batch-every", type=positive_int, default=2, help="time the batch on every k-th arm")
     ap.add_argument("--out", default=None, help="write the tables as markdown here")
@@ -33,7 +39,8 @@ def run(a) -> int:
 
     root = os.path.dirname(a.manifest)
     arms = json.load(open(a.manifest))
-    configs = [("uniform", 16)] + [("model", int(k)) for k in a.samples.split(",")]
+    configs = [(k, int(s), int(p)) for k, s, p in (c.split(":") for c in a.configs.split(","))]
+    junk = np.zeros(int(a.flush_mb * 2 ** 20) // 8)
     t1 = {c: [] for c in configs}
     ok1 = {c: 0 for c in configs}
     thr = {c: [] for c in configs}
@@ -45,23 +52,25 @@ def run(a) -> int:
         chain = sv["model"].chain
         T = chain.fk(chain.random_q(a.targets, np.random.default_rng(i)))
         for c in configs:
-            sv[c[0]].solve(T[:1], samples=c[1])  # warm-up
+            sv[c[0]].solve(T[:1], samples=c[1], polish_steps=c[2])  # warm-up
         for X in T:
             n += 1
             for c in configs:
+                if junk.size:
+                    junk += 1.0
                 t0 = time.perf_counter()
-                r = sv[c[0]].solve(X, samples=c[1])
+                r = sv[c[0]].solve(X, samples=c[1], polish_steps=c[2])
                 t1[c].append(time.perf_counter() - t0)
                 ok1[c] += bool(r.converged[0])
         if i % a.batch_every == 0:
             B = chain.fk(chain.random_q(a.batch, np.random.default_rng(100 + i)))
             for c in configs:
-                sv[c[0]].solve(B, samples=c[1])
+                sv[c[0]].solve(B, samples=c[1], polish_steps=c[2])
             tb = {c: [] for c in configs}
             for rep in range(3):
                 for c in (configs if rep % 2 == 0 else configs[::-1]):
                     t0 = time.perf_counter()
-                    r = sv[c[0]].solve(B, samples=c[1])
+                    r = sv[c[0]].solve(B, samples=c[1], polish_steps=c[2])
                     tb[c].append(time.perf_counter() - t0)
                     if rep == 0:
                         okb[c].append(float(r.converged.mean()))
@@ -69,10 +78,10 @@ def run(a) -> int:
                 thr[c].append(a.batch / np.median(tb[c]))
         print(f"{e['name']}: done", flush=True)
     u1, ub = np.median(t1[configs[0]]), np.mean(thr[configs[0]])
-    lines = [f"| seeds | samples | single median ms | single mean ms | solved | median / uniform's | "
-             f"batch-{a.batch} poses/s | x uniform | batch solved |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = [f"| seeds | samples | polish steps | single median ms | single mean ms | solved | median / uniform's | "
+             f"batch-{a.batch} poses/s | x uniform | batch solved |", "|---|---|---|---|---|---|---|---|---|---|"]
     for c in configs:
-        lines.append(f"| {c[0]} | {c[1]} | {np.median(t1[c]) * 1e3:.3f} | {np.mean(t1[c]) * 1e3:.3f} | "
+        lines.append(f"| {c[0]} | {c[1]} | {c[2]} | {np.median(t1[c]) * 1e3:.3f} | {np.mean(t1[c]) * 1e3:.3f} | "
                      f"{ok1[c] / n:.1%} | {np.median(t1[c]) / u1:.2f} | {np.mean(thr[c]):,.0f} | "
                      f"{np.mean(thr[c]) / ub:.2f} | {np.mean(okb[c]):.2%} |")
     table = "\n".join(lines)

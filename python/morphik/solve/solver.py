@@ -45,7 +45,7 @@ if TYPE_CHECKING:  # torch loads with the first network (model seeds), not with 
     import torch
 
 __all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutions", "SAMPLE_POLISH_STEPS",
-           "MODEL_SAMPLES", "UNIFORM_SAMPLES"]
+           "POLISH_STEPS", "MODEL_SAMPLES", "UNIFORM_SAMPLES"]
 
 MODEL_SAMPLES = 6
 """Default seeds per target of a model-seeded `solve()`: the same solve rate as 16 on the dev arms at 0.84x the
@@ -53,6 +53,11 @@ uniform-seeded pipeline's single-target time and 1.67x its batch-512 throughput 
 UNIFORM_SAMPLES = 16
 """Default seeds per target of a `solve()` with uniform or custom seeds (the baseline's own default)."""
 
+POLISH_STEPS = 8
+"""Default DLS steps on each seed a `solve()` polishes, for either seed source. Under the lazy polish a seed in
+spec after these steps ends the solve, so more steps per seed mean fewer seeds polished and fewer targets sent
+to the rescue: 8 against 3 is 1.2-1.3x faster with model seeds and about 2x with uniform ones, at one target
+and at 512 (results/seed_budget.md)."""
 SAMPLE_POLISH_STEPS = 10
 """Default DLS steps of `Solver.sample` (results/polish_budget.md: 3 steps leave many 6-DoF targets without a
 solution; 10 cost little more)."""
@@ -448,14 +453,14 @@ class Solver:
         return ok
 
     # public calls ----------------------------------------------------------------------------------
-    def solve(self, targets: Any, samples: Optional[int] = None, polish_steps: int = 3, closest_to: Optional[Any] = None,
+    def solve(self, targets: Any, samples: Optional[int] = None, polish_steps: int = POLISH_STEPS, closest_to: Optional[Any] = None,
               q_init: Optional[Any] = None, seed: Optional[int] = None) -> IKResult:
         """One configuration per target (a `pinocchio.SE3`, a list of them, (4,4) or (B,4,4) in the base frame).
 
         Args:
             samples: seeds per target from the seed source (None: `SolverOptions.samples`, whose default depends
                 on the seed source: 6 model seeds, 16 uniform ones).
-            polish_steps: DLS steps on each seed polished (every seed, or best first until one converges:
+            polish_steps: DLS steps on each seed polished (`POLISH_STEPS`, 8; every seed, or best first until one converges:
                 `SolverOptions.lazy_polish`); 0 returns the raw best-of-`samples` seeds (no DLS, no
                 refinement, no restarts, no final polish).
             closest_to: a Pinocchio q `(nq,)` or `(B,nq)`: pick the converged candidate nearest to it in joint
