@@ -37,7 +37,7 @@ struct PipelineOptions {
   // multiple of a reachable one, while a batch the seeds serve badly still gets every rescue; the bound is a
   // count, not a time, so a given seed reproduces the same result.
   int restart_targets = 8;
-  double restart_share = 0.05;
+  double restart_share = 0.03;
   double restart_yield = 0.25;
   bool select = true;      // false: candidates only (the caller selects, e.g. nearest a reference)
   // With `select`: the seeds polished best first by their own errors, the first in spec that polishes to

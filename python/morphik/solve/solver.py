@@ -140,7 +140,7 @@ class SolverOptions:
     final_steps: int = 20
     final_candidates: int = 4
     restart_targets: int = 8
-    restart_share: float = 0.05
+    restart_share: float = 0.03
     restart_yield: float = 0.25
     early_stop: bool = True
     lazy_polish: bool = True
