@@ -120,6 +120,51 @@ def test_polished_teacher_targets_are_closer_to_their_targets():
     assert xp.abs().max() <= 1.0 and torch.all(xp[~ch.mask[:, None, :].expand_as(xp)] == 0)
 
 
+def test_exact_teacher_targets_mask_the_distillation_to_endpoints_in_spec():
+    """`teacher_exact`: `polish_targets(with_spec=True)` flags exactly the polished endpoints within 1e-3 of
+    reach and 1 degree, judged by float64 FK of the canonical chains (not the DLS's own errors); the loss then
+    regresses only those: the MSE part equals the per-draw MSE times that mask, averaged over every draw."""
+    from morphik.learn.distill import (EXACT_ORIENTATION, EXACT_POSITION, DeviceData, DistillConfig, _load_teacher,
+                                       distillation_loss, polish_targets, teacher_map)
+    from morphik.learn import kinematics
+
+    teacher, _ = _load_teacher(str(TEACHER))
+    ch, T, _ = DeviceData(_pool(2), "cpu").batch(48, torch.Generator().manual_seed(0))
+    z = torch.randn(48, 4, ch.w.shape[1], generator=torch.Generator().manual_seed(1)) * ch.mask[:, None, :].float()
+    x = teacher_map(teacher, ch, T, z, 4)
+    xp, spec = polish_targets(ch, T, x, 10, with_spec=True)
+    assert torch.equal(xp, polish_targets(ch, T, x, 10))
+    rows = torch.arange(48).repeat_interleave(4)
+    c64 = ch.to(dtype=torch.float64).index(rows)
+    T_hat = kinematics.fk(c64.w, c64.p, c64.M, c64.to_theta(xp.reshape(-1, xp.shape[-1]).double()))
+    T_ref = T.double()[rows]
+    e_p = (T_hat[:, :3, 3] - T_ref[:, :3, 3]).norm(dim=-1)
+    cos = ((T_ref[:, :3, :3].transpose(1, 2) @ T_hat[:, :3, :3]).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2
+    e_o = torch.arccos(cos.clamp(-1, 1))
+    judged = ((e_p < EXACT_POSITION) & (e_o < EXACT_ORIENTATION)).reshape(48, 4)
+    clear = ((e_p - EXACT_POSITION).abs() > 1e-6 * EXACT_POSITION).reshape(48, 4)  # not on the threshold itself
+    assert torch.equal(spec[clear], judged[clear])
+    assert 0.1 < float(spec.float().mean()) < 0.95      # a real mix of exact and inexact endpoints
+
+    torch.manual_seed(0)
+    net = OneStepIK(OneStepConfig(**ONESTEP_PRESETS["tiny"]))
+    parts = {}
+    for exact in (False, True):
+        cfg = DistillConfig(preset="tiny", teacher_steps=4, teacher_polish=10, teacher_exact=exact, lambda_fk=0.0,
+                            lambda_d=1.0, bf16=False)
+        with torch.no_grad():
+            _, parts[exact] = distillation_loss(net, teacher, ch, T, cfg, torch.Generator().manual_seed(9))
+    g = torch.Generator().manual_seed(9)
+    z = torch.randn(48, 4, ch.w.shape[1], generator=g) * ch.mask[:, None, :].float()
+    x_t, spec_t = polish_targets(ch, T, teacher_map(teacher, ch, T, z, 4), 10, with_spec=True)
+    with torch.no_grad():
+        x_s = net(ch, T, z).float()
+    mse = (((x_s - x_t) ** 2) * ch.mask[:, None, :].float()).sum(-1) / ch.dof.float()[:, None]
+    assert parts[False]["mse"] == pytest.approx(float(mse.mean()), rel=1e-5)
+    assert parts[True]["mse"] == pytest.approx(float((mse * spec_t.float()).mean()), rel=1e-5)
+    assert parts[True]["mse"] < parts[False]["mse"]
+
+
 @pytest.mark.parametrize("data", ["online", "device"])
 def test_resume_continues_exactly(tmp_path, pools, data):
     """8 steps at once equal 4 steps, a checkpoint and 4 resumed steps (both data sources, CPU)."""

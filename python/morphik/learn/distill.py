@@ -75,6 +75,8 @@ class DistillConfig:
     lambda_fk: float = 2.0
     lambda_wta: float = 0.0        # FK loss on the best of each target's draws only (winner takes all)
     teacher_polish: int = 0        # DLS steps (C++, on the CPU) on the teacher's endpoints before they become targets
+    teacher_exact: bool = False    # with teacher_polish: the MSE only on polished endpoints in spec (1e-3 of reach,
+                                   # 1 deg); the others pull the student through the FK terms alone
     w_pos: float = 5.0
     w_ori: float = 1.0
     beta: float = 0.1              # smooth-L1 transition (reach units / quaternion units)
@@ -210,10 +212,18 @@ def teacher_map(teacher: MorphIK, chains: ChainTensors, targets: torch.Tensor, z
     return x.float().clamp(-1.0, 1.0)
 
 
-def polish_targets(chains: ChainTensors, targets: torch.Tensor, x: torch.Tensor, steps: int) -> torch.Tensor:
+EXACT_POSITION = 1e-3
+"""A polished teacher endpoint is in spec within this position error [reach] ..."""
+EXACT_ORIENTATION = float(np.radians(1.0))
+"""... and this orientation error [rad] (`DistillConfig.teacher_exact`)."""
+
+
+def polish_targets(chains: ChainTensors, targets: torch.Tensor, x: torch.Tensor, steps: int,
+                   with_spec: bool = False):
     """The teacher's endpoints `x (B,S,9)` (normalised) after `steps` C++ DLS steps towards their targets: each
     draw moves to the exact solution of its own branch, so a student regressing them learns accuracy without
-    the collapse onto one branch that an FK loss on every draw causes. Runs on the CPU (`_core.dls_packed`)."""
+    the collapse onto one branch that an FK loss on every draw causes. Runs on the CPU (`_core.dls_packed`).
+    `with_spec`: also the mask `(B,S)` of endpoints within `EXACT_POSITION` and `EXACT_ORIENTATION`."""
     import morphik._core as _core
     from ..robot.chain import DEFAULT_DAMPING
 
@@ -223,10 +233,14 @@ def polish_targets(chains: ChainTensors, targets: torch.Tensor, x: torch.Tensor,
     ch = chains.to(device="cpu", dtype=torch.float64).index(rows)
     theta = ch.to_theta(x.detach().to("cpu", torch.float64).reshape(B * S, n))
     T = targets.detach().to("cpu", torch.float64)[rows]
-    q = _core.dls_packed(ch.w.numpy(), ch.p.numpy(), ch.M.numpy(), ch.dof.numpy(), ch.lower.numpy(),
-                         ch.upper.numpy(), theta.numpy(), T.numpy(), int(steps), DEFAULT_DAMPING, 1.0, 1.0, True)[0]
-    out = ch.to_x(torch.from_numpy(q)).reshape(B, S, n)
-    return out.to(device=dev, dtype=x.dtype).clamp(-1.0, 1.0)
+    q, ep, eo = _core.dls_packed(ch.w.numpy(), ch.p.numpy(), ch.M.numpy(), ch.dof.numpy(), ch.lower.numpy(),
+                                 ch.upper.numpy(), theta.numpy(), T.numpy(), int(steps), DEFAULT_DAMPING, 1.0, 1.0,
+                                 True)
+    out = ch.to_x(torch.from_numpy(q)).reshape(B, S, n).to(device=dev, dtype=x.dtype).clamp(-1.0, 1.0)
+    if not with_spec:
+        return out
+    spec = (ep[:, -1] < EXACT_POSITION) & (eo[:, -1] < EXACT_ORIENTATION)
+    return out, torch.from_numpy(spec).reshape(B, S).to(dev)
 
 
 def fk_losses(chains: ChainTensors, x: torch.Tensor, targets: torch.Tensor, beta: float
@@ -250,7 +264,10 @@ def distillation_loss(student: torch.nn.Module, teacher: MorphIK, chains: ChainT
     n = chains.w.shape[1]
     z = torch.randn(B, cfg.draws, n, generator=generator, device=targets.device) * chains.mask[:, None, :].float()
     x_t = (teacher_fn or teacher_map)(teacher, chains, targets, z, cfg.teacher_steps, bf16=cfg.bf16)
-    if cfg.teacher_polish > 0:
+    exact = None
+    if cfg.teacher_polish > 0 and cfg.teacher_exact:
+        x_t, exact = polish_targets(chains, targets, x_t, cfg.teacher_polish, with_spec=True)
+    elif cfg.teacher_polish > 0:
         x_t = polish_targets(chains, targets, x_t, cfg.teacher_polish)
     with torch.autocast(device_type=targets.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
         x_s = student(chains, targets, z)
@@ -258,6 +275,8 @@ def distillation_loss(student: torch.nn.Module, teacher: MorphIK, chains: ChainT
     mask = chains.mask[:, None, :].float()
     dof = chains.dof.float()[:, None]
     mse = (((x_s - x_t) ** 2) * mask).sum(-1) / dof
+    if exact is not None:  # only exact solutions are regressed; the mean stays over every draw
+        mse = mse * exact.to(mse.dtype)
     pos, ori = fk_losses(chains, x_s, targets, cfg.beta)
     per_sample = cfg.w_pos * pos + cfg.w_ori * ori
     fk = per_sample.mean()
