@@ -17,7 +17,7 @@ import pytest
 import torch
 
 from morphik import Solver, SolverOptions
-from morphik.solve.solver import call_stream
+from morphik.solve.solver import POLISH_STEPS, call_stream
 from morphik.robots import real as robots
 from morphik.learn.checkpoint import default_checkpoint_path, load_checkpoint
 from morphik.robot.chain import pack
@@ -88,6 +88,7 @@ def robot_entries(name: str, net: torch.nn.Module) -> dict:
     for k in range(T.shape[0]):
         g = np.random.default_rng(100 + k)
         e[f"solve{k}_samples"] = np.array([float(solver.default_samples)])
+        e[f"solve{k}_polish_steps"] = np.array([float(POLISH_STEPS)])  # solve()'s default, which C++ replays
         e[f"solve{k}_stream"] = str(call_stream(g))  # a decimal string: 62 bits do not fit a float64
         res = solver.solve(T[k], seed=100 + k)
         e[f"solve{k}_q"], e[f"solve{k}_ep"], e[f"solve{k}_eo"] = res.q[0], res.position_error, res.orientation_error
@@ -98,6 +99,7 @@ def robot_entries(name: str, net: torch.nn.Module) -> dict:
         g = np.random.default_rng(200 + k)
         e[f"track{k}_q_init"] = q_init
         e[f"track{k}_samples"] = np.array([float(solver.default_samples)])
+        e[f"track{k}_polish_steps"] = np.array([float(POLISH_STEPS)])
         e[f"track{k}_stream"] = str(call_stream(g))
         res = solver.solve(T[k], q_init=q_init, seed=200 + k)
         e[f"track{k}_q"], e[f"track{k}_ep"], e[f"track{k}_eo"] = res.q[0], res.position_error, res.orientation_error

@@ -540,7 +540,7 @@ TEST_CASE("the Python pipeline, reproduced exactly from its stream (fixtures): t
       r.draw = true;  // the noise drawn here from the stream, as in the Python solve
       r.q_init = q_init;
       r.q_init_rows = q_init ? 1 : 0;
-      r.polish_steps = 3;
+      r.polish_steps = (int)f.a(key + "_polish_steps").v[0];  // the Python solve's default
       r.stream = std::stoull(f.s(key + "_stream"));
       BatchResult out;
       s.solve_batch(r, out);
