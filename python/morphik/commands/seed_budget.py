@@ -1,7 +1,7 @@
 """How many seeds a `solve()` needs, and how many DLS steps each: single-target time and solve rate, and
 batch-512 throughput, for each seed source at several (samples, polish steps), on one manifest's arms, each
-figure measured in the same run with the solvers interleaved per target (the per-source defaults
-`solver.MODEL_SAMPLES`, `UNIFORM_SAMPLES`, `MODEL_POLISH_STEPS` and `UNIFORM_POLISH_STEPS` come from this table):
+figure measured in the same run with the solvers interleaved per target (the defaults `solver.MODEL_SAMPLES`,
+`UNIFORM_SAMPLES` and `POLISH_STEPS`, shared by both seed sources, come from this table):
 
     morphik seed-budget --manifest ../shared/robots/manifest.json --out results/seed_budget.md
     morphik seed-budget --configs uniform:16:3,uniform:16:6,model:6:3,model:2:6 --flush-mb 16

@@ -56,7 +56,7 @@ UNIFORM_SAMPLES = 16
 POLISH_STEPS = 8
 """Default DLS steps on each seed a `solve()` polishes, for either seed source. Under the lazy polish a seed in
 spec after these steps ends the solve, so more steps per seed mean fewer seeds polished and fewer targets sent
-to the rescue: 8 against 3 is 1.2-1.3x faster with model seeds and about 2x with uniform ones, at one target
+to the rescue: 8 against 3 is 1.2-1.4x faster with model seeds and about 2x with uniform ones, at one target
 and at 512 (results/seed_budget.md)."""
 SAMPLE_POLISH_STEPS = 10
 """Default DLS steps of `Solver.sample` (results/polish_budget.md: 3 steps leave many 6-DoF targets without a
