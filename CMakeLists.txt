@@ -96,7 +96,7 @@ if(MORPHIK_SANITIZE)  # the generic kernels only: EIGEN_MALLOC_ALREADY_ALIGNED h
   set(MORPHIK_ONESTEP_ISAS generic)
 endif()
 set(MORPHIK_ISA_FLAGS_avx2 -mavx2 -mfma -mf16c)
-set(MORPHIK_ISA_FLAGS_avx512 -mavx2 -mfma -mf16c -mavx512f -mavx512dq -mavx512vl -mavx512bw)
+set(MORPHIK_ISA_FLAGS_avx512 -mavx2 -mfma -mf16c -mavx512f -mavx512dq -mavx512vl -mavx512bw -mavx512vnni)
 foreach(isa IN LISTS MORPHIK_ONESTEP_ISAS)
   add_library(onestep_${isa} OBJECT cpp/src/onestep_kernels.cpp)
   set_target_properties(onestep_${isa} PROPERTIES POSITION_INDEPENDENT_CODE ON CXX_VISIBILITY_PRESET hidden)

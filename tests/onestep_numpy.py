@@ -1,5 +1,10 @@
 """The one-step network's forward pass in NumPy: the reference the compiled `_OneStepForward` and the torch
-model are held to in tests/test_fastpath.py (the package runs the C++ pass, `morphik.solve.fastpath`)."""
+model are held to in tests/test_fastpath.py (the package runs the C++ pass, `morphik.solve.fastpath`).
+
+`NumpyOneStep(..., kernel=...)` is the reference of the int8 kernels (`_OneStepForward(int8=True)`): `kernel(rows)`
+names how a product of that many rows is computed: "float32"; "int8", each of the eight large matrices rounded to
+int8 with one scale per output column (per layer or block); or "int8+int16", the input rows also rounded to 16-bit
+integers on a scale of their own each and the products summed exactly in integers (onestep_kernels.cpp)."""
 import copy
 import math
 
@@ -40,11 +45,36 @@ def _rot6d(R: np.ndarray) -> np.ndarray:
     return R[..., :, :2].transpose(0, 2, 1).reshape(R.shape[0], 6)
 
 
+def _int8_columns(w: np.ndarray) -> tuple:
+    """`w (in, out)` as int8 `q` and per-column scales `s`, w ~ q * s: s = max |column| / 127 (1 for a zero column),
+    q = w / s rounded half away from zero in float32, as `append_int8` (onestep.cpp)."""
+    m = np.abs(w).max(axis=0)
+    s = np.where(m > 0, m / np.float32(127.0), np.float32(1.0)).astype(np.float32)
+    r = (w / s).astype(np.float32)
+    q = np.clip(np.sign(r) * np.floor(np.abs(r) + np.float32(0.5)), -127, 127)
+    return q.astype(np.int64), s
+
+
+def _int16_rows(x: np.ndarray) -> tuple:
+    """Rows of `x (R, in)` as 16-bit integers and a scale each: the largest entry to +-L (L <= 32767, so that `in`
+    products with int8 stay within 32 bits), rounded to nearest even (`quantize_row`, onestep_kernels.cpp)."""
+    n = x.shape[-1]
+    L = np.float32(min(32767.0, math.floor(2147483647.0 / (127.0 * n))))
+    m = np.abs(x).max(axis=-1, keepdims=True).astype(np.float32)
+    inv = np.where(m > 0, L / np.where(m > 0, m, 1), 0).astype(np.float32)
+    xq = np.rint((x * inv).astype(np.float32)).astype(np.int64)
+    return xq, np.where(m > 0, m / L, 0).astype(np.float32)
+
+
 class NumpyOneStep:
     """The network's weights as float32 arrays and the robot's encoding by torch (`OneStepIK.robot_cache`), run
-    by NumPy step by step as the torch model does: independent of the C++ encoding and kernels."""
+    by NumPy step by step as the torch model does: independent of the C++ encoding and kernels.
 
-    def __init__(self, net, chain):
+    kernel: `kernel(rows)` -> "float32", "int8" or "int8+int16", how a product of that many rows is computed
+    (module docstring); None: float32 throughout."""
+
+    def __init__(self, net, chain, kernel=None):
+        self.kernel = kernel or (lambda rows: "float32")
         c = net.config
         self.n_heads, self.d, self.W = c.n_heads, c.d_model, c.head_width
         self.blocks = c.head_blocks
@@ -78,6 +108,24 @@ class NumpyOneStep:
         self.out_w, self.out_b = sd["out.weight"].T.copy(), sd["out.bias"]
         self.key_bias = np.where(self.valid, 0.0, -np.inf).astype(np.float32)            # (L_r,)
         self.scale = np.float32(1.0 / math.sqrt(self.d // self.n_heads))
+        self._q = {}  # id of a large matrix -> its int8 form
+
+    def _mm(self, x: np.ndarray, w: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """`x @ w + b` for one of the large matrices, as the kernels compute it (float32, or int8 weights)."""
+        lead = x.shape[:-1]
+        x2 = x.reshape(-1, x.shape[-1])
+        kind = self.kernel(x2.shape[0])
+        if kind == "float32":
+            return x @ w + b
+        if id(w) not in self._q:
+            self._q[id(w)] = _int8_columns(w)
+        q, s = self._q[id(w)]
+        if kind == "int8+int16":
+            xq, sx = _int16_rows(x2)
+            y = (xq @ q).astype(np.float32) * (sx * s) + b
+        else:
+            y = x2 @ (q.astype(np.float32) * s) + b
+        return y.astype(np.float32).reshape(*lead, -1)
 
     def modulation(self, Tc: np.ndarray) -> np.ndarray:
         """AdaLN modulation `(B, n_mod)` for canonical targets `Tc (B,4,4)`."""
@@ -86,19 +134,19 @@ class NumpyOneStep:
         T = Tc.astype(np.float32)
         x = np.concatenate([T[:, :3, 3], _rot6d(T[:, :3, :3])], axis=1) @ self.q_w + self.q_b     # (B, d)
         for L, K, V in zip(self.layers, self.keys, self.values):
-            y = _ln(x, L["g1"], L["b1"]) @ L["w_in"] + L["b_in"]                                  # (B, 3d)
+            y = self._mm(_ln(x, L["g1"], L["b1"]), L["w_in"], L["b_in"])                                  # (B, 3d)
             q, k, v = y[:, :d].reshape(B, h, dh), y[:, d:2 * d].reshape(B, h, dh), y[:, 2 * d:].reshape(B, h, dh)
             s_r = np.einsum("bhd,hkd->bhk", q, K) * self.scale + self.key_bias                    # (B, h, L_r)
             s_q = (q * k).sum(-1, keepdims=True) * self.scale                                     # (B, h, 1)
             m = np.maximum(s_r.max(-1, keepdims=True), s_q)
             e_r, e_q = np.exp(s_r - m), np.exp(s_q - m)
             att = (np.einsum("bhk,hkd->bhd", e_r, V) + e_q * v) / (e_r.sum(-1, keepdims=True) + e_q)
-            x = x + att.reshape(B, d) @ L["w_o"] + L["b_o"]
-            x = x + _gelu_exact(_ln(x, L["g2"], L["b2"]) @ L["w1"] + L["c1"]) @ L["w2"] + L["c2"]
+            x = x + self._mm(att.reshape(B, d), L["w_o"], L["b_o"])
+            x = x + self._mm(_gelu_exact(self._mm(_ln(x, L["g2"], L["b2"]), L["w1"], L["c1"])), L["w2"], L["c2"])
         hq = _ln(x, self.gn, self.bn)
-        pre = self.cond_part + hq @ self.cond_wq
+        pre = self._mm(hq, self.cond_wq, self.cond_part)
         cond = pre / (np.float32(1.0) + np.exp(-pre))                                             # SiLU
-        return cond @ self.ada_w + self.ada_b
+        return self._mm(cond, self.ada_w, self.ada_b)
 
     def __call__(self, Tc: np.ndarray, z: np.ndarray) -> np.ndarray:
         """Normalised joints `(B,S,9)` for canonical targets `Tc (B,4,4)` and noise `z (B,S,9)`."""
@@ -109,7 +157,7 @@ class NumpyOneStep:
         for i, (w1, b1, w2, b2) in enumerate(self.head):
             o = 3 * i * W
             y = _ln(h, eps=1e-6) * (np.float32(1.0) + ada[..., o + W:o + 2 * W]) + ada[..., o:o + W]
-            h = h + ada[..., o + 2 * W:o + 3 * W] * (_gelu_tanh(y @ w1 + b1) @ w2 + b2)
+            h = h + ada[..., o + 2 * W:o + 3 * W] * self._mm(_gelu_tanh(self._mm(y, w1, b1)), w2, b2)
         o = 3 * self.blocks * W
         y = _ln(h, eps=1e-6) * (np.float32(1.0) + ada[..., o + W:o + 2 * W]) + ada[..., o:o + W]
         return (z + y @ self.out_w + self.out_b) * self.mask

@@ -88,6 +88,40 @@ def test_cpp_numpy_and_torch_agree(default_net, dof):
         assert np.all(x[..., dof:] == 0.0), isa  # padded joint slots stay exactly 0
 
 
+INT8_TOL = 1e-3  # the int8 and float passes differ by a few 1e-2; the int8 kernels are held to their reference 1e-3
+
+
+def int8_kernel(isa):
+    """How `_OneStepForward(isa=isa, int8=True)` computes a product of `rows` rows (onestep_kernels.cpp, `linear`):
+    one row as int8 weights times 16-bit inputs; on AVX-512 VNNI every product so; on AVX2 up to 8 rows as int8
+    weights times float inputs, more rows in float32."""
+    if isa == "avx512":
+        return lambda rows: "int8+int16"
+    return lambda rows: "int8+int16" if rows == 1 else "int8" if rows <= 8 else "float32"
+
+
+@pytest.mark.skipif(ISAS[-1] == "generic", reason="int8 kernels need AVX2 (x86-64)")
+@pytest.mark.parametrize("isa", ISAS[1:])
+@pytest.mark.parametrize("B,S", [(1, 1), (1, 2), (1, 3), (1, 5), (1, 6), (1, 8), (3, 2), (8, 1), (3, 5), (16, 2)])
+def test_int8_kernels_match_their_numpy_reference(default_net, isa, B, S):
+    """`_OneStepForward(int8=True)` against NumPy computing the same rounded products in exact integers
+    (onestep_numpy.py): every row count of the small-call kernels (1 to 8 rows, one template each), and calls of
+    more rows (one head chunk and one encoder chunk each, so the reference's rule holds for the whole call)."""
+    from morphik.learn.weights import weights_bytes
+
+    chain = CHAINS[7]
+    Tc, z = inputs(chain, B, S, seed=10 * B + S)
+    data = weights_bytes(default_net.state_dict(), default_net.config_dict(), "F32")
+    fast = _core._OneStepForward(data, chain.w, chain.p, chain.lower, chain.upper, chain.M, isa=isa, int8=True)
+    ref = NumpyOneStep(default_net, chain, kernel=int8_kernel(isa))
+    exact = NumpyOneStep(default_net, chain)(Tc, z)
+    got, want = fast.forward(Tc, z), ref(Tc, z)
+    if B * S <= 8 or isa == "avx512":  # int8 somewhere: the reference rounds as the kernels do, not as float32
+        assert np.abs(want - exact).max() > 10 * INT8_TOL
+    assert np.abs(got - want).max() <= INT8_TOL, np.abs(got - want).max()
+    assert np.abs(fast.modulation(Tc) - ref.modulation(Tc)).max() <= INT8_TOL
+
+
 def test_tiny_preset_agrees():
     """The `tiny` preset (one layer, two heads, two head blocks) through the C++ pass and the NumPy one."""
     net = random_net("tiny", seed=1)

@@ -88,7 +88,8 @@ bool cpu_runs(const std::string& isa) {
 #if defined(MORPHIK_ONESTEP_HAS_avx512)
   if (isa == "avx512")
     return avx2 && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
-           __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw");
+           __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw") &&
+           __builtin_cpu_supports("avx512vnni");
 #endif
   return false;
 }

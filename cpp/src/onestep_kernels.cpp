@@ -154,10 +154,11 @@ void linear_int16x_block(const std::int16_t* xq, float sx, Eigen::Index in, cons
   }
 }
 
-// out = x W + b for one row x (1, in), in even and at most kMaxPairedInputs, through linear_int16x_block.
 constexpr Eigen::Index kMaxPairedInputs = 4096;
-void linear_int16x(const float* x, Eigen::Index in, const std::int8_t* q2, const float* scale, const float* b,
-                   Eigen::Index n_out, float* o) {
+
+// One row x (in) rounded to 16-bit integers xq on a scale of its own: its largest entry to +-L, L at most 32767
+// and small enough that `in` products with int8 weights sum within 32 bits. Returns the scale (x ~ xq * scale).
+float quantize_row(const float* x, Eigen::Index in, std::int16_t* xq) {
   const Eigen::Index in8 = in / 8 * 8;
   const __m256 sign = _mm256_set1_ps(-0.0f);
   __m256 vm = _mm256_setzero_ps();
@@ -170,17 +171,84 @@ void linear_int16x(const float* x, Eigen::Index in, const std::int8_t* q2, const
   // |sum| <= in * 127 * L < 2^31
   const float L = std::min(32767.0f, std::floor(2147483647.0f / (127.0f * (float)in)));
   const float inv = m > 0.0f ? L / m : 0.0f;
-  std::int16_t xq[kMaxPairedInputs];
   const __m256 vinv = _mm256_set1_ps(inv);
   for (Eigen::Index i = 0; i < in8; i += 8) {  // rounded to nearest (even), as lrint
     const __m256i v = _mm256_cvtps_epi32(_mm256_mul_ps(_mm256_loadu_ps(x + i), vinv));
     _mm_storeu_si128((__m128i*)(xq + i), _mm_packs_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1)));
   }
   for (Eigen::Index i = in8; i < in; ++i) xq[i] = (std::int16_t)_mm_cvtss_si32(_mm_set_ss(x[i] * inv));
-  const float sx = m > 0.0f ? m / L : 0.0f;
+  return m > 0.0f ? m / L : 0.0f;
+}
+
+#if defined(__AVX512VNNI__) && defined(__AVX512BW__)
+// The AVX-512 VNNI form of linear_int16x_block for R rows at once: 16 outputs per zmm, one vpdpwssd takes an
+// input pair of a row for 16 outputs (32 exact 16 x 8-bit products summed into 32-bit lanes), each pair of
+// weight rows widened once for the R rows. Sums are exact integers, so one row's results equal
+// linear_int16x_block's bit for bit.
+template <int R, int JB>
+void linear_int16x_vnni(const std::int16_t* xq, const float* sx, Eigen::Index in, const std::int8_t* q2,
+                        const float* scale, const float* b, Eigen::Index n_out, float* o, Eigen::Index j0,
+                        Eigen::Index j1) {
+  for (Eigen::Index j = j0; j < j1; j += 16 * JB) {
+    __m512i acc[R][JB];
+    for (int r = 0; r < R; ++r)
+      for (int k = 0; k < JB; ++k) acc[r][k] = _mm512_setzero_si512();
+    const std::int8_t* p = q2 + 2 * j;
+    for (Eigen::Index i = 0; i < in; i += 2, p += 2 * n_out) {
+      __m512i w[JB];
+      for (int k = 0; k < JB; ++k) w[k] = _mm512_cvtepi8_epi16(_mm256_loadu_si256((const __m256i*)(p + 32 * k)));
+      for (int r = 0; r < R; ++r) {
+        std::int32_t pair;
+        std::memcpy(&pair, xq + r * in + i, sizeof pair);
+        const __m512i xi = _mm512_set1_epi32(pair);
+        for (int k = 0; k < JB; ++k) acc[r][k] = _mm512_dpwssd_epi32(acc[r][k], xi, w[k]);
+      }
+    }
+    for (int r = 0; r < R; ++r) {
+      const __m512 vsx = _mm512_set1_ps(sx[r]);
+      for (int k = 0; k < JB; ++k)
+        _mm512_storeu_ps(o + r * n_out + j + 16 * k,
+                         _mm512_fmadd_ps(_mm512_cvtepi32_ps(acc[r][k]),
+                                         _mm512_mul_ps(vsx, _mm512_loadu_ps(scale + j + 16 * k)),
+                                         _mm512_loadu_ps(b + j + 16 * k)));
+    }
+  }
+}
+
+// out = x W + b for R rows (at most kHalfRows), each rounded to 16 bits on its own scale, in even and at most
+// kMaxPairedInputs, n_out a multiple of 8: blocks of 32 outputs, then of 16, then the last 8 in ymm.
+template <int R>
+void linear_int16x_rows(const float* x, Eigen::Index in, const std::int8_t* q2, const float* scale, const float* b,
+                        Eigen::Index n_out, float* o) {
+  std::int16_t xq[R * kMaxPairedInputs];
+  float sx[R];
+  for (int r = 0; r < R; ++r) sx[r] = quantize_row(x + r * in, in, xq + r * in);
+  const Eigen::Index j32 = n_out / 32 * 32, j16 = n_out / 16 * 16;
+  if constexpr (R == 1) {  // one row: four accumulators per pass, so the vpdpwssd chains overlap
+    const Eigen::Index j64 = n_out / 64 * 64;
+    linear_int16x_vnni<1, 4>(xq, sx, in, q2, scale, b, n_out, o, 0, j64);
+    linear_int16x_vnni<1, 1>(xq, sx, in, q2, scale, b, n_out, o, j64, j16);
+  } else {
+    linear_int16x_vnni<R, 2>(xq, sx, in, q2, scale, b, n_out, o, 0, j32);
+    linear_int16x_vnni<R, 1>(xq, sx, in, q2, scale, b, n_out, o, j32, j16);
+  }
+  for (int r = 0; r < R; ++r)
+    linear_int16x_block<1>(xq + r * in, sx[r], in, q2, scale, b, n_out, o + r * n_out, j16, n_out);
+}
+#endif
+
+// out = x W + b for one row x (1, in), in even and at most kMaxPairedInputs, through linear_int16x_block.
+void linear_int16x(const float* x, Eigen::Index in, const std::int8_t* q2, const float* scale, const float* b,
+                   Eigen::Index n_out, float* o) {
+#if defined(__AVX512VNNI__) && defined(__AVX512BW__)
+  return linear_int16x_rows<1>(x, in, q2, scale, b, n_out, o);
+#else
+  std::int16_t xq[kMaxPairedInputs];
+  const float sx = quantize_row(x, in, xq);
   const Eigen::Index j64 = n_out / 64 * 64;
   linear_int16x_block<8>(xq, sx, in, q2, scale, b, n_out, o, 0, j64);
   linear_int16x_block<1>(xq, sx, in, q2, scale, b, n_out, o, j64, n_out);
+#endif
 }
 
 // out = x W + b with W (in, out) row-major as int8 q and per-column scales; at most kHalfRows rows, n_out a
@@ -194,6 +262,21 @@ void linear_int8(const MatF& x, const std::int8_t* q, const float* scale, const 
   float* od = out.data();
   if (R == 1 && pairs != 0 && in % 2 == 0 && in <= kMaxPairedInputs)
     return linear_int16x(xd, in, q + pairs, scale, b, n_out, od);
+#if defined(__AVX512VNNI__) && defined(__AVX512BW__)
+  if (pairs != 0 && in % 2 == 0 && in <= kMaxPairedInputs) {  // a few rows, each rounded to 16 bits (VNNI)
+    const std::int8_t* q2 = q + pairs;
+    switch (R) {
+      case 2: return linear_int16x_rows<2>(xd, in, q2, scale, b, n_out, od);
+      case 3: return linear_int16x_rows<3>(xd, in, q2, scale, b, n_out, od);
+      case 4: return linear_int16x_rows<4>(xd, in, q2, scale, b, n_out, od);
+      case 5: return linear_int16x_rows<5>(xd, in, q2, scale, b, n_out, od);
+      case 6: return linear_int16x_rows<6>(xd, in, q2, scale, b, n_out, od);
+      case 7: return linear_int16x_rows<7>(xd, in, q2, scale, b, n_out, od);
+      case 8: return linear_int16x_rows<8>(xd, in, q2, scale, b, n_out, od);
+      default: break;
+    }
+  }
+#endif
   switch (R) {
     case 0: return;  // an empty batch
     case 1: {
@@ -234,6 +317,17 @@ void linear(const MatF& x, const Mat& m, const float* b, Eigen::Index n_out, Mat
   if (x.rows() <= kHalfRows && x.cols() % 4 == 0 && n_out % 8 == 0) {
     if (m.q) return linear_int8(x, m.q, m.scale, b, n_out, out, m.pairs);
     if (m.h) return linear_half(x, m.h, b, n_out, out);
+  }
+#endif
+#if defined(__AVX512VNNI__) && defined(__AVX512BW__)
+  if (m.q && m.pairs != 0 && x.cols() % 2 == 0 && x.cols() <= kMaxPairedInputs && n_out % 8 == 0) {  // more rows: blocks of 8 (VNNI beats float32 GEMM)
+    const Eigen::Index R = x.rows(), in = x.cols();
+    out.resize(R, n_out);
+    const std::int8_t* q2 = m.q + m.pairs;
+    Eigen::Index r = 0;
+    for (; r + 8 <= R; r += 8) linear_int16x_rows<8>(x.data() + r * in, in, q2, m.scale, b, n_out, out.data() + r * n_out);
+    for (; r < R; ++r) linear_int16x_rows<1>(x.data() + r * in, in, q2, m.scale, b, n_out, out.data() + r * n_out);
+    return;
   }
 #endif
   const float* w = m.w;

@@ -171,7 +171,7 @@ TEST_CASE("the half-weight kernels (one target, a few samples) give the float ke
   CHECK(!OneStepForward(encode_robot(model, can), "generic", true).reads_int8());  // float kernels: no int8
   std::mt19937 gen(3);
   std::normal_distribution<float> normal;
-  for (long S : {1L, 6L, 16L, 40L}) {
+  for (long S : {1L, 2L, 3L, 6L, 8L, 16L, 40L}) {  // every small-call template, then larger calls
     CAPTURE(S);
     double Tc[16] = {0, -1, 0, 0.3, 1, 0, 0, 0.2, 0, 0, 1, 0.4, 0, 0, 0, 1};
     std::vector<float> z(9 * S), a(9 * S), b(9 * S);

@@ -4,7 +4,7 @@
 // morphik.fastpath.FastOneStep (NumPy) and the torch model compute it.
 //
 // The kernels (onestep_kernels.cpp, Eigen) are compiled once per instruction set (generic; on x86-64 also
-// AVX2+FMA and AVX-512) and the best one the CPU runs is chosen at construction.
+// AVX2+FMA and AVX-512 with VNNI) and the best one the CPU runs is chosen at construction.
 #pragma once
 #include <cstdint>
 #include <string>
@@ -98,7 +98,9 @@ class OneStepForward {
   // isa: "auto" (the fastest this CPU runs), "generic", "avx2" or "avx512". Throws std::invalid_argument when
   // the arrays' sizes disagree with `w.size` or the instruction set is not available here.
   // int8: small batches (one target's encoder pass and head) read int8 weights with per-column scales (AVX2 and
-  // AVX-512 kernels; the generic ones keep float32): faster, the outputs within the rounding; false: exact.
+  // AVX-512 kernels; the generic ones keep float32): faster, the outputs within the rounding; false: exact. The
+  // AVX-512 kernels (which require VNNI) read int8 for every batch, each input row rounded to 16-bit integers
+  // on a scale of its own and the products summed exactly in 32-bit integers (vpdpwssd).
   explicit OneStepForward(OneStepWeights w, const std::string& isa = "auto", bool int8 = false);
   OneStepForward(const OneStepForward&) = delete;
   OneStepForward& operator=(const OneStepForward&) = delete;

@@ -120,9 +120,10 @@ class SolverOptions:
             The same pose exactly, another configuration; for either seed source.
         bf16: run the model in torch with bfloat16 (GPUs); on the CPU the compiled float32 forward pass is faster.
         int8: the compiled forward pass reads one target's weights as int8 with a scale per output column (x86-64
-            with AVX2): they stay in a core's L2 cache, so a single solve is faster, and the seeds move by the
-            rounding only (raw accuracy unchanged within noise: results/forward_int8.md). False: the weights as
-            stored (half precision for the shipped prior), bit for bit as torch within float32 rounding.
+            with AVX2; with AVX-512 VNNI every batch, its inputs rounded to 16 bits per row): they stay in a core's
+            L2 cache, so a single solve is faster, and the seeds move by the rounding only (raw accuracy unchanged
+            within noise: results/forward_int8.md). False: the weights as stored (half precision for the shipped
+            prior), bit for bit as torch within float32 rounding.
     """
 
     samples: Optional[int] = None
