@@ -565,7 +565,7 @@ PYBIND11_MODULE(_core, m) {
      py::arg("rot_weight"), py::arg("pos_spec"), py::arg("rot_spec"), py::arg("early_stop"), py::arg("refine_steps"),
      py::arg("refine_candidates"), py::arg("restarts"), py::arg("restart_rounds"), py::arg("restart_steps"),
      py::arg("final_steps"), py::arg("select") = true, py::arg("scale") = 1.0, py::arg("seed") = 0,
-     py::arg("final_candidates") = 4, py::arg("restart_targets") = 8, py::arg("restart_share") = 0.03,
+     py::arg("final_candidates") = 4, py::arg("restart_targets") = 8, py::arg("restart_share") = 0.015,
      py::arg("restart_yield") = 0.25, py::arg("lazy") = false,
      "The candidate stages of a solve per target (polish, refine, uniform restarts, select, final polish) on\n"
      "canonical candidates theta (B,S,n) towards targets (B,4,4); tolerances pos_spec (chain units), rot_spec [rad].\n"

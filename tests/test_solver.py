@@ -120,6 +120,35 @@ def test_lazy_polish_converges_where_every_seed_polished_does_and_leaves_seeds_u
     np.testing.assert_array_equal(a.q[~untouched], b.q[~untouched])
 
 
+def test_lazy_restarts_stop_at_the_first_exact_start_and_converge_where_every_start_polished_does(net):
+    """With seeds that seldom reach their targets (one uniform seed, 1 DLS step, no refinement) most targets go to
+    the restarts.
+    Lazily, a round stops at its first start that polishes to machine precision: that start is the one
+    candidate in spec, where every start polished puts several in spec. The same targets converge (both take the
+    restarts from the same stream), and every lazy answer reaches its target under Pinocchio's FK."""
+    e = robots.get("panda")
+    model = e.pinocchio_model()
+    data = model.createData()
+    common = dict(seed=4, refine_steps=0, restarts=16, restart_rounds=3, restart_targets=64)
+    make = lambda **kw: Solver(model, tip=e.tip, base=e.base, seeds="uniform", options=SolverOptions(**{**common, **kw}))  # noqa: E731
+    lazy, eager = make(), make(lazy_polish=False)
+    T = pin_targets(e, model, 32, np.random.default_rng(8))
+    seeded = make(restarts=0).solve(T, samples=4, polish_steps=1).converged
+    assert (~seeded).sum() >= 8  # the restarts run for most targets
+    a, b = lazy.solve(T, samples=4, polish_steps=1), eager.solve(T, samples=4, polish_steps=1)
+    np.testing.assert_array_equal(a.converged, b.converged)
+    assert a.converged.sum() >= 30
+    rescued = a.converged & ~seeded
+    assert np.all(a.samples.converged[rescued].sum(axis=1) == 1)  # the first exact start, and no other
+    assert (b.samples.converged[rescued].sum(axis=1) > 1).any()   # every start polished: several in spec
+    for q, X, ok in zip(a.q, T, a.converged):
+        if ok:
+            P = pin_pose(model, data, q, e.base, e.tip)
+            assert np.linalg.norm(P.translation - X[:3, 3]) < 1e-9
+            assert np.linalg.norm(pin.log3(P.rotation.T @ X[:3, :3])) < 1e-9
+            assert in_model_limits(model, lazy, q)
+
+
 def test_closest_to_returns_nearest_converged_candidate(solvers):
     """With `closest_to`, solve() returns the converged candidate nearest that configuration: no converged
     sample of the same solve is nearer, and a reference that already solves the target comes back itself."""

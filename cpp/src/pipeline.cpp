@@ -130,16 +130,23 @@ struct Target {
   // Whether in-spec candidate s polishes to kPrecision (and the veto still accepts it); if so it is replaced by
   // that polish, so that the selection picks it and its own final polish has nothing left to do.
   bool settle(int s) {
+    if (!settles(theta + s * c.n, ep[s], eo[s])) return false;
+    score[s] = spec_score(opt, ep[s], eo[s]);
+    return true;
+  }
+
+  // Whether the configuration q (n) polishes to kPrecision (and the veto accepts it); if so q and its errors
+  // become that polish's.
+  bool settles(double* q, double& q_ep, double& q_eo) {
     const int n = c.n;
     Scratch<double, kLazyStart> start(n);
-    std::copy(theta + s * n, theta + (s + 1) * n, start.begin());
+    std::copy(q, q + n, start.begin());
     double e_p, e_o;
     polish_to_precision(start.data(), e_p, e_o);
     if (!exact(e_p, e_o) || !accepted(start.data(), e_p, e_o)) return false;
-    std::copy(start.begin(), start.end(), theta + s * n);
-    ep[s] = e_p;
-    eo[s] = e_o;
-    score[s] = spec_score(opt, e_p, e_o);
+    std::copy(start.begin(), start.end(), q);
+    q_ep = e_p;
+    q_eo = e_o;
     return true;
   }
 
@@ -167,7 +174,9 @@ struct Target {
   }
 
   // Up to `restart_rounds` rounds of `restarts` uniform restarts (as many as asked, whatever S): the starts,
-  // best first, replace the worst candidates where they score better (the best S of both are kept).
+  // best first, replace the worst candidates where they score better (the best S of both are kept). Lazily
+  // (`lazy(opt)`), a round ends at its first start in spec that polishes to kPrecision: the starts after it
+  // would only cost (where none does, the rounds run exactly as without it).
   void restart(std::uint64_t stream) {
     const int n = c.n, k = opt.restarts;
     Scratch<int, kRestartOrder> order(k);
@@ -177,15 +186,23 @@ struct Target {
     Scratch<double, kRestartStarts> starts(k * n);
     Scratch<char, kRestartOK> start_ok(k);
     for (int round = 0; k > 0 && round < opt.restart_rounds && !any_ok(); ++round) {
-      for (int j = 0; j < k; ++j) {  // each start's flag and rank, the veto asked once
+      int made = 0;
+      while (made < k) {  // each start's flag and rank, the veto asked once
+        const int j = made++;
         uniform_start(starts.data() + j * n, stream, start_ep[j], start_eo[j]);
         const bool spec = in_spec(opt, start_ep[j], start_eo[j]);
         start_ok[j] = spec && opt.admissible(starts.data() + j * n);
         start_score[j] = spec_score(opt, start_ep[j], start_eo[j]) + (spec && !start_ok[j] ? kVetoed : 0.0);
+        if (start_ok[j] && lazy(opt) && opt.final_steps > 0 &&
+            settles(starts.data() + j * n, start_ep[j], start_eo[j])) {
+          start_score[j] = spec_score(opt, start_ep[j], start_eo[j]);
+          break;
+        }
       }
-      std::iota(order.begin(), order.end(), 0);
-      stable_order(order.data(), k, [&](int j) { return start_score[j]; });
-      for (int j : order) {
+      std::iota(order.begin(), order.begin() + made, 0);
+      stable_order(order.data(), made, [&](int j) { return start_score[j]; });
+      for (int idx = 0; idx < made; ++idx) {
+        const int j = order[idx];
         int s = 0;  // the current worst
         for (int m = 1; m < S; ++m)
           if (rank(m) > rank(s)) s = m;

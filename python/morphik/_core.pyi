@@ -55,7 +55,7 @@ def solve_candidates(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike,
                      pos_spec: float, rot_spec: float, early_stop: bool, refine_steps: int, refine_candidates: int,
                      restarts: int, restart_rounds: int, restart_steps: int, final_steps: int, select: bool = True,
                      scale: float = 1.0, seed: int = 0, final_candidates: int = 4, restart_targets: int = 8,
-                     restart_share: float = 0.03, restart_yield: float = 0.25, lazy: bool = False) -> tuple:
+                     restart_share: float = 0.015, restart_yield: float = 0.25, lazy: bool = False) -> tuple:
     """A solve's candidate stages per target on canonical candidates theta (B, S, n) towards targets (B, 4, 4):
     polish_steps DLS steps on each (early stop at pos_spec / rot_spec when early_stop), refine_steps more on
     the best refine_candidates of a target none reached, up to restart_rounds rounds of restarts uniform seeds

@@ -47,7 +47,7 @@ struct SolverOptions {
   int final_steps = 20;          // DLS steps on the selected solution, towards machine precision
   int final_candidates = 4;      // in-spec candidates given that final polish in turn where one stops short
   int restart_targets = 8;       // restarts per batch: failing targets in chunks of max(restart_targets,
-  double restart_share = 0.03;   // ceil(restart_share * B)), the next chunk only while restart_yield of the
+  double restart_share = 0.015;  // ceil(restart_share * B)), the next chunk only while restart_yield of the
   double restart_yield = 0.25;   // last one got solved (a single target always gets them)
   bool early_stop = true;        // each sample stops iterating once it is within the tolerances
   bool lazy_polish = true;       // solve(): seeds polished best first, the first in spec that polishes exactly

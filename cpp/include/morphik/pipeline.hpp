@@ -37,13 +37,14 @@ struct PipelineOptions {
   // multiple of a reachable one, while a batch the seeds serve badly still gets every rescue; the bound is a
   // count, not a time, so a given seed reproduces the same result.
   int restart_targets = 8;
-  double restart_share = 0.03;
+  double restart_share = 0.015;
   double restart_yield = 0.25;
   bool select = true;      // false: candidates only (the caller selects, e.g. nearest a reference)
   // With `select`: the seeds polished best first by their own errors, the first in spec that polishes to
   // kPrecision selected at once (the rest keep their seeds and errors, not in spec); the refinement of a failing
-  // target stops at its first candidate that polishes to kPrecision; where none does, the stages run exactly as
-  // without it. Off: every seed polished, the most accurate selected.
+  // target stops at its first candidate that polishes to kPrecision, and a round of restarts at its first start
+  // that does; where none does, the stages run exactly as without it. Off: every seed polished, the most
+  // accurate selected.
   bool lazy = false;
   Admissible admissible;   // in spec also needs this veto's consent (none by default)
 };

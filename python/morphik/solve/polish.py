@@ -53,7 +53,7 @@ class Polisher:
     def candidates(self, theta: np.ndarray, Tc: np.ndarray, steps: int, *, refine_steps: int, refine_candidates: int,
                    restarts: int, restart_rounds: int, restart_steps: int, final_steps: int, select: bool = True,
                    seed: int = 0, final_candidates: int = 4, restart_targets: int = 8,
-                   restart_share: float = 0.03, restart_yield: float = 0.25) -> tuple:
+                   restart_share: float = 0.015, restart_yield: float = 0.25) -> tuple:
         """A solve's candidate stages in one C++ call, per target of `Tc (B,4,4)` on its candidates
         `theta (B,S,n)`: `steps` DLS steps on each, `refine_steps` more on the best `refine_candidates` of a
         target none reached, up to `restart_rounds` rounds of `restarts` uniform restarts (`restart_steps`

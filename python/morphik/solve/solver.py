@@ -101,7 +101,8 @@ class SolverOptions:
         early_stop: each sample stops iterating once it is within the tolerances.
         lazy_polish: `solve()` polishes the seeds best first by their own errors and returns the first that is
             in spec after `polish_steps` and polishes to machine precision; the refinement of a failing target
-            stops the same way. A good prior's best seed is usually that one, so the other seeds
+            stops the same way, and so does each round of restarts (at its first start that does). A good
+            prior's best seed is usually that one, so the other seeds
             cost one FK each (the seeds left unpolished keep their raw errors in `IKResult.samples`). Where no
             candidate does, every seed is polished and the stages run exactly as without it. False: every seed polished,
             the most accurate one selected (same convergence; the pick may differ). `closest_to` and
@@ -141,7 +142,7 @@ class SolverOptions:
     final_steps: int = 20
     final_candidates: int = 4
     restart_targets: int = 8
-    restart_share: float = 0.03
+    restart_share: float = 0.015
     restart_yield: float = 0.25
     early_stop: bool = True
     lazy_polish: bool = True
