@@ -56,7 +56,7 @@ struct SolverOptions {
   double sample_noise_scale = 4.0;  // ... in sample() (NaN: noise_scale)
   bool sample_symmetries = true;    // sample() maps samples through the chain's wrist flips (and whole turns)
   // the Python solve() / sample() arguments
-  int samples = 0;               // seeds per solve (0: 6 with model seeds, 16 with uniform ones, as in Python)
+  int samples = 0;               // seeds per solve (0: 4 with model seeds, 16 with uniform ones, as in Python)
   int polish_steps = 8;          // DLS steps on each seed polished (0: the best raw seed, no DLS at all)
   int sample_polish_steps = 10;  // DLS steps on every sample()
   SeedSource seeds = SeedSource::Model;

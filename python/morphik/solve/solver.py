@@ -47,9 +47,10 @@ if TYPE_CHECKING:  # torch loads with the first network (model seeds), not with 
 __all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutions", "SAMPLE_POLISH_STEPS",
            "POLISH_STEPS", "MODEL_SAMPLES", "UNIFORM_SAMPLES"]
 
-MODEL_SAMPLES = 6
-"""Default seeds per target of a model-seeded `solve()`: the same solve rate as 16 on the dev arms at 0.84x the
-uniform-seeded pipeline's single-target time and 1.67x its batch-512 throughput (results/seed_budget.md)."""
+MODEL_SAMPLES = 4
+"""Default seeds per target of a model-seeded `solve()`: with 8 DLS steps per seed and lazy restarts, 4 seeds
+solve as many targets as 6 and are faster at one target (1.29 against 1.46 of the uniform-seeded pipeline's
+median, dev set) and at 512 (1.21 against 1.12 of its throughput) (results/seed_budget.md, 0.8)."""
 UNIFORM_SAMPLES = 16
 """Default seeds per target of a `solve()` with uniform or custom seeds (the baseline's own default)."""
 
@@ -68,7 +69,7 @@ class SolverOptions:
     """Tolerances and knobs of `Solver` (lengths in the robot's unit, usually metres).
 
     Attributes:
-        samples: seeds per target of `solve()` when the call does not say; None: `MODEL_SAMPLES` (6) with model
+        samples: seeds per target of `solve()` when the call does not say; None: `MODEL_SAMPLES` (4) with model
             seeds, whose seeds land near a solution, and `UNIFORM_SAMPLES` (16) with uniform or custom seeds
             (the measured table: results/seed_budget.md).
         position_tolerance: a solution converges within this position error [m].
@@ -461,7 +462,7 @@ class Solver:
 
         Args:
             samples: seeds per target from the seed source (None: `SolverOptions.samples`, whose default depends
-                on the seed source: 6 model seeds, 16 uniform ones).
+                on the seed source: 4 model seeds, 16 uniform ones).
             polish_steps: DLS steps on each seed polished (`POLISH_STEPS`, 8; every seed, or best first until one converges:
                 `SolverOptions.lazy_polish`); 0 returns the raw best-of-`samples` seeds (no DLS, no
                 refinement, no restarts, no final polish).
