@@ -492,6 +492,37 @@ py::object run_solver(Solver& s, const Arr& targets, const py::object& noise, co
 PYBIND11_MODULE(_core, m) {
   m.doc() = "morphik's C++ core: POE kinematics, canonical form, DLS polishing, capsule self-collision";
 
+  m.def("solver_defaults", [] {
+    const SolverOptions o;
+    py::dict d;
+    d["position_tolerance"] = o.position_tolerance;
+    d["orientation_tolerance"] = o.orientation_tolerance;
+    d["position_weight"] = o.position_weight;
+    d["orientation_weight"] = o.orientation_weight;
+    d["damping"] = o.damping;
+    d["refine_steps"] = o.refine_steps;
+    d["refine_candidates"] = o.refine_candidates;
+    d["restarts"] = o.restarts;
+    d["restart_steps"] = o.restart_steps;
+    d["restart_rounds"] = o.restart_rounds;
+    d["final_steps"] = o.final_steps;
+    d["final_candidates"] = o.final_candidates;
+    d["restart_targets"] = o.restart_targets;
+    d["restart_share"] = o.restart_share;
+    d["restart_yield"] = o.restart_yield;
+    d["early_stop"] = o.early_stop;
+    d["lazy_polish"] = o.lazy_polish;
+    d["noise_scale"] = o.noise_scale;
+    d["sample_noise_scale"] = o.sample_noise_scale;
+    d["sample_symmetries"] = o.sample_symmetries;
+    d["polish_steps"] = o.polish_steps;
+    d["sample_polish_steps"] = o.sample_polish_steps;
+    d["int8"] = o.int8;
+    d["model_samples"] = kModelSamples;
+    d["uniform_samples"] = kUniformSamples;
+    return d;
+  }, "The C++ SolverOptions' defaults and the seeds per solve (model_samples, uniform_samples): the one source\n"
+     "of the Python SolverOptions' defaults.");
   m.def("set_num_threads", &set_num_threads, py::arg("n"), "Threads used by batched calls (default: all cores).");
   m.def("get_num_threads", &num_threads, "Threads used by batched calls.");
 
@@ -565,8 +596,10 @@ PYBIND11_MODULE(_core, m) {
      py::arg("rot_weight"), py::arg("pos_spec"), py::arg("rot_spec"), py::arg("early_stop"), py::arg("refine_steps"),
      py::arg("refine_candidates"), py::arg("restarts"), py::arg("restart_rounds"), py::arg("restart_steps"),
      py::arg("final_steps"), py::arg("select") = true, py::arg("scale") = 1.0, py::arg("seed") = 0,
-     py::arg("final_candidates") = 4, py::arg("restart_targets") = 8, py::arg("restart_share") = 0.015,
-     py::arg("restart_yield") = 0.25, py::arg("lazy") = false,
+     py::arg("final_candidates") = PipelineOptions{}.final_candidates,
+     py::arg("restart_targets") = PipelineOptions{}.restart_targets,
+     py::arg("restart_share") = PipelineOptions{}.restart_share,
+     py::arg("restart_yield") = PipelineOptions{}.restart_yield, py::arg("lazy") = false,
      "The candidate stages of a solve per target (polish, refine, uniform restarts, select, final polish) on\n"
      "canonical candidates theta (B,S,n) towards targets (B,4,4); tolerances pos_spec (chain units), rot_spec [rad].\n"
      "Returns (theta (B,S,n), pos_err (B,S), rot_err (B,S), ok (B,S)) and, with select, (pick (B,), selected (B,n),\n"
@@ -586,7 +619,8 @@ PYBIND11_MODULE(_core, m) {
     return run_dls(nullptr, &c, lower, upper, q0, targets, steps,
                    dls_options(damping, pos_weight, rot_weight, adaptive, pos_tol, rot_tol), return_steps);
   }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("lower"), py::arg("upper"), py::arg("q0"), py::arg("targets"),
-     py::arg("steps") = 3, py::arg("damping") = 0.05, py::arg("pos_weight") = 1.0, py::arg("rot_weight") = 1.0,
+     py::arg("steps") = DLSOptions{}.steps, py::arg("damping") = DLSOptions{}.damping,
+     py::arg("pos_weight") = 1.0, py::arg("rot_weight") = 1.0,
      py::arg("adaptive") = true, py::kw_only(), py::arg("pos_tol") = 0.0, py::arg("rot_tol") = 0.0,
      py::arg("return_steps") = false,
      "Damped least squares: (q (B,n), pos_err (B,steps+1), rot_err (B,steps+1)), plus steps_taken (B,) int64 with\n"
@@ -707,7 +741,8 @@ PYBIND11_MODULE(_core, m) {
     return run_dls(&pk, nullptr, lower, upper, q0, targets, steps,
                    dls_options(damping, pos_weight, rot_weight, adaptive, pos_tol, rot_tol), return_steps);
   }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("dof"), py::arg("lower"), py::arg("upper"), py::arg("q0"),
-     py::arg("targets"), py::arg("steps") = 3, py::arg("damping") = 0.05, py::arg("pos_weight") = 1.0,
+     py::arg("targets"), py::arg("steps") = DLSOptions{}.steps, py::arg("damping") = DLSOptions{}.damping,
+     py::arg("pos_weight") = 1.0,
      py::arg("rot_weight") = 1.0, py::arg("adaptive") = true, py::kw_only(), py::arg("pos_tol") = 0.0,
      py::arg("rot_tol") = 0.0, py::arg("return_steps") = false,
      "DLS of packed chains, one start and target each (options and outputs as dls).");
@@ -836,7 +871,7 @@ PYBIND11_MODULE(_core, m) {
            py::arg("seeds") = "model", py::arg("options") = py::dict())
       .def("solve", &run_solver, py::arg("targets"), py::kw_only(), py::arg("noise") = py::none(),
            py::arg("seeds") = py::none(), py::arg("q_init") = py::none(), py::arg("closest_to") = py::none(),
-           py::arg("polish_steps") = 8, py::arg("stream") = 0, py::arg("samples") = 0,
+           py::arg("polish_steps") = PipelineOptions{}.polish_steps, py::arg("stream") = 0, py::arg("samples") = 0,
            py::arg("admissible") = py::none(),
            "B targets (B,4,4) in the base frame, with the prior's noise (B,S,n_max) float32 (temperature applied)\n"
            "or canonical seeds (B,S,n), or `samples` S seeds per target drawn here from `stream` by the seed\n"

@@ -526,7 +526,7 @@ NOT_ARRAYS = {("Solver", "joint_names")}  # a list of names (its length is check
 
 def test_every_binding_is_covered_by_the_shape_tests():
     """Every function of `_core` that takes arrays is in binding_calls (a new binding must be added there)."""
-    scalar_only = {"set_num_threads", "get_num_threads"}
+    scalar_only = {"set_num_threads", "get_num_threads", "solver_defaults"}
     names = {n for n in dir(_core) if not n.startswith("_") and callable(getattr(_core, n))}
     assert names - scalar_only == {k.split(".")[0] for k in binding_calls()}
 

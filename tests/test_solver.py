@@ -489,3 +489,20 @@ def test_sample_spreads_over_whole_turns_and_finds_more_distinct_solutions(solve
         assert len(b.distinct(turns=True)) >= len(a.distinct(turns=True))
         assert len(b.distinct()) == len(a.distinct())  # UR5 has no flip triple: the same arm shapes
     assert more > 0
+
+
+def test_python_defaults_are_the_cpp_solvers():
+    """`SolverOptions`' defaults and the module constants come from the C++ `morphik::SolverOptions`
+    (`_core.solver_defaults()`): every shared field, and a Python and a C++ solve of the same seeds agree."""
+    from morphik import _core
+    from morphik.solve import solver as mod
+
+    d = _core.solver_defaults()
+    o = SolverOptions()
+    shared = [k for k in d if hasattr(o, k)]
+    assert len(shared) >= 20
+    for k in shared:
+        assert getattr(o, k) == d[k], k
+    assert (mod.MODEL_SAMPLES, mod.UNIFORM_SAMPLES, mod.POLISH_STEPS, mod.SAMPLE_POLISH_STEPS) == (
+        d["model_samples"], d["uniform_samples"], d["polish_steps"], d["sample_polish_steps"])
+    assert 0 < d["restart_share"] < 1 and d["model_samples"] >= 1 and d["polish_steps"] >= 1

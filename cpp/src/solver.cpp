@@ -24,8 +24,6 @@ namespace {
 constexpr double kTwoPi = 6.283185307179586476925286766559;
 constexpr double kRotationTolerance = 1e-6;  // python/morphik/poses.py: ROTATION_TOLERANCE
 constexpr double kBottomRowTolerance = 1e-9;  // ... BOTTOM_ROW_TOLERANCE
-constexpr int kModelSamples = 4;     // python/morphik/solver.py: MODEL_SAMPLES
-constexpr int kUniformSamples = 16;  // ... UNIFORM_SAMPLES
 
 std::string joint_list(const ImportedChain& c) {
   std::string out;

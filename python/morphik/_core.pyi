@@ -50,6 +50,10 @@ def spread_symmetries(theta: ArrayLike, lower: ArrayLike, upper: ArrayLike, turn
     `flip_first` (`flip_parallel`: outer axes parallel), within [lower, upper]; a new array. Row k draws from its
     own stream of `seed`."""
 
+def solver_defaults() -> dict:
+    """The C++ SolverOptions' defaults and the seeds per solve (model_samples, uniform_samples): the one source
+    of the Python SolverOptions' defaults."""
+
 def solve_candidates(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike, upper: ArrayLike, theta: ArrayLike,
                      targets: ArrayLike, *, polish_steps: int, damping: float, pos_weight: float, rot_weight: float,
                      pos_spec: float, rot_spec: float, early_stop: bool, refine_steps: int, refine_candidates: int,

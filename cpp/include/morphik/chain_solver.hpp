@@ -22,6 +22,7 @@
 
 #include "morphik/chain.hpp"
 #include "morphik/errors.hpp"
+#include "morphik/pipeline.hpp"
 
 namespace morphik {
 
@@ -31,24 +32,30 @@ struct OneStepModel;
 // baseline).
 enum class SeedSource { Model, Uniform };
 
+// Seeds per solve when SolverOptions::samples is 0: a measured table chose them (results/seed_budget.md); the
+// Python defaults (`MODEL_SAMPLES`, `UNIFORM_SAMPLES`) are read from here.
+constexpr int kModelSamples = 4;
+constexpr int kUniformSamples = 16;
+
 // Tolerances and knobs of a Solver; the fields of the Python SolverOptions, plus the arguments of the Python
-// solve() and sample() that a C++ caller sets once. Lengths are in the robot's unit (metres).
+// solve() and sample() that a C++ caller sets once. Lengths are in the robot's unit (metres). The pipeline's
+// defaults are PipelineOptions' (one source); Python's SolverOptions reads all of these (`_core.solver_defaults`).
 struct SolverOptions {
-  double position_tolerance = 1e-3;                     // a solution converges within this position error [m]
-  double orientation_tolerance = 0.017453292519943295;  // ... and this orientation error [rad] (1 degree)
+  double position_tolerance = PipelineOptions{}.pos_spec;                     // a solution converges within this position error [m]
+  double orientation_tolerance = PipelineOptions{}.rot_spec;  // ... and this orientation error [rad] (1 degree)
   double position_weight = 1.0;  // weights of the two error parts in the DLS step, the test and the score; 0
   double orientation_weight = 1.0;  // drops a part (orientation_weight = 0: a position-only target)
-  double damping = 0.05;         // DLS damping, in units of the robot's reach
-  int refine_steps = 30;         // more DLS steps on the best `refine_candidates` seeds of a target none reached
-  int refine_candidates = 4;
-  int restarts = 16;             // uniform restarts per round for targets still failing, `restart_steps` each
-  int restart_steps = 60;
-  int restart_rounds = 3;
-  int final_steps = 20;          // DLS steps on the selected solution, towards machine precision
-  int final_candidates = 4;      // in-spec candidates given that final polish in turn where one stops short
-  int restart_targets = 8;       // restarts per batch: failing targets in chunks of max(restart_targets,
-  double restart_share = 0.015;  // ceil(restart_share * B)), the next chunk only while restart_yield of the
-  double restart_yield = 0.25;   // last one got solved (a single target always gets them)
+  double damping = PipelineOptions{}.dls.damping;         // DLS damping, in units of the robot's reach
+  int refine_steps = PipelineOptions{}.refine_steps;         // more DLS steps on the best `refine_candidates` seeds of a target none reached
+  int refine_candidates = PipelineOptions{}.refine_candidates;
+  int restarts = PipelineOptions{}.restarts;             // uniform restarts per round for targets still failing, `restart_steps` each
+  int restart_steps = PipelineOptions{}.restart_steps;
+  int restart_rounds = PipelineOptions{}.restart_rounds;
+  int final_steps = PipelineOptions{}.final_steps;          // DLS steps on the selected solution, towards machine precision
+  int final_candidates = PipelineOptions{}.final_candidates;      // in-spec candidates given that final polish in turn where one stops short
+  int restart_targets = PipelineOptions{}.restart_targets;       // restarts per batch: failing targets in chunks of max(restart_targets,
+  double restart_share = PipelineOptions{}.restart_share;  // ceil(restart_share * B)), the next chunk only while restart_yield of the
+  double restart_yield = PipelineOptions{}.restart_yield;   // last one got solved (a single target always gets them)
   bool early_stop = true;        // each sample stops iterating once it is within the tolerances
   bool lazy_polish = true;       // solve(): seeds polished best first, the first in spec that polishes exactly
                                  // returned (the rest unpolished); false: every seed polished, the most accurate
@@ -56,8 +63,8 @@ struct SolverOptions {
   double sample_noise_scale = 4.0;  // ... in sample() (NaN: noise_scale)
   bool sample_symmetries = true;    // sample() maps samples through the chain's wrist flips (and whole turns)
   // the Python solve() / sample() arguments
-  int samples = 0;               // seeds per solve (0: 4 with model seeds, 16 with uniform ones, as in Python)
-  int polish_steps = 8;          // DLS steps on each seed polished (0: the best raw seed, no DLS at all)
+  int samples = 0;               // seeds per solve (0: kModelSamples with model seeds, kUniformSamples with uniform ones)
+  int polish_steps = PipelineOptions{}.polish_steps;  // DLS steps on each seed polished (0: the best raw seed, no DLS at all)
   int sample_polish_steps = 10;  // DLS steps on every sample()
   SeedSource seeds = SeedSource::Model;
   std::optional<std::uint64_t> seed;  // every call starts from this seed; none: one fresh stream per Solver
@@ -91,7 +98,7 @@ struct BatchRequest {
   long q_init_rows = 0;
   const double* closest_to = nullptr;  // (closest_rows, nq): pick the converged candidate nearest it
   long closest_rows = 0;
-  int polish_steps = 8;
+  int polish_steps = PipelineOptions{}.polish_steps;
   std::uint64_t stream = 0;            // restart draws (target b: stream ^ 0xD1B54A32D192ED03 (b + 1))
   bool draw = false;                   // neither noise nor seeds: the S seeds of every target are drawn here, from
                                        // the seed source (the prior's noise at noise_scale, or uniform within the

@@ -29,7 +29,7 @@ MIN_DOF = 6
 MAX_DOF = 9
 FINGERPRINT_DECIMALS = 6
 """Canonical parameters are rounded to this many decimals before hashing into a fingerprint."""
-DEFAULT_DAMPING = 0.05
+DEFAULT_DAMPING: float = _core.solver_defaults()["damping"]
 """DLS damping lambda (in the chain's length unit): dq = J^T (J J^T + lambda^2 I)^-1 e. The one default of the
 package: `Chain.polish` uses it, and other code that polishes imports it instead of writing the number."""
 

@@ -18,13 +18,18 @@ from ..errors import InvalidArgument
 
 __all__ = ["Polisher"]
 
+_DEFAULTS = _core.solver_defaults()  # the C++ SolverOptions' defaults (the one source)
+
 
 class Polisher:
     """DLS on the canonical chain: `polisher(theta (K,n), Tc (K,4,4), steps) -> (theta, pos_err [m], ori_err [rad])`."""
 
-    def __init__(self, canonical: CanonicalChain, damping: float = DEFAULT_DAMPING, position_tolerance: float = 1e-3,
-                 orientation_tolerance: float = float(np.radians(1.0)), position_weight: float = 1.0,
-                 orientation_weight: float = 1.0, early_stop: bool = True):
+    def __init__(self, canonical: CanonicalChain, damping: float = DEFAULT_DAMPING,
+                 position_tolerance: float = _DEFAULTS["position_tolerance"],
+                 orientation_tolerance: float = _DEFAULTS["orientation_tolerance"],
+                 position_weight: float = _DEFAULTS["position_weight"],
+                 orientation_weight: float = _DEFAULTS["orientation_weight"],
+                 early_stop: bool = _DEFAULTS["early_stop"]):
         if position_weight < 0 or orientation_weight < 0 or position_weight + orientation_weight <= 0:
             raise InvalidArgument("weights must be >= 0 and not both 0")
         self.canonical = canonical
@@ -52,8 +57,10 @@ class Polisher:
 
     def candidates(self, theta: np.ndarray, Tc: np.ndarray, steps: int, *, refine_steps: int, refine_candidates: int,
                    restarts: int, restart_rounds: int, restart_steps: int, final_steps: int, select: bool = True,
-                   seed: int = 0, final_candidates: int = 4, restart_targets: int = 8,
-                   restart_share: float = 0.015, restart_yield: float = 0.25) -> tuple:
+                   seed: int = 0, final_candidates: int = _DEFAULTS["final_candidates"],
+                   restart_targets: int = _DEFAULTS["restart_targets"],
+                   restart_share: float = _DEFAULTS["restart_share"],
+                   restart_yield: float = _DEFAULTS["restart_yield"]) -> tuple:
         """A solve's candidate stages in one C++ call, per target of `Tc (B,4,4)` on its candidates
         `theta (B,S,n)`: `steps` DLS steps on each, `refine_steps` more on the best `refine_candidates` of a
         target none reached, up to `restart_rounds` rounds of `restarts` uniform restarts (`restart_steps`

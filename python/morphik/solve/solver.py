@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any, Callable, Optional, Union
 import numpy as np
 
 import morphik._core as _core
-from ..robot.chain import DEFAULT_DAMPING, PackedChains, pack
+from ..robot.chain import PackedChains, pack
 from ..robot.poses import as_poses
 from .polish import Polisher
 from .seeds import MODEL_CHUNK, ConfigurationSeeds, ModelSeeds, SeedSource, UniformSeeds
@@ -47,26 +47,29 @@ if TYPE_CHECKING:  # torch loads with the first network (model seeds), not with 
 __all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutions", "SAMPLE_POLISH_STEPS",
            "POLISH_STEPS", "MODEL_SAMPLES", "UNIFORM_SAMPLES"]
 
-MODEL_SAMPLES = 4
+_DEFAULTS = _core.solver_defaults()  # the C++ SolverOptions' defaults: the one source of the numbers below
+
+MODEL_SAMPLES: int = _DEFAULTS["model_samples"]
 """Default seeds per target of a model-seeded `solve()`: with 8 DLS steps per seed and lazy restarts, 4 seeds
 solve as many targets as 6 and are faster at one target (1.29 against 1.46 of the uniform-seeded pipeline's
 median, dev set) and at 512 (1.21 against 1.12 of its throughput) (results/seed_budget.md, 0.8)."""
-UNIFORM_SAMPLES = 16
+UNIFORM_SAMPLES: int = _DEFAULTS["uniform_samples"]
 """Default seeds per target of a `solve()` with uniform or custom seeds (the baseline's own default)."""
 
-POLISH_STEPS = 8
+POLISH_STEPS: int = _DEFAULTS["polish_steps"]
 """Default DLS steps on each seed a `solve()` polishes, for either seed source. Under the lazy polish a seed in
 spec after these steps ends the solve, so more steps per seed mean fewer seeds polished and fewer targets sent
 to the rescue: 8 against 3 is 1.2-1.4x faster with model seeds and about 2x with uniform ones, at one target
 and at 512 (results/seed_budget.md)."""
-SAMPLE_POLISH_STEPS = 10
+SAMPLE_POLISH_STEPS: int = _DEFAULTS["sample_polish_steps"]
 """Default DLS steps of `Solver.sample` (results/polish_budget.md: 3 steps leave many 6-DoF targets without a
 solution; 10 cost little more)."""
 
 
 @dataclass
 class SolverOptions:
-    """Tolerances and knobs of `Solver` (lengths in the robot's unit, usually metres).
+    """Tolerances and knobs of `Solver` (lengths in the robot's unit, usually metres). The defaults are the C++
+    `morphik::SolverOptions`' (`_core.solver_defaults()`), so the Python and C++ solvers cannot disagree.
 
     Attributes:
         samples: seeds per target of `solve()` when the call does not say; None: `MODEL_SAMPLES` (4) with model
@@ -129,31 +132,31 @@ class SolverOptions:
     """
 
     samples: Optional[int] = None
-    position_tolerance: float = 1e-3
-    orientation_tolerance: float = float(np.radians(1.0))
-    position_weight: float = 1.0
-    orientation_weight: float = 1.0
+    position_tolerance: float = _DEFAULTS["position_tolerance"]
+    orientation_tolerance: float = _DEFAULTS["orientation_tolerance"]
+    position_weight: float = _DEFAULTS["position_weight"]
+    orientation_weight: float = _DEFAULTS["orientation_weight"]
     flow_steps: int = 10
-    damping: float = DEFAULT_DAMPING
-    refine_steps: int = 30
-    refine_candidates: int = 4
-    restarts: int = 16
-    restart_steps: int = 60
-    restart_rounds: int = 3
-    final_steps: int = 20
-    final_candidates: int = 4
-    restart_targets: int = 8
-    restart_share: float = 0.015
-    restart_yield: float = 0.25
-    early_stop: bool = True
-    lazy_polish: bool = True
+    damping: float = _DEFAULTS["damping"]
+    refine_steps: int = _DEFAULTS["refine_steps"]
+    refine_candidates: int = _DEFAULTS["refine_candidates"]
+    restarts: int = _DEFAULTS["restarts"]
+    restart_steps: int = _DEFAULTS["restart_steps"]
+    restart_rounds: int = _DEFAULTS["restart_rounds"]
+    final_steps: int = _DEFAULTS["final_steps"]
+    final_candidates: int = _DEFAULTS["final_candidates"]
+    restart_targets: int = _DEFAULTS["restart_targets"]
+    restart_share: float = _DEFAULTS["restart_share"]
+    restart_yield: float = _DEFAULTS["restart_yield"]
+    early_stop: bool = _DEFAULTS["early_stop"]
+    lazy_polish: bool = _DEFAULTS["lazy_polish"]
     seed: Optional[int] = None
     threads: Optional[int] = None
-    noise_scale: float = 1.25
-    sample_noise_scale: Optional[float] = 4.0
-    sample_symmetries: bool = True
+    noise_scale: float = _DEFAULTS["noise_scale"]
+    sample_noise_scale: Optional[float] = _DEFAULTS["sample_noise_scale"]
+    sample_symmetries: bool = _DEFAULTS["sample_symmetries"]
     bf16: bool = False
-    int8: bool = True
+    int8: bool = _DEFAULTS["int8"]
 
 
 class SampleSet:
