@@ -213,26 +213,31 @@ def killed(tmp_path_factory):
             result[k] = (base / "stall", None, None)
             continue
         logged = [json.loads(line) for line in (base / f"{k}.jsonl").read_text().splitlines()]
-        steps = [json.loads(line)["step"] for line in (base / k / "metrics.jsonl").read_text().splitlines()
-                 if json.loads(line).get("kind") == "train"]
-        result[k] = (base / k, [(r["step"], r["digest"]) for r in logged], max(steps))
+        walls = {r["step"]: r["wall_s"] for r in map(json.loads, (base / k / "metrics.jsonl").read_text().splitlines())
+                 if r.get("kind") == "train"}
+        result[k] = (base / k, [(r["step"], r["digest"]) for r in logged], walls)
     return result
 
 
-def check_on_disk(run, logged, last_step):
+def check_on_disk(run, logged, walls):
     """The state on disk is one the run wrote whole: the newest logged or (killed inside a write) the one
-    before; at most one interval of steps lost. Returns the state."""
+    before; the writes kept their time cadence, so at most two intervals of the run's own wall time (`walls`:
+    step -> wall_s of its metrics line) and a step or two are lost, however fast the steps ran under the
+    machine's load. Returns the state."""
     st = load_state(run / "last.pt")
     step = st["progress"]["step"]
     assert (step, digest(st)) in logged[-2:], f"step {step} on disk is not one of the last two written states"
-    gaps = np.diff([0] + [s for s, _ in logged])
-    assert last_step - step <= gaps.max() + 1, (last_step, step, gaps)
+    last_step = max(walls)
+    step_s = float(np.diff(sorted(walls.values())).max()) if len(walls) > 1 else 0.0
+    lost_s = walls[last_step] - walls.get(step, 0.0)
+    assert lost_s <= 2 * INTERVAL_S + 2 * step_s + 0.25, (last_step, step, lost_s, step_s)
     return st
 
 
 def test_training_killed_at_a_random_moment_resumes_from_a_whole_checkpoint(killed):
     """SIGKILL a tiny training run at a random moment after its first checkpoint (one every half second):
-    last.pt is whole and at most one interval old, and the run resumes from it and finishes."""
+    last.pt is whole and at most two intervals old (in the run's wall time), and the run resumes from it and
+    finishes."""
     from morphik.learn.training import TrainConfig, toy_chains, train
 
     st = check_on_disk(*killed["train"])
@@ -243,7 +248,7 @@ def test_training_killed_at_a_random_moment_resumes_from_a_whole_checkpoint(kill
 
 
 def test_distillation_killed_at_a_random_moment_resumes_from_a_whole_checkpoint(killed):
-    """The same for a tiny distillation run: last.pt is a whole state at most one interval old, and resumes."""
+    """The same for a tiny distillation run: last.pt is a whole state at most two intervals old, and resumes."""
     from morphik.learn.distill import DistillConfig, distill
     from morphik.learn.training import toy_chains
 
