@@ -410,3 +410,17 @@ def test_sigint_at_a_random_moment_of_solver_finetune_keeps_the_last_finished_st
     assert torch.equal(_params(s.net), _params(ref.ema))
     T = s.forward(s.chain.to_pinocchio_q(s.chain.mid))
     assert np.isfinite(s.solve(T, samples=4).q).all()
+
+
+def test_save_cadence_writes_on_time_and_exports_on_stop():
+    """`SaveCadence` (training and distillation): a state write is due every `ckpt_minutes` of the run's wall time
+    counted from the last write, an export every `export_minutes` and whenever the run stops."""
+    from morphik.learn.training.loop import SaveCadence
+
+    writes = []
+    c = SaveCadence(wall=100.0, ckpt_minutes=1.0, export_minutes=5.0)
+    for wall in np.arange(100.0, 700.5, 0.5):
+        c.save_if_due(lambda export: writes.append((wall, export)), wall, *c.due(wall), stop=False)
+    c.save_if_due(lambda export: writes.append((700.5, export)), 700.5, *c.due(700.5), stop=True)
+    assert [w for w, _ in writes] == [160.0 + 60.0 * k for k in range(10)] + [700.5]
+    assert [w for w, e in writes if e] == [400.0, 700.0, 700.5]
