@@ -27,8 +27,8 @@ struct PipelineOptions {
   int refine_steps = 30;   // more steps on the best `refine_candidates` seeds of a target none reached
   int refine_candidates = 4;
   int restarts = 16;       // uniform seeds within the limits replacing the worst candidates, per round
-  int restart_rounds = 3;
-  int restart_steps = 60;
+  int restart_rounds = 5;
+  int restart_steps = 20;
   int final_steps = 20;    // steps on the selected candidate, until kPrecision (machine precision, near enough)
   int final_candidates = 4;  // in-spec candidates tried in turn, best first, until one polishes to kPrecision
   // The rescue per batch: the targets that no candidate reached get the refinement and the restarts in chunks

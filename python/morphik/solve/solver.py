@@ -86,7 +86,9 @@ class SolverOptions:
         refine_steps: extra DLS steps for targets that no seed reached after `polish_steps` (0 disables).
         refine_candidates: how many of a failing target's best seeds get those extra steps.
         restarts: targets still failing after the refinement get this many fresh seeds, uniform within the
-            limits, polished `restart_steps` steps; they replace the target's worst samples (0 disables).
+            limits, polished `restart_steps` steps (20: on hard targets a start succeeds 18.6% of the time at
+            20 steps and 23.6% at 60, so short starts cost less per success; results/seed_budget.md, 0.8); they
+            replace the target's worst samples (0 disables).
             A last resort, as TRAC-IK's random restarts: it costs time only on hard targets. Up to
             `restart_rounds` rounds, each on the targets the previous ones left unsolved (0.3-0.4% of the dev
             arms' targets after one round, with either seed source).
