@@ -65,7 +65,7 @@ struct SolverOptions {
   // the Python solve() / sample() arguments
   int samples = 0;               // seeds per solve (0: kModelSamples with model seeds, kUniformSamples with uniform ones)
   int polish_steps = PipelineOptions{}.polish_steps;  // DLS steps on each seed polished (0: the best raw seed, no DLS at all)
-  int sample_polish_steps = 10;  // DLS steps on every sample()
+  int sample_polish_steps = 12;  // DLS steps on every sample()
   SeedSource seeds = SeedSource::Model;
   std::optional<std::uint64_t> seed;  // every call starts from this seed; none: one fresh stream per Solver
   std::string weights;           // a weights file (.safetensors, e.g. from Python's Solver.finetune(save=...));

@@ -63,7 +63,8 @@ to the rescue: 8 against 3 is 1.2-1.4x faster with model seeds and about 2x with
 and at 512 (results/seed_budget.md)."""
 SAMPLE_POLISH_STEPS: int = _DEFAULTS["sample_polish_steps"]
 """Default DLS steps of `Solver.sample` (results/polish_budget.md: 3 steps leave many 6-DoF targets without a
-solution; 10 cost little more)."""
+solution). 12 since 0.8: `check.py sample` on the dev set, alternating in one sitting, gave 1.20-1.35x time-matched
+uniform seeds on the unsaturated poses in 5 runs, against 1.00-1.13x at 10 (results/noise_scale.md, 0.8)."""
 
 
 @dataclass
