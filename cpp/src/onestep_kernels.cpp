@@ -235,20 +235,36 @@ void linear_int16x_rows(const float* x, Eigen::Index in, const std::int8_t* q2, 
   for (int r = 0; r < R; ++r)
     linear_int16x_block<1>(xq + r * in, sx[r], in, q2, scale, b, n_out, o + r * n_out, j16, n_out);
 }
+
+// out = x W + b for any number of rows R through linear_int16x_rows: blocks of 8 rows, then the rest in one
+// call. Each row's results do not depend on the rows beside it (its own scale, exact integer sums).
+void linear_int16x_batch(const float* x, Eigen::Index R, Eigen::Index in, const std::int8_t* q2, const float* scale,
+                         const float* b, Eigen::Index n_out, float* o) {
+  Eigen::Index r = 0;
+  for (; r + 8 <= R; r += 8) linear_int16x_rows<8>(x + r * in, in, q2, scale, b, n_out, o + r * n_out);
+  x += r * in, o += r * n_out;
+  switch (R - r) {
+    case 1: return linear_int16x_rows<1>(x, in, q2, scale, b, n_out, o);
+    case 2: return linear_int16x_rows<2>(x, in, q2, scale, b, n_out, o);
+    case 3: return linear_int16x_rows<3>(x, in, q2, scale, b, n_out, o);
+    case 4: return linear_int16x_rows<4>(x, in, q2, scale, b, n_out, o);
+    case 5: return linear_int16x_rows<5>(x, in, q2, scale, b, n_out, o);
+    case 6: return linear_int16x_rows<6>(x, in, q2, scale, b, n_out, o);
+    case 7: return linear_int16x_rows<7>(x, in, q2, scale, b, n_out, o);
+    default: return;  // none left
+  }
+}
 #endif
 
-// out = x W + b for one row x (1, in), in even and at most kMaxPairedInputs, through linear_int16x_block.
+// out = x W + b for one row x (1, in), in even and at most kMaxPairedInputs, through linear_int16x_block (AVX2;
+// with VNNI, `linear` takes every such product to linear_int16x_batch before it gets here).
 void linear_int16x(const float* x, Eigen::Index in, const std::int8_t* q2, const float* scale, const float* b,
                    Eigen::Index n_out, float* o) {
-#if defined(__AVX512VNNI__) && defined(__AVX512BW__)
-  return linear_int16x_rows<1>(x, in, q2, scale, b, n_out, o);
-#else
   std::int16_t xq[kMaxPairedInputs];
   const float sx = quantize_row(x, in, xq);
   const Eigen::Index j64 = n_out / 64 * 64;
   linear_int16x_block<8>(xq, sx, in, q2, scale, b, n_out, o, 0, j64);
   linear_int16x_block<1>(xq, sx, in, q2, scale, b, n_out, o, j64, n_out);
-#endif
 }
 
 // out = x W + b with W (in, out) row-major as int8 q and per-column scales; at most kHalfRows rows, n_out a
@@ -262,21 +278,6 @@ void linear_int8(const MatF& x, const std::int8_t* q, const float* scale, const 
   float* od = out.data();
   if (R == 1 && pairs != 0 && in % 2 == 0 && in <= kMaxPairedInputs)
     return linear_int16x(xd, in, q + pairs, scale, b, n_out, od);
-#if defined(__AVX512VNNI__) && defined(__AVX512BW__)
-  if (pairs != 0 && in % 2 == 0 && in <= kMaxPairedInputs) {  // a few rows, each rounded to 16 bits (VNNI)
-    const std::int8_t* q2 = q + pairs;
-    switch (R) {
-      case 2: return linear_int16x_rows<2>(xd, in, q2, scale, b, n_out, od);
-      case 3: return linear_int16x_rows<3>(xd, in, q2, scale, b, n_out, od);
-      case 4: return linear_int16x_rows<4>(xd, in, q2, scale, b, n_out, od);
-      case 5: return linear_int16x_rows<5>(xd, in, q2, scale, b, n_out, od);
-      case 6: return linear_int16x_rows<6>(xd, in, q2, scale, b, n_out, od);
-      case 7: return linear_int16x_rows<7>(xd, in, q2, scale, b, n_out, od);
-      case 8: return linear_int16x_rows<8>(xd, in, q2, scale, b, n_out, od);
-      default: break;
-    }
-  }
-#endif
   switch (R) {
     case 0: return;  // an empty batch
     case 1: {
@@ -313,21 +314,17 @@ Mat stacked(const float* w, const std::uint16_t* h, const std::int8_t* q, const 
 
 // out = x W + b, W (in, out) row-major; a few rows read the int8 or half form where the View has one
 void linear(const MatF& x, const Mat& m, const float* b, Eigen::Index n_out, MatF& out) {
+#if defined(__AVX512VNNI__) && defined(__AVX512BW__)
+  // int8 weights in pairs: every row count, each row rounded to 16 bits (VNNI beats float32 GEMM at any size)
+  if (m.q && m.pairs != 0 && x.cols() % 2 == 0 && x.cols() <= kMaxPairedInputs && n_out % 8 == 0) {
+    out.resize(x.rows(), n_out);
+    return linear_int16x_batch(x.data(), x.rows(), x.cols(), m.q + m.pairs, m.scale, b, n_out, out.data());
+  }
+#endif
 #if defined(__F16C__) && defined(__FMA__)
   if (x.rows() <= kHalfRows && x.cols() % 4 == 0 && n_out % 8 == 0) {
     if (m.q) return linear_int8(x, m.q, m.scale, b, n_out, out, m.pairs);
     if (m.h) return linear_half(x, m.h, b, n_out, out);
-  }
-#endif
-#if defined(__AVX512VNNI__) && defined(__AVX512BW__)
-  if (m.q && m.pairs != 0 && x.cols() % 2 == 0 && x.cols() <= kMaxPairedInputs && n_out % 8 == 0) {  // more rows: blocks of 8 (VNNI beats float32 GEMM)
-    const Eigen::Index R = x.rows(), in = x.cols();
-    out.resize(R, n_out);
-    const std::int8_t* q2 = m.q + m.pairs;
-    Eigen::Index r = 0;
-    for (; r + 8 <= R; r += 8) linear_int16x_rows<8>(x.data() + r * in, in, q2, m.scale, b, n_out, out.data() + r * n_out);
-    for (; r < R; ++r) linear_int16x_rows<1>(x.data() + r * in, in, q2, m.scale, b, n_out, out.data() + r * n_out);
-    return;
   }
 #endif
   const float* w = m.w;
