@@ -11,7 +11,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "python" / "morphik"
 
 FLOORS = [
-    ("morphik.errors", "morphik._files", "morphik._threads", "morphik._core"),  # the ground: no morphik imports
+    ("morphik.errors", "morphik._files", "morphik._threads", "morphik._core", "morphik._defaults"),  # the ground
     ("morphik.robot",),     # one chain: poses, URDF/Pinocchio import, Chain, importers, symmetry
     ("morphik.robots",),    # many robots: the real catalogue, the zoo, dataset metrics
     ("morphik.learn",),     # networks, checkpoints, training, distillation, fine-tuning (torch)

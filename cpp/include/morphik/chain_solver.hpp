@@ -39,23 +39,30 @@ constexpr int kUniformSamples = 16;
 
 // Tolerances and knobs of a Solver; the fields of the Python SolverOptions, plus the arguments of the Python
 // solve() and sample() that a C++ caller sets once. Lengths are in the robot's unit (metres). The pipeline's
-// defaults are PipelineOptions' (one source); Python's SolverOptions reads all of these (`_core.solver_defaults`).
+// defaults are PipelineOptions' (one source); Python's SolverOptions reads all of these (morphik/_defaults.py).
 struct SolverOptions {
-  double position_tolerance = PipelineOptions{}.pos_spec;                     // a solution converges within this position error [m]
-  double orientation_tolerance = PipelineOptions{}.rot_spec;  // ... and this orientation error [rad] (1 degree)
+  // a solution converges within this position error [m] and this orientation error [rad] (1 degree)
+  double position_tolerance = PipelineOptions{}.pos_spec;
+  double orientation_tolerance = PipelineOptions{}.rot_spec;
   double position_weight = 1.0;  // weights of the two error parts in the DLS step, the test and the score; 0
   double orientation_weight = 1.0;  // drops a part (orientation_weight = 0: a position-only target)
-  double damping = PipelineOptions{}.dls.damping;         // DLS damping, in units of the robot's reach
-  int refine_steps = PipelineOptions{}.refine_steps;         // more DLS steps on the best `refine_candidates` seeds of a target none reached
+  double damping = PipelineOptions{}.dls.damping;  // DLS damping, in units of the robot's reach
+  // more DLS steps on the best `refine_candidates` seeds of a target none reached
+  int refine_steps = PipelineOptions{}.refine_steps;
   int refine_candidates = PipelineOptions{}.refine_candidates;
-  int restarts = PipelineOptions{}.restarts;             // uniform restarts per round for targets still failing, `restart_steps` each
+  // uniform restarts per round for targets still failing, `restart_steps` each, up to `restart_rounds` rounds
+  int restarts = PipelineOptions{}.restarts;
   int restart_steps = PipelineOptions{}.restart_steps;
   int restart_rounds = PipelineOptions{}.restart_rounds;
-  int final_steps = PipelineOptions{}.final_steps;          // DLS steps on the selected solution, towards machine precision
-  int final_candidates = PipelineOptions{}.final_candidates;      // in-spec candidates given that final polish in turn where one stops short
-  int restart_targets = PipelineOptions{}.restart_targets;       // restarts per batch: failing targets in chunks of max(restart_targets,
-  double restart_share = PipelineOptions{}.restart_share;  // ceil(restart_share * B)), the next chunk only while restart_yield of the
-  double restart_yield = PipelineOptions{}.restart_yield;   // last one got solved (a single target always gets them)
+  // DLS steps on the selected solution, towards machine precision; in-spec candidates given that final polish in
+  // turn where one stops short
+  int final_steps = PipelineOptions{}.final_steps;
+  int final_candidates = PipelineOptions{}.final_candidates;
+  // restarts per batch: failing targets in chunks of max(restart_targets, ceil(restart_share * B)), the next chunk
+  // only while restart_yield of the last one got solved (a single target always gets them)
+  int restart_targets = PipelineOptions{}.restart_targets;
+  double restart_share = PipelineOptions{}.restart_share;
+  double restart_yield = PipelineOptions{}.restart_yield;
   bool early_stop = true;        // each sample stops iterating once it is within the tolerances
   bool lazy_polish = true;       // solve(): seeds polished best first, the first in spec that polishes exactly
                                  // returned (the rest unpolished); false: every seed polished, the most accurate
@@ -63,8 +70,8 @@ struct SolverOptions {
   double sample_noise_scale = 4.0;  // ... in sample() (NaN: noise_scale)
   bool sample_symmetries = true;    // sample() maps samples through the chain's wrist flips (and whole turns)
   // the Python solve() / sample() arguments
-  int samples = 0;               // seeds per solve (0: kModelSamples with model seeds, kUniformSamples with uniform ones)
-  int polish_steps = PipelineOptions{}.polish_steps;  // DLS steps on each seed polished (0: the best raw seed, no DLS at all)
+  int samples = 0;  // seeds per solve (0: kModelSamples with model seeds, kUniformSamples with uniform ones)
+  int polish_steps = PipelineOptions{}.polish_steps;  // DLS steps per seed polished (0: the best raw seed, no DLS)
   int sample_polish_steps = 12;  // DLS steps on every sample()
   SeedSource seeds = SeedSource::Model;
   std::optional<std::uint64_t> seed;  // every call starts from this seed; none: one fresh stream per Solver
@@ -102,7 +109,8 @@ struct BatchRequest {
   std::uint64_t stream = 0;            // restart draws (target b: stream ^ 0xD1B54A32D192ED03 (b + 1))
   bool draw = false;                   // neither noise nor seeds: the S seeds of every target are drawn here, from
                                        // the seed source (the prior's noise at noise_scale, or uniform within the
-                                       // limits), target b from the stream stream ^ 0x5851F42D4C957F2D (b + 1)  // A veto beyond the tolerances (e.g. self-collision, which the caller checks with its own geometry):
+                                       // limits), target b from the stream stream ^ 0x5851F42D4C957F2D (b + 1)
+  // A veto beyond the tolerances (e.g. self-collision, which the caller checks with its own geometry):
   // admissible(admissible_context, q) with q (nq) in the model's layout; false: that configuration does not
   // count as converged, in every stage (the q_init shortcut, rescue, selection, final polish). Asked only of
   // in-spec configurations, possibly from several threads at once. nullptr: no veto.

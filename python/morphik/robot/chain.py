@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any, Optional
 import numpy as np
 
 import morphik._core as _core
+from .._defaults import SOLVER_DEFAULTS
 from ..errors import InvalidArgument, InvalidChain
 from .pinocchio import MimicJoints, chain_parts_from_pinocchio, chain_parts_from_urdf
 from .poses import as_batch, as_poses
@@ -29,7 +30,7 @@ MIN_DOF = 6
 MAX_DOF = 9
 FINGERPRINT_DECIMALS = 6
 """Canonical parameters are rounded to this many decimals before hashing into a fingerprint."""
-DEFAULT_DAMPING: float = _core.solver_defaults()["damping"]
+DEFAULT_DAMPING: float = SOLVER_DEFAULTS["damping"]
 """DLS damping lambda (in the chain's length unit): dq = J^T (J J^T + lambda^2 I)^-1 e. The one default of the
 package: `Chain.polish` uses it, and other code that polishes imports it instead of writing the number."""
 

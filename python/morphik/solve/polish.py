@@ -13,12 +13,11 @@ from typing import Optional
 import numpy as np
 
 import morphik._core as _core
+from .._defaults import SOLVER_DEFAULTS as _DEFAULTS
 from ..robot.chain import DEFAULT_DAMPING, CanonicalChain
 from ..errors import InvalidArgument
 
 __all__ = ["Polisher"]
-
-_DEFAULTS = _core.solver_defaults()  # the C++ SolverOptions' defaults (the one source)
 
 
 class Polisher:

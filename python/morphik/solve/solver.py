@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any, Callable, Optional, Union
 import numpy as np
 
 import morphik._core as _core
+from .._defaults import SOLVER_DEFAULTS as _DEFAULTS
 from ..robot.chain import PackedChains, pack
 from ..robot.poses import as_poses
 from .polish import Polisher
@@ -46,8 +47,6 @@ if TYPE_CHECKING:  # torch loads with the first network (model seeds), not with 
 
 __all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutions", "SAMPLE_POLISH_STEPS",
            "POLISH_STEPS", "MODEL_SAMPLES", "UNIFORM_SAMPLES"]
-
-_DEFAULTS = _core.solver_defaults()  # the C++ SolverOptions' defaults: the one source of the numbers below
 
 MODEL_SAMPLES: int = _DEFAULTS["model_samples"]
 """Default seeds per target of a model-seeded `solve()`: with 8 DLS steps per seed and lazy restarts, 4 seeds
