@@ -3,8 +3,10 @@ model are held to in tests/test_fastpath.py (the package runs the C++ pass, `mor
 
 `NumpyOneStep(..., kernel=...)` is the reference of the int8 kernels (`_OneStepForward(int8=True)`): `kernel(rows)`
 names how a product of that many rows is computed: "float32"; "int8", each of the eight large matrices rounded to
-int8 with one scale per output column (per layer or block); or "int8+int16", the input rows also rounded to 16-bit
-integers on a scale of their own each and the products summed exactly in integers (onestep_kernels.cpp)."""
+int8 with one scale per output column (per layer or block); "int8+int16", the input rows also rounded to 16-bit
+integers on a scale of their own each and the products summed exactly in integers; or "int8+int8", the input rows
+rounded to 8-bit integers so (the AVX-512 VNNI kernel, vpdpbusd), where a matrix has a multiple of 4 inputs and of
+16 outputs, else by the AVX2 kernels' rule (`AVX2_RULE`; onestep_kernels.cpp, `linear`)."""
 import copy
 import math
 
@@ -66,11 +68,26 @@ def _int16_rows(x: np.ndarray) -> tuple:
     return xq, np.where(m > 0, m / L, 0).astype(np.float32)
 
 
+def AVX2_RULE(rows: int) -> str:
+    """How the AVX2 kernels compute a product of `rows` rows: one row as int8 weights times 16-bit inputs, up to 8
+    rows as int8 weights times float inputs, more rows in float32."""
+    return "int8+int16" if rows == 1 else "int8" if rows <= 8 else "float32"
+
+
+def _int8_rows(x: np.ndarray) -> tuple:
+    """Rows of `x (R, in)` as 8-bit integers and a scale each: the largest entry to +-127, rounded to nearest even
+    (`quantize_row8`, onestep_kernels.cpp)."""
+    m = np.abs(x).max(axis=-1, keepdims=True).astype(np.float32)
+    inv = np.where(m > 0, np.float32(127.0) / np.where(m > 0, m, 1), 0).astype(np.float32)
+    xq = np.rint((x * inv).astype(np.float32)).astype(np.int64)
+    return xq, np.where(m > 0, m / np.float32(127.0), 0).astype(np.float32)
+
+
 class NumpyOneStep:
     """The network's weights as float32 arrays and the robot's encoding by torch (`OneStepIK.robot_cache`), run
     by NumPy step by step as the torch model does: independent of the C++ encoding and kernels.
 
-    kernel: `kernel(rows)` -> "float32", "int8" or "int8+int16", how a product of that many rows is computed
+    kernel: `kernel(rows)` -> "float32", "int8", "int8+int16" or "int8+int8", how a product of that many rows is computed
     (module docstring); None: float32 throughout."""
 
     def __init__(self, net, chain, kernel=None):
@@ -115,12 +132,17 @@ class NumpyOneStep:
         lead = x.shape[:-1]
         x2 = x.reshape(-1, x.shape[-1])
         kind = self.kernel(x2.shape[0])
+        if kind == "int8+int8" and (w.shape[0] % 4 or w.shape[1] % 16):
+            kind = AVX2_RULE(x2.shape[0])
         if kind == "float32":
             return x @ w + b
         if id(w) not in self._q:
             self._q[id(w)] = _int8_columns(w)
         q, s = self._q[id(w)]
-        if kind == "int8+int16":
+        if kind == "int8+int8":
+            xq, sx = _int8_rows(x2)
+            y = (xq @ q).astype(np.float32) * (sx * s) + b
+        elif kind == "int8+int16":
             xq, sx = _int16_rows(x2)
             y = (xq @ q).astype(np.float32) * (sx * s) + b
         else:

@@ -10,7 +10,7 @@ from morphik import _core
 from morphik.robots import real as robots
 from morphik.robot.chain import pack
 from morphik.solve.fastpath import FastOneStep
-from onestep_numpy import NumpyOneStep
+from onestep_numpy import AVX2_RULE, NumpyOneStep
 from morphik.learn.tokens import chain_tensors
 from morphik.learn.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
 from morphik.learn.training import toy_chains
@@ -93,11 +93,11 @@ INT8_TOL = 1e-3  # the int8 and float passes differ by a few 1e-2; the int8 kern
 
 def int8_kernel(isa):
     """How `_OneStepForward(isa=isa, int8=True)` computes a product of `rows` rows (onestep_kernels.cpp, `linear`):
-    one row as int8 weights times 16-bit inputs; on AVX-512 VNNI every product so; on AVX2 up to 8 rows as int8
-    weights times float inputs, more rows in float32."""
+    one row as int8 weights times 16-bit inputs; on AVX-512 VNNI every product as int8 weights times 8-bit inputs;
+    on AVX2 up to 8 rows as int8 weights times float inputs, more rows in float32."""
     if isa == "avx512":
-        return lambda rows: "int8+int16"
-    return lambda rows: "int8+int16" if rows == 1 else "int8" if rows <= 8 else "float32"
+        return lambda rows: "int8+int8"
+    return AVX2_RULE
 
 
 @pytest.mark.skipif(ISAS[-1] == "generic", reason="int8 kernels need AVX2 (x86-64)")
@@ -120,6 +120,30 @@ def test_int8_kernels_match_their_numpy_reference(default_net, isa, B, S):
         assert np.abs(want - exact).max() > 10 * INT8_TOL
     assert np.abs(got - want).max() <= INT8_TOL, np.abs(got - want).max()
     assert np.abs(fast.modulation(Tc) - ref.modulation(Tc)).max() <= INT8_TOL
+
+
+@pytest.mark.skipif(ISAS[-1] == "generic", reason="int8 kernels need AVX2 (x86-64)")
+@pytest.mark.parametrize("isa", ISAS[1:])
+@pytest.mark.parametrize("B,S", [(1, 3), (3, 5), (16, 2)])
+def test_int8_kernels_of_odd_widths_follow_the_avx2_rule(isa, B, S):
+    """Matrices whose outputs are not a multiple of 16 (a conditioning of 72, a head of width 24) leave the
+    AVX-512 VNNI kernel for the AVX2 kernels' rule, the others in the same pass keep it: both against the NumPy
+    reference of the same rule."""
+    from morphik.learn.weights import weights_bytes
+
+    torch.manual_seed(5)
+    net = OneStepIK(OneStepConfig(d_model=32, n_layers=2, n_heads=2, ff_mult=2, cond_dim=72, head_width=24,
+                                  head_blocks=2))
+    with torch.no_grad():
+        for p in net.parameters():
+            torch.nn.init.normal_(p, std=0.1)
+    net.eval()
+    chain = CHAINS[6]
+    Tc, z = inputs(chain, B, S, seed=B + S)
+    data = weights_bytes(net.state_dict(), net.config_dict(), "F32")
+    fast = _core._OneStepForward(data, chain.w, chain.p, chain.lower, chain.upper, chain.M, isa=isa, int8=True)
+    want = NumpyOneStep(net, chain, kernel=int8_kernel(isa))(Tc, z)
+    assert np.abs(fast.forward(Tc, z) - want).max() <= INT8_TOL
 
 
 def test_tiny_preset_agrees():

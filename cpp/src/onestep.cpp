@@ -234,6 +234,23 @@ OneStepForward::OneStepForward(OneStepWeights w, const std::string& isa, bool in
         }
       }
       v_.q8_pairs = N;
+      if (chosen == "avx512") {  // the quad-interleaved unsigned copies (the vpdpbusd kernel), 2N entries after
+        q8_.resize(3 * N);
+        for (int i = 0; i < 8; ++i) {
+          const long each = per[i] > 0 ? (long)mats[i]->size() / per[i] : 0, out = outs[i];
+          const long in = out > 0 ? each / out : 0;
+          if (in % 4) continue;
+          for (long k = 0; k < per[i]; ++k) {
+            const std::int8_t* src = q8_.data() + q_at[i].first + k * each;
+            std::int8_t* dst = q8_.data() + 2 * N + q_at[i].first + k * each;
+            for (long g = 0; g < in / 4; ++g)
+              for (long j = 0; j < out; ++j)
+                for (long r = 0; r < 4; ++r)  // q + 128 in [1, 255], stored as the unsigned byte's bit pattern
+                  dst[g * 4 * out + 4 * j + r] = (std::int8_t)(std::uint8_t)(src[(4 * g + r) * out + j] + 128);
+          }
+        }
+        v_.q8_quads = 2 * N;
+      }
       auto qv = [&](int i) { return q8_.data() + q_at[i].first; };
       auto sv = [&](int i) { return q8_scale_.data() + q_at[i].second; };
       v_.in_proj_q = qv(0), v_.out_proj_q = qv(1), v_.linear1_q = qv(2), v_.linear2_q = qv(3);

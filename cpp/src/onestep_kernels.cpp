@@ -181,83 +181,108 @@ float quantize_row(const float* x, Eigen::Index in, std::int16_t* xq) {
 }
 
 #if defined(__AVX512VNNI__) && defined(__AVX512BW__)
-// The AVX-512 VNNI form of linear_int16x_block for R rows at once: 16 outputs per zmm, one vpdpwssd takes an
-// input pair of a row for 16 outputs (32 exact 16 x 8-bit products summed into 32-bit lanes), each pair of
-// weight rows widened once for the R rows. Sums are exact integers, so one row's results equal
-// linear_int16x_block's bit for bit.
+// One row x (in) rounded to 8-bit integers xq on a scale of its own (its largest entry to +-127, nearest even),
+// with the sum of those integers in *sum. Returns the scale (x ~ xq * scale); in a multiple of 4.
+float quantize_row8(const float* x, Eigen::Index in, std::int8_t* xq, std::int32_t* sum) {
+  const Eigen::Index in16 = in / 16 * 16;
+  __m512 vm = _mm512_setzero_ps();
+  for (Eigen::Index i = 0; i < in16; i += 16) vm = _mm512_max_ps(vm, _mm512_abs_ps(_mm512_loadu_ps(x + i)));
+  float m = _mm512_reduce_max_ps(vm);
+  for (Eigen::Index i = in16; i < in; ++i) m = std::max(m, std::abs(x[i]));
+  const float inv = m > 0.0f ? 127.0f / m : 0.0f;
+  const __m512 vinv = _mm512_set1_ps(inv);
+  __m512i vs = _mm512_setzero_si512();
+  for (Eigen::Index i = 0; i < in16; i += 16) {  // rounded to nearest (even), as lrint
+    const __m512i v = _mm512_cvtps_epi32(_mm512_mul_ps(_mm512_loadu_ps(x + i), vinv));
+    vs = _mm512_add_epi32(vs, v);
+    _mm_storeu_si128((__m128i*)(xq + i), _mm512_cvtsepi32_epi8(v));
+  }
+  std::int32_t s = _mm512_reduce_add_epi32(vs);
+  for (Eigen::Index i = in16; i < in; ++i) {
+    xq[i] = (std::int8_t)_mm_cvtss_si32(_mm_set_ss(x[i] * inv));
+    s += xq[i];
+  }
+  *sum = s;
+  return m > 0.0f ? m / 127.0f : 0.0f;
+}
+
+// Outputs [j0, j1) of R rows in blocks of 16 * JB: 8-bit inputs xq (quantize_row8) times the weights in the
+// quad-interleaved layout (View::q8_quads: quad row g holds q[4g..4g+3][j] + 128 side by side, unsigned), so one
+// vpdpbusd takes four inputs of a row for 16 outputs (64 products summed exactly into 32-bit lanes), twice the
+// products per instruction of vpdpwssd. The +128 adds 128 * (the row's integer sum) to every output, subtracted
+// before scaling: the sums are exact integers, sum_i xq[i] q[i][j].
 template <int R, int JB>
-void linear_int16x_vnni(const std::int16_t* xq, const float* sx, Eigen::Index in, const std::int8_t* q2,
-                        const float* scale, const float* b, Eigen::Index n_out, float* o, Eigen::Index j0,
-                        Eigen::Index j1) {
+void linear_int8x_vnni(const std::int8_t* xq, const std::int32_t* xsum, const float* sx, Eigen::Index in,
+                       const std::uint8_t* q4, const float* scale, const float* b, Eigen::Index n_out, float* o,
+                       Eigen::Index j0, Eigen::Index j1) {
   for (Eigen::Index j = j0; j < j1; j += 16 * JB) {
     __m512i acc[R][JB];
     for (int r = 0; r < R; ++r)
       for (int k = 0; k < JB; ++k) acc[r][k] = _mm512_setzero_si512();
-    const std::int8_t* p = q2 + 2 * j;
-    for (Eigen::Index i = 0; i < in; i += 2, p += 2 * n_out) {
+    const std::uint8_t* p = q4 + 4 * j;
+    for (Eigen::Index i = 0; i < in; i += 4, p += 4 * n_out) {
       __m512i w[JB];
-      for (int k = 0; k < JB; ++k) w[k] = _mm512_cvtepi8_epi16(_mm256_loadu_si256((const __m256i*)(p + 32 * k)));
+      for (int k = 0; k < JB; ++k) w[k] = _mm512_loadu_si512((const void*)(p + 64 * k));
       for (int r = 0; r < R; ++r) {
-        std::int32_t pair;
-        std::memcpy(&pair, xq + r * in + i, sizeof pair);
-        const __m512i xi = _mm512_set1_epi32(pair);
-        for (int k = 0; k < JB; ++k) acc[r][k] = _mm512_dpwssd_epi32(acc[r][k], xi, w[k]);
+        std::int32_t quad;
+        std::memcpy(&quad, xq + r * in + i, sizeof quad);
+        const __m512i xi = _mm512_set1_epi32(quad);
+        for (int k = 0; k < JB; ++k) acc[r][k] = _mm512_dpbusd_epi32(acc[r][k], w[k], xi);
       }
     }
     for (int r = 0; r < R; ++r) {
       const __m512 vsx = _mm512_set1_ps(sx[r]);
+      const __m512i offset = _mm512_set1_epi32(128 * xsum[r]);
       for (int k = 0; k < JB; ++k)
         _mm512_storeu_ps(o + r * n_out + j + 16 * k,
-                         _mm512_fmadd_ps(_mm512_cvtepi32_ps(acc[r][k]),
+                         _mm512_fmadd_ps(_mm512_cvtepi32_ps(_mm512_sub_epi32(acc[r][k], offset)),
                                          _mm512_mul_ps(vsx, _mm512_loadu_ps(scale + j + 16 * k)),
                                          _mm512_loadu_ps(b + j + 16 * k)));
     }
   }
 }
 
-// out = x W + b for R rows (at most kHalfRows), each rounded to 16 bits on its own scale, in even and at most
-// kMaxPairedInputs, n_out a multiple of 8: blocks of 32 outputs, then of 16, then the last 8 in ymm.
+// out = x W + b for R rows (at most 8), each rounded to 8 bits on its own scale; in a multiple of 4 and at most
+// kMaxPairedInputs, n_out a multiple of 16.
 template <int R>
-void linear_int16x_rows(const float* x, Eigen::Index in, const std::int8_t* q2, const float* scale, const float* b,
-                        Eigen::Index n_out, float* o) {
-  std::int16_t xq[R * kMaxPairedInputs];
+void linear_int8x_rows(const float* x, Eigen::Index in, const std::uint8_t* q4, const float* scale, const float* b,
+                       Eigen::Index n_out, float* o) {
+  std::int8_t xq[R * kMaxPairedInputs];
+  std::int32_t xsum[R];
   float sx[R];
-  for (int r = 0; r < R; ++r) sx[r] = quantize_row(x + r * in, in, xq + r * in);
-  const Eigen::Index j32 = n_out / 32 * 32, j16 = n_out / 16 * 16;
-  if constexpr (R == 1) {  // one row: four accumulators per pass, so the vpdpwssd chains overlap
-    const Eigen::Index j64 = n_out / 64 * 64;
-    linear_int16x_vnni<1, 4>(xq, sx, in, q2, scale, b, n_out, o, 0, j64);
-    linear_int16x_vnni<1, 1>(xq, sx, in, q2, scale, b, n_out, o, j64, j16);
+  for (int r = 0; r < R; ++r) sx[r] = quantize_row8(x + r * in, in, xq + r * in, xsum + r);
+  const Eigen::Index j64 = n_out / 64 * 64, j32 = n_out / 32 * 32;
+  if constexpr (R == 1) {  // one row: four accumulators per pass, so the vpdpbusd chains overlap
+    linear_int8x_vnni<1, 4>(xq, xsum, sx, in, q4, scale, b, n_out, o, 0, j64);
+    linear_int8x_vnni<1, 1>(xq, xsum, sx, in, q4, scale, b, n_out, o, j64, n_out);
   } else {
-    linear_int16x_vnni<R, 2>(xq, sx, in, q2, scale, b, n_out, o, 0, j32);
-    linear_int16x_vnni<R, 1>(xq, sx, in, q2, scale, b, n_out, o, j32, j16);
+    linear_int8x_vnni<R, 2>(xq, xsum, sx, in, q4, scale, b, n_out, o, 0, j32);
+    linear_int8x_vnni<R, 1>(xq, xsum, sx, in, q4, scale, b, n_out, o, j32, n_out);
   }
-  for (int r = 0; r < R; ++r)
-    linear_int16x_block<1>(xq + r * in, sx[r], in, q2, scale, b, n_out, o + r * n_out, j16, n_out);
 }
 
-// out = x W + b for any number of rows R through linear_int16x_rows: blocks of 8 rows, then the rest in one
-// call. Each row's results do not depend on the rows beside it (its own scale, exact integer sums).
-void linear_int16x_batch(const float* x, Eigen::Index R, Eigen::Index in, const std::int8_t* q2, const float* scale,
-                         const float* b, Eigen::Index n_out, float* o) {
+// out = x W + b for any number of rows through linear_int8x_rows: blocks of 8 rows, then the rest in one call.
+// Each row's results do not depend on the rows beside it (its own scale, exact integer sums).
+void linear_int8x_batch(const float* x, Eigen::Index R, Eigen::Index in, const std::uint8_t* q4, const float* scale,
+                        const float* b, Eigen::Index n_out, float* o) {
   Eigen::Index r = 0;
-  for (; r + 8 <= R; r += 8) linear_int16x_rows<8>(x + r * in, in, q2, scale, b, n_out, o + r * n_out);
+  for (; r + 8 <= R; r += 8) linear_int8x_rows<8>(x + r * in, in, q4, scale, b, n_out, o + r * n_out);
   x += r * in, o += r * n_out;
   switch (R - r) {
-    case 1: return linear_int16x_rows<1>(x, in, q2, scale, b, n_out, o);
-    case 2: return linear_int16x_rows<2>(x, in, q2, scale, b, n_out, o);
-    case 3: return linear_int16x_rows<3>(x, in, q2, scale, b, n_out, o);
-    case 4: return linear_int16x_rows<4>(x, in, q2, scale, b, n_out, o);
-    case 5: return linear_int16x_rows<5>(x, in, q2, scale, b, n_out, o);
-    case 6: return linear_int16x_rows<6>(x, in, q2, scale, b, n_out, o);
-    case 7: return linear_int16x_rows<7>(x, in, q2, scale, b, n_out, o);
+    case 1: return linear_int8x_rows<1>(x, in, q4, scale, b, n_out, o);
+    case 2: return linear_int8x_rows<2>(x, in, q4, scale, b, n_out, o);
+    case 3: return linear_int8x_rows<3>(x, in, q4, scale, b, n_out, o);
+    case 4: return linear_int8x_rows<4>(x, in, q4, scale, b, n_out, o);
+    case 5: return linear_int8x_rows<5>(x, in, q4, scale, b, n_out, o);
+    case 6: return linear_int8x_rows<6>(x, in, q4, scale, b, n_out, o);
+    case 7: return linear_int8x_rows<7>(x, in, q4, scale, b, n_out, o);
     default: return;  // none left
   }
 }
 #endif
 
 // out = x W + b for one row x (1, in), in even and at most kMaxPairedInputs, through linear_int16x_block (AVX2;
-// with VNNI, `linear` takes every such product to linear_int16x_batch before it gets here).
+// with VNNI, `linear` takes every matrix of 4k inputs and 16k outputs to linear_int8x_batch before it gets here).
 void linear_int16x(const float* x, Eigen::Index in, const std::int8_t* q2, const float* scale, const float* b,
                    Eigen::Index n_out, float* o) {
   std::int16_t xq[kMaxPairedInputs];
@@ -303,22 +328,25 @@ struct Mat {
   const std::int8_t* q = nullptr;
   const float* scale = nullptr;
   std::ptrdiff_t pairs = 0;  // View::q8_pairs
+  std::ptrdiff_t quads = 0;  // View::q8_quads
 };
 
 // Matrix k of a stack (layer or block k) of (in, out) matrices, each form offset.
 Mat stacked(const float* w, const std::uint16_t* h, const std::int8_t* q, const float* scale, long k, long in,
-            long out, std::ptrdiff_t pairs) {
+            long out, const View& v) {
   return Mat{w + k * in * out, h ? h + k * in * out : nullptr, q ? q + k * in * out : nullptr,
-             scale ? scale + k * out : nullptr, pairs};
+             scale ? scale + k * out : nullptr, v.q8_pairs, v.q8_quads};
 }
 
 // out = x W + b, W (in, out) row-major; a few rows read the int8 or half form where the View has one
 void linear(const MatF& x, const Mat& m, const float* b, Eigen::Index n_out, MatF& out) {
 #if defined(__AVX512VNNI__) && defined(__AVX512BW__)
-  // int8 weights in pairs: every row count, each row rounded to 16 bits (VNNI beats float32 GEMM at any size)
-  if (m.q && m.pairs != 0 && x.cols() % 2 == 0 && x.cols() <= kMaxPairedInputs && n_out % 8 == 0) {
+  // int8 weights in quads: every row count, each row rounded to 8 bits (VNNI beats float32 GEMM at any size); other
+  // shapes take the AVX2 rule below
+  if (m.q && m.quads != 0 && x.cols() % 4 == 0 && x.cols() <= kMaxPairedInputs && n_out % 16 == 0) {
     out.resize(x.rows(), n_out);
-    return linear_int16x_batch(x.data(), x.rows(), x.cols(), m.q + m.pairs, m.scale, b, n_out, out.data());
+    return linear_int8x_batch(x.data(), x.rows(), x.cols(), reinterpret_cast<const std::uint8_t*>(m.q + m.quads),
+                              m.scale, b, n_out, out.data());
   }
 #endif
 #if defined(__F16C__) && defined(__FMA__)
@@ -365,7 +393,7 @@ void modulation(const View& w, const double* Tc, long nb, float* ada_out) {
     a = x;
     layer_norm(a, w.norm1_w + l * d, w.norm1_b + l * d, 1e-5f);
     // (nb, 3d): q | k | v
-    linear(a, stacked(w.in_proj_w, w.in_proj_h, w.in_proj_q, w.in_proj_s, l, d, 3 * d, w.q8_pairs), w.in_proj_b + l * 3 * d, 3 * d, y);
+    linear(a, stacked(w.in_proj_w, w.in_proj_h, w.in_proj_q, w.in_proj_s, l, d, 3 * d, w), w.in_proj_b + l * 3 * d, 3 * d, y);
     for (long b = 0; b < nb; ++b) {
       for (int j = 0; j < h; ++j) {
         const long kv = ((long)l * h + j) * K * dh;
@@ -384,19 +412,19 @@ void modulation(const View& w, const double* Tc, long nb, float* ada_out) {
         o = (o + eq * v) / (sc.sum() + eq);
       }
     }
-    linear(att, stacked(w.out_proj_w, w.out_proj_h, w.out_proj_q, w.out_proj_s, l, d, d, w.q8_pairs), w.out_proj_b + l * d, d, a);
+    linear(att, stacked(w.out_proj_w, w.out_proj_h, w.out_proj_q, w.out_proj_s, l, d, d, w), w.out_proj_b + l * d, d, a);
     x += a;
     a = x;
     layer_norm(a, w.norm2_w + l * d, w.norm2_b + l * d, 1e-5f);
-    linear(a, stacked(w.linear1_w, w.linear1_h, w.linear1_q, w.linear1_s, l, d, ff, w.q8_pairs), w.linear1_b + l * ff, ff, f);
+    linear(a, stacked(w.linear1_w, w.linear1_h, w.linear1_q, w.linear1_s, l, d, ff, w), w.linear1_b + l * ff, ff, f);
     gelu_exact(f);
-    linear(f, stacked(w.linear2_w, w.linear2_h, w.linear2_q, w.linear2_s, l, ff, d, w.q8_pairs), w.linear2_b + l * d, d, a);
+    linear(f, stacked(w.linear2_w, w.linear2_h, w.linear2_q, w.linear2_s, l, ff, d, w), w.linear2_b + l * d, d, a);
     x += a;
   }
   layer_norm(x, w.norm_w, w.norm_b, 1e-5f);
-  linear(x, Mat{w.cond_w, w.cond_h, w.cond_q, w.cond_s, w.q8_pairs}, w.cond_part, s.cond, pre);
+  linear(x, Mat{w.cond_w, w.cond_h, w.cond_q, w.cond_s, w.q8_pairs, w.q8_quads}, w.cond_part, s.cond, pre);
   pre.array() = pre.array() / (1.0f + (-pre.array()).exp());  // SiLU
-  linear(pre, Mat{w.ada_w, w.ada_h, w.ada_q, w.ada_s, w.q8_pairs}, w.ada_b, s.n_mod(), ada_m);
+  linear(pre, Mat{w.ada_w, w.ada_h, w.ada_q, w.ada_s, w.q8_pairs, w.q8_quads}, w.ada_b, s.n_mod(), ada_m);
   Eigen::Map<MatF>(ada_out, nb, s.n_mod()) = ada_m;
 }
 
@@ -420,9 +448,9 @@ void head(const View& w, const float* ada_all, long S, long r0, long r1, const f
   for (int i = 0; i < s.blocks; ++i) {
     const long o = 3L * i * W;
     modulate(o);
-    linear(y, stacked(w.mlp1_w, w.mlp1_h, w.mlp1_q, w.mlp1_s, i, W, s.mlp, w.q8_pairs), w.mlp1_b + (long)i * s.mlp, s.mlp, a);
+    linear(y, stacked(w.mlp1_w, w.mlp1_h, w.mlp1_q, w.mlp1_s, i, W, s.mlp, w), w.mlp1_b + (long)i * s.mlp, s.mlp, a);
     gelu_tanh(a);
-    linear(a, stacked(w.mlp2_w, w.mlp2_h, w.mlp2_q, w.mlp2_s, i, s.mlp, W, w.q8_pairs), w.mlp2_b + (long)i * W, W, dlt);
+    linear(a, stacked(w.mlp2_w, w.mlp2_h, w.mlp2_q, w.mlp2_s, i, s.mlp, W, w), w.mlp2_b + (long)i * W, W, dlt);
     for (long r = 0; r < R; ++r) {  // hid += gate * mlp
       const float* gate = ada_all + ((r0 + r) / S) * n_mod + o + 2 * W;
       hid.row(r).array() += CRow(gate, W).array() * dlt.row(r).array();

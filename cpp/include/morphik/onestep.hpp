@@ -73,6 +73,10 @@ struct View {
   // Where set, each int8 matrix has a copy `q8_pairs` entries after it with its input rows interleaved in
   // pairs (pair row p holds q[2p][j], q[2p+1][j] side by side for every j): the one-row kernel's layout.
   std::ptrdiff_t q8_pairs = 0;
+  // Where set (the AVX-512 VNNI kernels), also a copy `q8_quads` entries after it with its input rows
+  // interleaved in fours and offset to unsigned (quad row g holds q[4g+k][j] + 128 for k = 0..3 side by side,
+  // for every j): the layout of the 8-bit-input kernel (vpdpbusd).
+  std::ptrdiff_t q8_quads = 0;
 };
 
 struct Kernels {
@@ -99,8 +103,9 @@ class OneStepForward {
   // the arrays' sizes disagree with `w.size` or the instruction set is not available here.
   // int8: small batches (one target's encoder pass and head) read int8 weights with per-column scales (AVX2 and
   // AVX-512 kernels; the generic ones keep float32): faster, the outputs within the rounding; false: exact. The
-  // AVX-512 kernels (which require VNNI) read int8 for every batch, each input row rounded to 16-bit integers
-  // on a scale of its own and the products summed exactly in 32-bit integers (vpdpwssd).
+  // AVX-512 kernels (which require VNNI) read int8 for every batch, each input row rounded to 8-bit integers
+  // on a scale of its own and the products summed exactly in 32-bit integers (vpdpbusd); a matrix whose inputs
+  // are not a multiple of 4 or outputs of 16 takes the AVX2 kernels' rule.
   explicit OneStepForward(OneStepWeights w, const std::string& isa = "auto", bool int8 = false);
   OneStepForward(const OneStepForward&) = delete;
   OneStepForward& operator=(const OneStepForward&) = delete;
