@@ -146,10 +146,10 @@ FAULTS = [
           "_mm512_set1_epi32(128 * xsum[r])", "_mm512_set1_epi32(127 * xsum[r])",
           "the AVX-512 VNNI kernel takes the weights' +128 offset out as +127 (needs a VNNI CPU)",
           ("tests/test_fastpath.py::test_int8_kernels_match_their_numpy_reference",)),
-    Fault("vnni_odd_widths_kept", "forward pass", "cpp/src/onestep_kernels.cpp",
-          "x.cols() <= kMaxPairedInputs && n_out % 16 == 0) {", "x.cols() <= kMaxPairedInputs && n_out % 8 == 0) {",
-          "the AVX-512 VNNI kernel takes matrices of 8k outputs too, past the end of its 16-wide blocks (needs a "
-          "VNNI CPU)",
+    Fault("vnni_row_tail_dropped", "forward pass", "cpp/src/onestep_kernels.cpp",
+          "    linear_int8x_vnni<1, 1>(xq, xsum, sx, in, q4, scale, b, n_out, o, j64, n_out);\n", "",
+          "the one-row AVX-512 VNNI kernel leaves the outputs past its last block of 64 unwritten (the shipped "
+          "widths are all multiples of 64; needs a VNNI CPU)",
           ("tests/test_fastpath.py::test_int8_kernels_of_odd_widths_follow_the_avx2_rule",)),
     Fault("lazy_restart_unsettled", "pipeline rescue", "cpp/src/pipeline.cpp",
           "if (start_ok[j] && lazy(opt) && opt.final_steps > 0 &&\n            settles(starts.data() + j * n, start_ep[j], start_eo[j])) {",
