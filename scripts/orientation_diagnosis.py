@@ -7,6 +7,7 @@ markdown tables and writing its numbers as JSON under --out.
     python scripts/orientation_diagnosis.py signal            # gradient norms of the loss terms, draw spread
     python scripts/orientation_diagnosis.py capacity --robot panda --minutes 10 --loss fk
     python scripts/orientation_diagnosis.py evaluate CKPT...  # raw best-of-16 of exports, every rule, both angles
+    python scripts/orientation_diagnosis.py rule-weight       # check.py model's figures, orientation weighed more
 """
 import sys
 

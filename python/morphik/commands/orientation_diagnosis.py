@@ -98,6 +98,23 @@ def cmd_evaluate(a) -> dict:
     return out
 
 
+def cmd_rule_weight(a) -> dict:
+    from ..bench.orientation.common import robot_group
+    from ..bench.orientation.metric import rule_weight_rows
+
+    net = _load(a.checkpoint)
+    rows = []
+    for g in (robot_group(x, a.per_class) for x in a.groups):
+        rows += rule_weight_rows(net, g, a.heldout_targets if g.name.startswith("held-out") else a.targets, seed=a.seed)
+    print("### The prior's best-of-16 picked by position [mm] + w * orientation [deg] (w = 1: the solver's rule)\n")
+    print(markdown_table(["group", "w", "raw pos % reach", "raw full angle deg", "half-angle deg", "+3 DLS pos %",
+                          "uniform, rule, +3 DLS", "ratio"],
+                         [[r["group"], f"{r['weight']:g}", f"{r['pos_mean']:.2f}", f"{r['ori_full_mean']:.1f}",
+                           f"{r['ori_half_mean']:.1f}", f"{r['plus3_pos_mean']:.3f}", f"{r['random_plus3_pos_mean']:.3f}",
+                           f"{r['plus3_ratio']:.2f}x"] for r in rows]))
+    return {"rows": rows}
+
+
 def cmd_wrist(a) -> dict:
     from ..bench.orientation.common import robot_group
     from ..bench.orientation.wrist import joint_errors, wrist_resolve
@@ -246,6 +263,11 @@ def build_parser(prog: str = "morphik orientation-diagnosis") -> Parser:
         w.add_argument("--targets", type=int, default=32, help="targets (configurations) per robot")
         w.add_argument("--heldout-targets", type=int, default=8)
         w.add_argument("--per-class", type=int, default=50)
+    rw = sub.add_parser("rule-weight", help="check.py model's figures for selection rules weighing orientation more")
+    rw.add_argument("--groups", nargs="+", default=["dev", "erd"])
+    rw.add_argument("--targets", type=int, default=32, help="targets per real robot")
+    rw.add_argument("--heldout-targets", type=int, default=8)
+    rw.add_argument("--per-class", type=int, default=50)
     sg = sub.add_parser("signal", help="gradient norms of the loss terms; the spread of the 16 draws")
     sg.add_argument("checkpoints", nargs="*", help="student exports for the gradient split (default: the shipped one)")
     sg.add_argument("--batches", type=int, default=8)
@@ -272,7 +294,8 @@ def run(a) -> int:
     from .._threads import set_threads
 
     set_threads(1)
-    data = {"metric": cmd_metric, "evaluate": cmd_evaluate, "wrist": cmd_wrist, "ratio": cmd_ratio, "signal": cmd_signal, "capacity": cmd_capacity}[a.cmd](a)
+    data = {"metric": cmd_metric, "evaluate": cmd_evaluate, "wrist": cmd_wrist, "ratio": cmd_ratio, "signal": cmd_signal, "capacity": cmd_capacity,
+            "rule-weight": cmd_rule_weight}[a.cmd](a)
     _write(a.out, a.cmd + (f"-{a.tag}" if getattr(a, "tag", None) else ""), {"args": {k: v for k, v in vars(a).items()}, **data})
     return 0
 

@@ -18,7 +18,7 @@ from ..pipeline import dls_curve
 from ..report import PAPER_TABLES
 from .common import SELECTIONS, Draws, RobotGroup, half_angle_deg, select, uniform_draws
 
-__all__ = ["PAPER_P99", "PAPER_RANDOM", "random_init_rows", "alpha_fit", "dls_rows"]
+__all__ = ["PAPER_P99", "PAPER_RANDOM", "random_init_rows", "alpha_fit", "dls_rows", "rule_weight_rows"]
 
 ALPHAS = (0.0, 0.0573, 0.125, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 4.0, 1e6)
 """Weights of the orientation [rad] beside the position [reach] in the selection score (0.0573: the solver's rule
@@ -88,6 +88,34 @@ def dls_rows(group: RobotGroup, per_robot: int, rule: str, seed: int = 0, kind: 
             "ori_half_mean": [float(half_angle_deg(eo[:, c]).mean()) for c in columns],
             "pos_median": [float(np.median(ep[:, c]) * 100) for c in columns],
             "ori_full_median": [float(np.median(np.degrees(eo[:, c]))) for c in columns]}
+
+
+RULE_WEIGHTS = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0)
+"""Weights of the orientation [deg] beside the position [mm] in the solver's rule (1: the rule itself)."""
+
+
+def rule_weight_rows(net, group: RobotGroup, per_robot: int, seed: int = 0, weights=RULE_WEIGHTS) -> list[dict]:
+    """`check.py model`'s three figures for the prior's best-of-16 picked by the score position [mm] + w *
+    orientation [deg], for each weight w (w = 1: the solver's rule, what `solve(polish_steps=0)` returns): the raw
+    position [% reach] and orientation, and the position after 3 DLS steps (`DEFAULT_DAMPING`) against uniform
+    draws picked by the solver's rule and polished alike. Whether a selection rule alone can meet the raw and the
+    +3 DLS bars at once."""
+    from .common import prior_draws
+
+    d = prior_draws(net, group, per_robot, np.random.default_rng(seed))
+    u = uniform_draws(group, per_robot, np.random.default_rng(seed + 1))
+    ku = select(u, "rule", group.reach_m)
+    _, ep_u, _ = dls_curve(group.chains, u.idx, u.theta[np.arange(len(ku)), ku], u.T, steps=3)
+    random3 = float(ep_u[:, -1].mean() * 100)
+    reach = np.asarray(group.reach_m)[d.idx][:, None]
+    out = []
+    for w in weights:
+        k = np.argmin(d.ep * reach / 1e-3 + w * np.degrees(d.eo), axis=1)
+        _, ep, _ = dls_curve(group.chains, d.idx, d.theta[np.arange(len(k)), k], d.T, steps=3)
+        plus3 = float(ep[:, -1].mean() * 100)
+        out.append({"group": group.name, "weight": w, **_row(d, k), "plus3_pos_mean": plus3,
+                    "random_plus3_pos_mean": random3, "plus3_ratio": random3 / plus3})
+    return out
 
 
 def prior_rows(net, group: RobotGroup, per_robot: int, seed: int = 0, rules=("rule", "position", "pose")) -> list[dict]:
