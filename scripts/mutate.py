@@ -218,6 +218,13 @@ DEFAULT_TESTS = ["tests/test_dls_oracle.py", "tests/test_sample_oracle.py", "tes
 """The subset run per fault: every test of the kernels, the maps, the solver, tracking, the cache and the faults
 (not the CLI, viewer, README, training-quality and distillation tests, which judge none of these faults)."""
 
+def default_selection(faults) -> list:
+    """`DEFAULT_TESTS` and the files of the tests written for each of `faults` that it lacks (a fault whose test
+    is not run cannot be caught as designed)."""
+    extra = sorted({e.split("::")[0] for f in faults for e in f.expect} - set(DEFAULT_TESTS))
+    return DEFAULT_TESTS + extra
+
+
 SITECUSTOMIZE = '''"""mutate.py's venv: drop editable morphik installs of the outer environment from the import path."""
 import sys
 
@@ -350,7 +357,7 @@ def main(argv=None) -> int:
     unknown = set(a.faults.split(",")) - {f.name for f in FAULTS} - {""}
     if unknown:
         ap.error(f"unknown faults: {', '.join(sorted(unknown))}")
-    selection = DEFAULT_TESTS if a.tests is None else (["tests"] if a.tests == ["all"] else a.tests)
+    selection = default_selection(chosen) if a.tests is None else (["tests"] if a.tests == ["all"] else a.tests)
     rev = subprocess.run(["git", "rev-parse", "--short", a.rev], cwd=ROOT, capture_output=True, text=True,
                          check=True).stdout.strip()
     work = Path(a.workdir) if a.workdir else Path(tempfile.mkdtemp(prefix="morphik-mutate-"))

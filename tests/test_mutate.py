@@ -36,3 +36,15 @@ def test_every_fault_applies_to_the_source_and_names_existing_tests(mutate):
                 assert re.search(rf"^def {re.escape(func)}", text, re.M), f"{f.name}: no {prefix}"
     for path in mutate.DEFAULT_TESTS:
         assert (ROOT / path).is_file(), path
+
+
+def test_the_default_selection_runs_every_fault_s_own_tests(mutate):
+    """A full run without --tests runs, besides the default subset, every file that a fault names as written for
+    it: otherwise that fault would read as missed though its test never ran (distillation, int8 accuracy)."""
+    selection = mutate.default_selection(mutate.FAULTS)
+    assert selection[:len(mutate.DEFAULT_TESTS)] == mutate.DEFAULT_TESTS
+    for f in mutate.FAULTS:
+        for prefix in f.expect:
+            assert prefix.split("::")[0] in selection, f.name
+    one = [f for f in mutate.FAULTS if f.name == "exact_mask_ignored"]
+    assert "tests/test_distill.py" in mutate.default_selection(one)
