@@ -76,8 +76,12 @@ FAULTS = [
           ("tests/test_sample_oracle.py::test_spread_keeps_every_boundary_seed_inside_the_limits_exactly",
            "tests/test_sample_oracle.py::test_sample_at_the_map_boundaries_is_judged_exact_by_pinocchio")),
     Fault("damping_x4", "DLS", "cpp/src/dls.cpp",
-          "A.diagonal().array() += lam2 * scale + 1e-18;", "A.diagonal().array() += 4.0 * lam2 * scale + 1e-18;",
+          "gram(Jbuf, n, lam2 * scale + 1e-18, A);", "gram(Jbuf, n, 4.0 * lam2 * scale + 1e-18, A);",
           "the DLS damping times 4",
+          ("tests/test_dls_oracle.py::",)),
+    Fault("cholesky_diagonal_unreduced", "DLS", "cpp/src/dls.cpp",
+          "for (int k = 0; k < j; ++k) d -= A[j][k] * A[j][k];", "for (int k = 0; k < j; ++k) d -= 0.0 * A[j][k];",
+          "the DLS step's 6 x 6 Cholesky leaves each pivot unreduced: the step solves another system",
           ("tests/test_dls_oracle.py::",)),
     # kinematics, canonical form, pipeline selection, forward pass, q maps ----------------------------------
     Fault("error_in_tool_frame", "kinematics", "cpp/src/kinematics.cpp",
