@@ -304,10 +304,13 @@ def test_collision_filter_drops_self_colliding_configuration(net, panda_geometry
         assert not pin.computeCollisions(model, data, geom, gdata, q, True)
 
 
-def test_collision_veto_sends_colliding_answers_to_the_rescue(panda_geometry):
+@pytest.mark.parametrize("lazy", [True, False])
+def test_collision_veto_sends_colliding_answers_to_the_rescue(panda_geometry, lazy):
     """The collision check is the C++ stages' veto, not a filter after them: where every seed lands on an exact
     but self-colliding solution, the uniform restarts run and find a collision-free one for some targets, which
-    Pinocchio/coal confirm; without the geometry model the colliding solution comes back converged."""
+    Pinocchio/coal confirm; without the geometry model the colliding solution comes back converged. Both with the
+    lazy polish (a restart that settles is taken at once) and without it (restarts replace candidates by rank, so
+    a vetoed candidate must rank behind every other)."""
     e, model, geom = panda_geometry
     data, gdata = model.createData(), geom.createData()
     chain = e.chain()
@@ -322,7 +325,7 @@ def test_collision_veto_sends_colliding_answers_to_the_rescue(panda_geometry):
         r0 = plain.solve(T)
         assert r0.converged[0] and pin.computeCollisions(model, data, geom, gdata, r0.q[0], True)
         aware = Solver(model, tip=e.tip, base=e.base, geometry_model=geom, seeds=ConfigurationSeeds(theta),
-                       options=SolverOptions(seed=0))
+                       options=SolverOptions(seed=0, lazy_polish=lazy))
         r = aware.solve(T)
         if r.converged[0]:
             rescued += 1
