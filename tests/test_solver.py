@@ -147,6 +147,15 @@ def test_lazy_restarts_stop_at_the_first_exact_start_and_converge_where_every_st
             assert np.linalg.norm(P.translation - X[:3, 3]) < 1e-9
             assert np.linalg.norm(pin.log3(P.rotation.T @ X[:3, :3])) < 1e-9
             assert in_model_limits(model, lazy, q)
+    # One final step seldom polishes a start to machine precision: a lazy round may stop early only on a start
+    # that did, so wherever the lazy answer differs from the eager one it is exact, and elsewhere they are equal.
+    a1 = make(final_steps=1).solve(T, samples=4, polish_steps=1)
+    b1 = make(final_steps=1, lazy_polish=False).solve(T, samples=4, polish_steps=1)
+    same = np.all(a1.q == b1.q, axis=1)
+    assert (same & ~seeded).sum() >= 4  # rescued targets where the lazy rounds ran as the eager ones
+    for k in np.flatnonzero(~same):
+        P = pin_pose(model, data, a1.q[k], e.base, e.tip)
+        assert np.linalg.norm(P.translation - T[k][:3, 3]) < 1e-9, "a lazy round stopped on an inexact start"
 
 
 def test_closest_to_returns_nearest_converged_candidate(solvers):
