@@ -84,9 +84,9 @@ def _script_commands() -> dict:
 SCRIPTS = _script_commands()
 
 
-DEV_TOOLS = {"mutate", "speed_order", "single_target"}
+DEV_TOOLS = {"mutate", "speed_order", "single_target", "batch_ratio"}
 """Scripts that are tools of the checkout, not package features (scripts/mutate.py edits a copy of the source
-tree; scripts/speed_order.py and single_target.py time the acceptance check's own calls): exempt from being thin, still barred from
+tree; scripts/speed_order.py, single_target.py and batch_ratio.py time the acceptance check's own calls): exempt from being thin, still barred from
 sys.path."""
 
 
