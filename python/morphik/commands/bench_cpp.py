@@ -34,7 +34,8 @@ def build_parser(prog: str = "morphik bench-cpp") -> argparse.ArgumentParser:
     ap.add_argument("--targets", type=int, default=32)
     ap.add_argument("--track-steps", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=os.path.join("results", "cpp.md"))
+    ap.add_argument("--out", default=None, help="also write the table as a markdown file here (default: print only; "
+                    "results/cpp.md keeps one section per release, so it is edited by hand)")
     return ap
 
 
