@@ -1,8 +1,20 @@
 #include "morphik/chain.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 namespace morphik {
+
+Chain network_view(const Chain& canonical) {
+  constexpr double kPi = 3.14159265358979323846;
+  Chain v = canonical;
+  for (int i = 0; i < v.n; ++i) {
+    const double mid = 0.5 * (v.lower[i] + v.upper[i]);
+    v.lower[i] = std::max(v.lower[i], mid - kPi);
+    v.upper[i] = std::min(v.upper[i], mid + kPi);
+  }
+  return v;
+}
 
 void JointMap::to_q(const double* angles, double* q) const {
   for (int i = 0; i < nq; ++i) q[i] = q_ref[i];

@@ -168,6 +168,7 @@ struct Solver::Impl {
   PipelineOptions popt;
   DLSOptions polish_opt;  // the Polisher's: early stop at the tolerances
   std::unique_ptr<OneStepForward> net;
+  std::vector<double> net_lower, net_upper;  // the network's view of the canonical limits (network_view)
   std::vector<int> turn_cols;
   std::vector<Flip> triples;
   std::uint64_t stream = 0;
@@ -274,7 +275,7 @@ struct Solver::Impl {
   }
   void model_seeds(const double* Tc, const float* z, long B, long S, double* theta, float* x) const {
     net->forward(Tc, z, B, S, x, threads());
-    const double *lo = canon.lower.data(), *hi = canon.upper.data();
+    const double *lo = net_lower.data(), *hi = net_upper.data();  // network_view's limits, within the chain's
     for (long r = 0; r < B * S; ++r)
       for (int j = 0; j < n; ++j) {  // mid + half * x, clamped: the limits map [-1, 1]
         const double v = 0.5 * (lo[j] + hi[j]) + 0.5 * (hi[j] - lo[j]) * (double)x[r * n_max + j];
@@ -367,7 +368,10 @@ Solver::Solver(ImportedChain chain, SolverOptions options, const OneStepModel& w
                                 " joint slots; chain '" + m.src.name + "' has " + std::to_string(n) + " joints",
                             weights.source);
     try {
-      m.net = std::make_unique<OneStepForward>(encode_robot(weights, m.canon), o.isa, o.int8);
+      const Chain view = network_view(m.canon);  // ranges of more than a turn, as the network was trained
+      m.net = std::make_unique<OneStepForward>(encode_robot(weights, view), o.isa, o.int8);
+      m.net_lower = view.lower;
+      m.net_upper = view.upper;
     } catch (const std::invalid_argument& e) {
       throw InvalidArgument(e.what());
     }

@@ -46,4 +46,9 @@ struct ImportedChain {
 constexpr int kMinDof = 6;  // the joint counts the shipped model handles
 constexpr int kMaxDof = 9;
 
+// The chain as the network sees it: each joint's range capped at one turn around its middle, [mid - pi, mid + pi].
+// The network was trained on ranges of at most one turn (the zoo's half-ranges reach pi); a joint with more (a UR
+// arm's +-2 pi) draws every arm shape within one turn, and the seeds stay within its true limits.
+Chain network_view(const Chain& canonical);
+
 }  // namespace morphik

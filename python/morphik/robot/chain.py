@@ -7,6 +7,7 @@ times the home tool pose `M`; Jacobians are Pinocchio's LOCAL_WORLD_ALIGNED fram
 from __future__ import annotations
 
 import hashlib
+import dataclasses
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Optional
 
@@ -21,7 +22,7 @@ from .poses import as_batch, as_poses
 if TYPE_CHECKING:  # pragma: no cover
     import pinocchio
 
-__all__ = ["Chain", "CanonicalChain", "PackedChains", "pack", "N_MAX", "MIN_DOF", "MAX_DOF", "DLSResult",
+__all__ = ["Chain", "CanonicalChain", "PackedChains", "pack", "network_view", "N_MAX", "MIN_DOF", "MAX_DOF", "DLSResult",
            "DEFAULT_DAMPING"]
 
 N_MAX = 9
@@ -319,6 +320,17 @@ class PackedChains:
         return PackedChains(*(np.concatenate([getattr(x, k) for x in parts]) for k in
                               ("w", "p", "lower", "upper", "M", "dof", "radii")))
 
+
+def network_view(chain: Chain) -> Chain:
+    """`chain` as the network sees it: each joint's range capped at one turn around its middle, [mid - pi,
+    mid + pi] (the C++ `network_view`). The network was trained on ranges of at most one turn (the zoo's
+    half-ranges reach pi); a joint with more (a UR arm's +-2 pi) draws every arm shape within one turn, and its
+    seeds stay within the true limits."""
+    mid = 0.5 * (chain.lower + chain.upper)
+    lower, upper = np.maximum(chain.lower, mid - np.pi), np.minimum(chain.upper, mid + np.pi)
+    if np.array_equal(lower, chain.lower) and np.array_equal(upper, chain.upper):
+        return chain
+    return dataclasses.replace(chain, lower=lower, upper=upper)
 
 def pack(chains: list[Chain], n_max: int = N_MAX) -> PackedChains:
     """Pad a list of chains into arrays with `n_max` joint slots."""

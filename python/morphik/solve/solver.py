@@ -34,7 +34,7 @@ import numpy as np
 
 import morphik._core as _core
 from .._defaults import SOLVER_DEFAULTS as _DEFAULTS
-from ..robot.chain import PackedChains, pack
+from ..robot.chain import PackedChains, network_view, pack
 from ..robot.poses import as_poses
 from .polish import Polisher
 from .seeds import MODEL_CHUNK, ConfigurationSeeds, ModelSeeds, SeedSource, UniformSeeds
@@ -289,7 +289,8 @@ class Solver:
         self.device = device  # a torch device or its name; used when the network loads
         self.canonical = self.chain.canonical()
         self._base_inv = np.linalg.inv(self.canonical.base)
-        self._packed = pack([self.canonical.chain])
+        self._net_chain = network_view(self.canonical.chain)  # ranges of more than a turn, as the network learnt
+        self._packed = pack([self._net_chain])
         o = self.options
         self.polisher = Polisher(self.canonical, damping=o.damping, position_tolerance=o.position_tolerance,
                                  orientation_tolerance=o.orientation_tolerance, position_weight=o.position_weight,
@@ -341,7 +342,8 @@ class Solver:
 
     @property
     def packed(self) -> PackedChains:
-        """The canonical chain, packed as the network and the training code take it."""
+        """The canonical chain as the network sees it (`network_view`: each range at most one turn), packed as
+        the network and the training code take it."""
         return self._packed
 
     @property
@@ -401,7 +403,7 @@ class Solver:
             self._cpp, self._cpp_noise = cpp, True
         elif self._cpp_noise:  # a network C++ does not run replaces one it did
             self._cpp, self._cpp_noise = self._cpp_solver("uniform"), False
-        self._model_seeds = ModelSeeds(net, self.canonical.chain, flow_steps=self.options.flow_steps,
+        self._model_seeds = ModelSeeds(net, self._net_chain, flow_steps=self.options.flow_steps,
                                        threads=self.options.threads, bf16=self.options.bf16,
                                        noise_scale=self.options.noise_scale, cpp=cpp, packed=self._packed)
         hot = self.options.sample_noise_scale
