@@ -86,7 +86,7 @@ FAULTS = [
     Fault("network_view_ignored_python", "forward pass", "python/morphik/solve/solver.py",
           "self._net_chain = network_view(self.canonical.chain)", "self._net_chain = self.canonical.chain",
           "the Python Solver gives the network (torch path, fine-tuning) ranges of more than a turn as they are",
-          ("tests/test_network_view.py::test_the_view_makes_the_prior_better_on_plus_minus_two_pi_joints",)),
+          ("tests/test_network_view.py::test_ranges_over_a_turn_are_capped_around_their_middle",)),
     Fault("cholesky_diagonal_unreduced", "DLS", "cpp/src/dls.cpp",
           "for (int k = 0; k < j; ++k) d -= A[j][k] * A[j][k];", "for (int k = 0; k < j; ++k) d -= 0.0 * A[j][k];",
           "the DLS step's 6 x 6 Cholesky leaves each pivot unreduced: the step solves another system",

@@ -28,6 +28,9 @@ def test_ranges_over_a_turn_are_capped_around_their_middle(ur5):
     np.testing.assert_array_equal(v.w, c.w) and np.testing.assert_array_equal(v.M, c.M)
     panda = robots.get("panda").chain().canonical().chain  # every range within a turn: the chain itself
     assert network_view(panda) is panda
+    # what fine-tuning trains on and the torch path draws from (Solver.packed): the view
+    np.testing.assert_array_equal(ur5.packed.upper[0, :c.n], v.upper)
+    np.testing.assert_array_equal(ur5.packed.lower[0, :c.n], v.lower)
 
 
 def test_cpp_and_python_seeds_read_the_same_view(ur5):
