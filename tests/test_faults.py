@@ -334,9 +334,9 @@ def _params(net):
 @pytest.fixture(scope="module")
 def ur5_packed():
     from morphik.robots import real as robots
-    from morphik.robot.chain import pack
+    from morphik.robot.chain import network_view, pack
 
-    return pack([robots.get("ur5").chain().canonical().chain])
+    return pack([network_view(robots.get("ur5").chain().canonical().chain)])  # what Solver.finetune() trains on
 
 
 def test_ctrl_c_inside_the_ema_update_keeps_the_last_finished_step(ur5_packed, monkeypatch):
