@@ -25,7 +25,8 @@ def test_ranges_over_a_turn_are_capped_around_their_middle(ur5):
     assert np.all(v.lower >= c.lower) and np.all(v.upper <= c.upper)
     one_turn = c.upper - c.lower <= 2 * np.pi
     np.testing.assert_array_equal(v.lower[one_turn], c.lower[one_turn])
-    np.testing.assert_array_equal(v.w, c.w) and np.testing.assert_array_equal(v.M, c.M)
+    np.testing.assert_array_equal(v.w, c.w)
+    np.testing.assert_array_equal(v.M, c.M)
     panda = robots.get("panda").chain().canonical().chain  # every range within a turn: the chain itself
     assert network_view(panda) is panda
     # what fine-tuning trains on and the torch path draws from (Solver.packed): the view
