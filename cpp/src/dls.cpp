@@ -63,10 +63,8 @@ int dls(const ChainView& c, const double* lower, const double* upper, double* q,
   for (int i = 0; i < n; ++i) inside = inside && lower[i] <= q[i] && q[i] <= upper[i];
   for (int step = 0;; ++step) {
     const Pose T = fk_jacobian(c, q, Jbuf);
-    const Vec3 w = log3(T.R.transpose() * target.R);  // pose_error's rotation part, its norm the angle
-    Vec6 e;
-    e.head<3>() = target.t - T.t;
-    e.tail<3>() = T.R * w;
+    Vec3 w;  // the rotation's log, once: its norm is the angle
+    Vec6 e = pose_error(T, target, &w);
     pos_err[step] = e.head<3>().norm();
     rot_err[step] = w.norm();
     if (step == opt.steps || ((step > 0 || inside) && dls_converged(opt, pos_err[step], rot_err[step]))) {

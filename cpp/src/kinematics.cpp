@@ -85,10 +85,12 @@ Vec3 log3(const Mat3& R) {
   return theta * a;
 }
 
-Vec6 pose_error(const Pose& current, const Pose& target) {
+Vec6 pose_error(const Pose& current, const Pose& target, Vec3* log) {
+  const Vec3 w = log3(current.R.transpose() * target.R);
+  if (log) *log = w;
   Vec6 e;
   e.head<3>() = target.t - current.t;
-  e.tail<3>() = current.R * log3(current.R.transpose() * target.R);
+  e.tail<3>() = current.R * w;
   return e;
 }
 

@@ -215,40 +215,30 @@ OneStepForward::OneStepForward(OneStepWeights w, const std::string& isa, bool in
         for (long k = 0; k < per[i]; ++k)
           append_int8(std::vector<float>(m.begin() + k * each, m.begin() + (k + 1) * each), outs[i], q8_, q8_scale_);
       }
-      // the pair-interleaved copies, at the same offsets after the standard ones (an odd row count has none:
-      // linear's fast path needs a multiple of 4 inputs)
+      // Copies of the int8 matrices with their input rows interleaved in groups of `group` (group row g holds
+      // q[group g + r][j] for r < group side by side, for every j), each entry plus `offset`, at the standard
+      // copies' offsets plus `at`; a matrix whose input count is not a multiple of `group` has none.
       const long N = (long)q8_.size();
-      q8_.resize(2 * N);
-      for (int i = 0; i < 8; ++i) {
-        const long each = per[i] > 0 ? (long)mats[i]->size() / per[i] : 0, out = outs[i];
-        const long in = out > 0 ? each / out : 0;
-        if (in % 2) continue;
-        for (long k = 0; k < per[i]; ++k) {
-          const std::int8_t* src = q8_.data() + q_at[i].first + k * each;
-          std::int8_t* dst = q8_.data() + N + q_at[i].first + k * each;
-          for (long p = 0; p < in / 2; ++p)
-            for (long j = 0; j < out; ++j) {
-              dst[p * 2 * out + 2 * j] = src[(2 * p) * out + j];
-              dst[p * 2 * out + 2 * j + 1] = src[(2 * p + 1) * out + j];
-            }
-        }
-      }
-      v_.q8_pairs = N;
-      if (chosen == "avx512") {  // the quad-interleaved unsigned copies (the vpdpbusd kernel), 2N entries after
-        q8_.resize(3 * N);
+      auto interleave = [&](long group, int offset, long at) {
+        q8_.resize(at + N);
         for (int i = 0; i < 8; ++i) {
           const long each = per[i] > 0 ? (long)mats[i]->size() / per[i] : 0, out = outs[i];
           const long in = out > 0 ? each / out : 0;
-          if (in % 4) continue;
+          if (in % group) continue;
           for (long k = 0; k < per[i]; ++k) {
             const std::int8_t* src = q8_.data() + q_at[i].first + k * each;
-            std::int8_t* dst = q8_.data() + 2 * N + q_at[i].first + k * each;
-            for (long g = 0; g < in / 4; ++g)
+            std::int8_t* dst = q8_.data() + at + q_at[i].first + k * each;
+            for (long g = 0; g < in / group; ++g)
               for (long j = 0; j < out; ++j)
-                for (long r = 0; r < 4; ++r)  // q + 128 in [1, 255], stored as the unsigned byte's bit pattern
-                  dst[g * 4 * out + 4 * j + r] = (std::int8_t)(std::uint8_t)(src[(4 * g + r) * out + j] + 128);
+                for (long r = 0; r < group; ++r)  // the unsigned byte's bit pattern where offset is 128
+                  dst[(g * out + j) * group + r] = (std::int8_t)(std::uint8_t)(src[(group * g + r) * out + j] + offset);
           }
         }
+      };
+      interleave(2, 0, N);  // pairs: the one-row AVX2 kernel (vpmaddwd)
+      v_.q8_pairs = N;
+      if (chosen == "avx512") {  // quads offset to unsigned, q + 128 in [1, 255]: the vpdpbusd kernel
+        interleave(4, 128, 2 * N);
         v_.q8_quads = 2 * N;
       }
       auto qv = [&](int i) { return q8_.data() + q_at[i].first; };

@@ -27,8 +27,9 @@ void link_points(const ChainView& c, const double* q, double* out);
 // Rotation vector log(R) (angle in [0, pi]), robust near 0 and pi.
 Vec3 log3(const Mat3& R);
 
-// 6-D pose error [t* - t; R log3(R^T R*)] of `current` towards `target`, both in the base frame.
-Vec6 pose_error(const Pose& current, const Pose& target);
+// 6-D pose error [t* - t; R log3(R^T R*)] of `current` towards `target`, both in the base frame; where `log` is
+// given, also log3(R^T R*) itself (its norm is the orientation error).
+Vec6 pose_error(const Pose& current, const Pose& target, Vec3* log = nullptr);
 
 // What is wrong with a row-major 4x4 matrix as a rigid transform: kPoseOk, kPoseNotFinite (NaN or inf),
 // kPoseBottomRow (bottom row off [0, 0, 0, 1] by more than bottom_tol), kPoseNotRotation (an entry of
