@@ -135,6 +135,11 @@ FAULTS = [
           "    spec = ep[:, -1] < EXACT_POSITION\n",
           "the exact-target mask ignores orientation: endpoints with the right position and a wrong rotation count",
           ("tests/test_distill.py::test_exact_teacher_targets_mask_the_distillation_to_endpoints_in_spec",)),
+    Fault("self_polish_steps_dropped", "training", "python/morphik/learn/distill.py",
+          "        x_p = polish_targets(chains, targets, x_s.detach(), cfg.self_polish)\n",
+          "        x_p = polish_targets(chains, targets, x_s.detach(), 0)\n",
+          "the student's own outputs become their targets unpolished: the self term is zero and teaches nothing",
+          ("tests/test_distill.py::test_self_polish_regresses_each_draw_onto_its_own_polished_output",)),
     Fault("interleave_rows_swapped", "forward pass", "cpp/src/onestep.cpp",
           "src[(group * g + r) * out + j]", "src[(group * g + (r ^ 1)) * out + j]",
           "the interleaved int8 copies (pairs for the one-row AVX2 kernel, quads for the VNNI one) swap their input "

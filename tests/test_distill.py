@@ -165,6 +165,46 @@ def test_exact_teacher_targets_mask_the_distillation_to_endpoints_in_spec():
     assert parts[True]["mse"] < parts[False]["mse"]
 
 
+def test_self_polish_regresses_each_draw_onto_its_own_polished_output():
+    """`lambda_self`: each draw of the student is pulled towards its own output after `self_polish` DLS steps (a
+    fixed target, no gradient through the DLS). The part equals that MSE computed by hand; the gradient is the
+    MSE's with the target held fixed; a step along it brings the student's outputs closer to exact solutions
+    (FK errors fall); and with the weight at 0 the loss is the recipe's as it was."""
+    from morphik.learn.distill import DeviceData, _load_teacher, fk_losses, polish_targets
+
+    teacher, _ = _load_teacher(str(TEACHER))
+    ch, T, _ = DeviceData(_pool(2), "cpu").batch(48, torch.Generator().manual_seed(0))
+    torch.manual_seed(0)
+    net = OneStepIK(OneStepConfig(**ONESTEP_PRESETS["tiny"]))
+    base = dict(preset="tiny", teacher_steps=4, lambda_fk=0.0, lambda_d=0.0, bf16=False)
+    cfg = DistillConfig(**base, self_polish=5, lambda_self=1.0)
+    loss, parts = distillation_loss(net, teacher, ch, T, cfg, torch.Generator().manual_seed(9))
+    g = torch.Generator().manual_seed(9)
+    z = torch.randn(48, 4, ch.w.shape[1], generator=g) * ch.mask[:, None, :].float()
+    x_s = net(ch, T, z).float()
+    x_p = polish_targets(ch, T, x_s.detach(), 5)
+    mse = ((((x_s - x_p) ** 2) * ch.mask[:, None, :].float()).sum(-1) / ch.dof.float()[:, None]).mean()
+    assert parts["self_mse"] == pytest.approx(mse.item(), rel=1e-5) and parts["self_mse"] > 1e-3
+    assert loss.item() == pytest.approx(mse.item(), rel=1e-5)
+    params = [p for p in net.parameters() if p.requires_grad]
+    grads = torch.autograd.grad(loss, params)
+    ref = torch.autograd.grad(mse, params)
+    assert all(torch.allclose(a, b, rtol=1e-4, atol=1e-8) for a, b in zip(grads, ref))
+    pos0, ori0 = fk_losses(ch, x_s.detach(), T, 0.1)
+    opt = torch.optim.Adam(params, lr=3e-3)
+    for _ in range(60):  # the term alone, its targets drawn afresh each step, drives the outputs towards solutions
+        opt.zero_grad()
+        distillation_loss(net, teacher, ch, T, cfg, torch.Generator().manual_seed(9))[0].backward()
+        opt.step()
+    with torch.no_grad():
+        pos1, ori1 = fk_losses(ch, net(ch, T, z).float(), T, 0.1)
+    assert float(pos1.mean()) < 0.8 * float(pos0.mean()) and float(ori1.mean()) < 0.8 * float(ori0.mean())
+    with torch.no_grad():
+        off, parts_off = distillation_loss(net, teacher, ch, T, DistillConfig(**base, self_polish=5, lambda_self=0.0),
+                                           torch.Generator().manual_seed(9))
+    assert "self_mse" not in parts_off and float(off) == 0.0
+
+
 @pytest.mark.parametrize("data", ["online", "device"])
 def test_resume_continues_exactly(tmp_path, pools, data):
     """8 steps at once equal 4 steps, a checkpoint and 4 resumed steps (both data sources, CPU)."""

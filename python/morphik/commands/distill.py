@@ -46,6 +46,10 @@ def build_parser(prog: str = "morphik distill") -> Parser:
                     help="DLS steps on the teacher's endpoints before they become the student's targets (CPU)")
     ap.add_argument("--teacher-exact", action=argparse.BooleanOptionalAction, default=None,
                     help="with --teacher-polish: the MSE only on polished endpoints in spec (1e-3 of reach, 1 deg)")
+    ap.add_argument("--self-polish", type=int, default=None,
+                    help="DLS steps on the student's own outputs: the targets of --lambda-self (CPU)")
+    ap.add_argument("--lambda-self", type=float, default=None,
+                    help="weight of the MSE to the student's own outputs after --self-polish DLS steps")
     ap.add_argument("--pool", type=int, default=None, help="training robots (0: the whole train split)")
     ap.add_argument("--zoo-per-class", type=int, default=None,
                     help="zoo robots per DoF class (0: the zoo's default; small values for smoke runs)")
@@ -100,7 +104,8 @@ def run(a) -> int:
                       ("warmup_steps", "warmup_steps"), ("lr_decay_start", "lr_decay_start"),
                       ("lr_decay_steps", "lr_decay_steps"), ("lr_final", "lr_final"), ("lambda_fk", "lambda_fk"), ("w_ori", "w_ori"), ("lambda_d", "lambda_d"),
                       ("lambda_wta", "lambda_wta"), ("teacher_polish", "teacher_polish"),
-                      ("teacher_exact", "teacher_exact"),
+                      ("teacher_exact", "teacher_exact"), ("self_polish", "self_polish"),
+                      ("lambda_self", "lambda_self"),
                       ("pool", "pool"), ("zoo_per_class", "zoo_per_class"), ("steps", "steps"),
                       ("threads", "threads"), ("device", "device"), ("data", "data"), ("compile", "compile"),
                       ("bf16", "bf16"), ("eval_every", "eval_every_steps"),

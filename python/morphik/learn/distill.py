@@ -77,6 +77,9 @@ class DistillConfig:
     teacher_polish: int = 0        # DLS steps (C++, on the CPU) on the teacher's endpoints before they become targets
     teacher_exact: bool = False    # with teacher_polish: the MSE only on polished endpoints in spec (1e-3 of reach,
                                    # 1 deg); the others pull the student through the FK terms alone
+    self_polish: int = 0           # DLS steps (C++, CPU) on the student's own outputs: the targets of `lambda_self`
+    lambda_self: float = 0.0       # weight of the MSE to those polished outputs (each draw pulled to the exact
+                                   # solution of its own branch: a Gauss-Newton target, no collapse onto one branch)
     w_pos: float = 5.0
     w_ori: float = 1.0
     beta: float = 0.1              # smooth-L1 transition (reach units / quaternion units)
@@ -281,11 +284,18 @@ def distillation_loss(student: torch.nn.Module, teacher: MorphIK, chains: ChainT
     per_sample = cfg.w_pos * pos + cfg.w_ori * ori
     fk = per_sample.mean()
     loss = cfg.lambda_d * mse.mean() + cfg.lambda_fk * fk
+    self_mse = torch.zeros((), device=x_s.device)
+    if cfg.lambda_self > 0 and cfg.self_polish > 0:
+        x_p = polish_targets(chains, targets, x_s.detach(), cfg.self_polish)
+        self_mse = ((((x_s - x_p) ** 2) * mask).sum(-1) / dof).mean()
+        loss = loss + cfg.lambda_self * self_mse
     if cfg.lambda_wta > 0:
         # best-of-draws objective: only each target's most accurate draw is pulled onto the target, so the
         # other draws keep the teacher's branches (an FK loss on every draw collapses them onto one)
         loss = loss + cfg.lambda_wta * per_sample.view(B, cfg.draws).min(dim=1).values.mean()
     parts = {"loss": loss.detach(), "mse": mse.detach().mean(), "pos": pos.detach().mean(), "ori": ori.detach().mean()}
+    if cfg.lambda_self > 0 and cfg.self_polish > 0:
+        parts["self_mse"] = self_mse.detach()
     if not as_tensors:
         parts = {k: float(v) for k, v in parts.items()}
     return loss, parts
