@@ -1,0 +1,64 @@
+"""Widen a one-step student's head without changing what it computes (net2net), to train on with more capacity.
+
+Each head block's MLP `Linear(W, W*m) -> GELU -> Linear(W*m, W)` gets `W*(m' - m)` more hidden units. Their
+input weights are copies of existing units' (with a little noise, so they do not stay copies), their biases 0, and their output
+weights are zero: the widened network's outputs equal the original's exactly, and training grows the new units
+from there. The per-target part of the network (encoder, conditioning, AdaLN) is untouched, so one target's
+forward pass reads the same weights; each sample's head pass costs about m'/m times as much.
+
+    python scripts/widen.py results/s13_step193140.pt runs/s13_wide.pt --mult 4
+"""
+from __future__ import annotations
+
+import copy
+import os
+from typing import Union
+
+import torch
+
+from ..errors import InvalidArgument
+
+__all__ = ["widen_head_state", "widen_export"]
+
+
+def widen_head_state(state: dict, blocks: int, mult_from: int, mult_to: int, seed: int = 0,
+                     noise: float = 0.1) -> dict:
+    """A copy of the state dict `state` with every head block's MLP widened from `mult_from` to `mult_to` times
+    the head width (float32 weights; the outputs are unchanged)."""
+    if mult_to <= mult_from:
+        raise InvalidArgument(f"widening needs mult_to > mult_from, got {mult_from} -> {mult_to}")
+    g = torch.Generator().manual_seed(seed)
+    out = {k: (v.float() if v.is_floating_point() else v).clone() for k, v in state.items()}
+    for i in range(blocks):
+        w0, b0 = out[f"blocks.{i}.mlp.0.weight"], out[f"blocks.{i}.mlp.0.bias"]
+        w2 = out[f"blocks.{i}.mlp.2.weight"]
+        hidden, width = w0.shape
+        if hidden != mult_from * width:
+            raise InvalidArgument(f"block {i}: hidden width {hidden} is not {mult_from} x {width}")
+        extra = (mult_to - mult_from) * width
+        src = torch.randint(0, hidden, (extra,), generator=g)
+        rows = w0[src] + noise * float(w0.std()) * torch.randn(extra, width, generator=g)
+        out[f"blocks.{i}.mlp.0.weight"] = torch.cat([w0, rows])
+        out[f"blocks.{i}.mlp.0.bias"] = torch.cat([b0, torch.zeros(extra)])
+        out[f"blocks.{i}.mlp.2.weight"] = torch.cat([w2, torch.zeros(w2.shape[0], extra)], dim=1)
+    return out
+
+
+def widen_export(src: Union[str, os.PathLike], dst: Union[str, os.PathLike], mult: int, seed: int = 0) -> dict:
+    """Write `dst`: the student export `src` with its head MLPs widened to `mult` x the head width (EMA weights
+    in float16 as exports are; config, recipe, progress and metrics carried over). Returns its model config."""
+    from .._files import atomic_torch_save
+    from .checkpoint import load_state
+
+    ck = copy.deepcopy(load_state(src))
+    mc = ck.get("model_config") or {}
+    if mc.get("kind") != "onestep":
+        raise InvalidArgument(f"'{src}' is not a one-step student export")
+    wide = widen_head_state(ck["ema"], int(mc["head_blocks"]), int(mc["head_mlp_mult"]), mult, seed=seed)
+    ck["ema"] = {k: v.half() if v.is_floating_point() else v for k, v in wide.items()}
+    ck["model_config"] = dict(mc, head_mlp_mult=mult)
+    tc = ck.get("train_config")
+    if tc is not None:
+        ck["train_config"] = dict(tc, model=dict(tc.get("model") or {}, head_mlp_mult=mult))
+    atomic_torch_save(ck, dst)
+    return ck["model_config"]
