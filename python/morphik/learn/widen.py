@@ -1,9 +1,9 @@
 """Widen a one-step student's head without changing what it computes (net2net), to train on with more capacity.
 
 Each head block's MLP `Linear(W, W*m) -> GELU -> Linear(W*m, W)` gets `W*(m' - m)` more hidden units. Their
-input weights are copies of existing units' (with a little noise, so they do not stay copies), their biases 0, and their output
-weights are zero: the widened network's outputs equal the original's exactly, and training grows the new units
-from there. The per-target part of the network (encoder, conditioning, AdaLN) is untouched, so one target's
+input weights are copies of existing units' (with a little noise, so they do not stay copies), their biases 0 and
+their output weights 0: the widened network's outputs equal the original's exactly, and training grows the new
+units from there. The per-target part of the network (encoder, conditioning, AdaLN) is untouched, so one target's
 forward pass reads the same weights; each sample's head pass costs about m'/m times as much.
 
     python scripts/widen.py results/s13_step193140.pt runs/s13_wide.pt --mult 4
