@@ -2,7 +2,10 @@
 targets per arm with model seeds and with uniform seeds, 3 alternating repetitions, the median per arm; prints the
 throughput of each and their ratio.
 
-    python scripts/batch_ratio.py [--manifest ../shared/robots/manifest.json] [--batch 512]
+    python scripts/batch_ratio.py [--manifest ../shared/robots/manifest.json] [--batch 512] [--per-arm]
+
+`--per-arm` also prints each arm's ratio, how many of 128 targets each seed source solves in the seed stage alone
+(no refinement, no restarts), and the prior's raw best-of-16 (position % of reach, orientation deg).
 
 Uses the acceptance check's own solvers and targets (`../shared/acceptance/check.py`). Pause any training run
 first (SIGSTOP).
@@ -19,6 +22,7 @@ from speed_order import check_arguments, load_check
 def main() -> None:
     ap = check_arguments(__doc__)
     ap.add_argument("--batch", type=int, default=512)
+    ap.add_argument("--per-arm", action="store_true", help="a line per arm: ratio, seed-stage solve rates, raw prior")
     args = ap.parse_args()
     from pathlib import Path
 
@@ -43,8 +47,28 @@ def main() -> None:
         for k in solvers:
             total[k] += float(np.median(times[k]))
         n += args.batch
+        if args.per_arm:
+            print(per_arm_line(R, solvers, B, times), flush=True)
     print(f"{Path(args.manifest).name}: model {n / total['model']:.0f} poses/s ({solved['model'] / n:.1%} converged), "
           f"uniform {n / total['uniform']:.0f} ({solved['uniform'] / n:.1%}), ratio {total['uniform'] / total['model']:.3f}")
+
+
+def per_arm_line(R, solvers, B, times) -> str:
+    """One arm: the throughput ratio, the seed stage's solve rate per seed source, the prior's raw best-of-16."""
+    import dataclasses
+
+    import morphik
+
+    stage = {}
+    for k, s in solvers.items():
+        o = dataclasses.replace(s.options, restarts=0, refine_steps=0)
+        alone = morphik.Solver(R.full, tip=R.tip_name, base=R.base, seeds=k, options=o)
+        stage[k] = float(alone.solve(B[:128]).converged.mean())
+    raw = solvers["model"].solve(B[:32], samples=16, polish_steps=0)
+    ratio = np.median(times["uniform"]) / np.median(times["model"])
+    return (f"{R.name:38s} {R.n} ratio {ratio:.2f}; seed stage alone solves model {stage['model']:.0%}, uniform "
+            f"{stage['uniform']:.0%}; raw best-of-16 {np.mean(raw.position_error) / R.reach * 100:.1f}% / "
+            f"{np.degrees(np.mean(raw.orientation_error)):.0f} deg")
 
 
 if __name__ == "__main__":

@@ -84,9 +84,9 @@ def _script_commands() -> dict:
 SCRIPTS = _script_commands()
 
 
-DEV_TOOLS = {"mutate", "speed_order", "single_target", "batch_ratio"}
+DEV_TOOLS = {"mutate", "speed_order", "single_target", "batch_ratio", "lazy_steps"}
 """Scripts that are tools of the checkout, not package features (scripts/mutate.py edits a copy of the source
-tree; scripts/speed_order.py, single_target.py and batch_ratio.py time the acceptance check's own calls): exempt from being thin, still barred from
+tree; scripts/speed_order.py, single_target.py, batch_ratio.py and lazy_steps.py time or count the acceptance check's own calls): exempt from being thin, still barred from
 sys.path."""
 
 

@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "orientation-diagnosis": ("morphik.commands.orientation_diagnosis", "the orientation gap, part by part (scripts/orientation_diagnosis.py, results/orientation.md)"),
     "precision": ("morphik.commands.precision", "exactness of solutions, cost of unreachable batches (scripts/precision.py)"),
     "scaling": ("morphik.commands.scaling", "the scaling study: held-out error against samples per model size (scripts/scaling.py)"),
+    "widen": ("morphik.commands.widen", "widen a student's head without changing its outputs, to train on (scripts/widen.py)"),
     "real-vs-generated": ("morphik.commands.real_vs_generated", "the prior on real arms vs held-out generated robots (scripts/real_vs_generated.py)"),
 }
 """Subcommand -> (its module in `morphik.commands`, with `main(argv, prog)`; one-line help)."""
