@@ -6,7 +6,6 @@
 namespace morphik {
 
 Chain network_view(const Chain& canonical) {
-  constexpr double kPi = 3.14159265358979323846;
   Chain v = canonical;
   for (int i = 0; i < v.n; ++i) {
     const double mid = 0.5 * (v.lower[i] + v.upper[i]);

@@ -74,7 +74,7 @@ Vec3 log3(const Mat3& R) {
   const double sin_theta = 0.5 * s.norm();
   const double theta = std::atan2(sin_theta, cos_theta);
   if (theta < 1e-6) return 0.5 * (1.0 + theta * theta / 6.0) * s;  // theta / (2 sin theta) ~ 1/2 (1 + theta^2/6)
-  if (M_PI - theta > 1e-4) return (theta / (2.0 * sin_theta)) * s;
+  if (kPi - theta > 1e-4) return (theta / (2.0 * sin_theta)) * s;
   // Near pi: the axis from the symmetric part, R + R^T = 2 cos I + 2 (1 - cos) a a^T; sign from s.
   const Mat3 B = 0.5 * (R + R.transpose()) - cos_theta * Mat3::Identity();
   int k = 0;

@@ -21,7 +21,6 @@ namespace morphik {
 
 namespace {
 
-constexpr double kTwoPi = 6.283185307179586476925286766559;
 constexpr double kRotationTolerance = 1e-6;  // python/morphik/poses.py: ROTATION_TOLERANCE
 constexpr double kBottomRowTolerance = 1e-9;  // ... BOTTOM_ROW_TOLERANCE
 

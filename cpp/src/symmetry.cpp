@@ -1,13 +1,12 @@
 #include "morphik/symmetry.hpp"
 #include "morphik/random.hpp"
+#include "morphik/types.hpp"
 
 #include <cmath>
 
 namespace morphik {
 namespace {
 
-constexpr double kTwoPi = 6.283185307179586476925286766559;
-constexpr double kPi = 3.14159265358979323846264338327950;
 
 // The lowest of x + 2 pi k at or above lo (x itself where lo is not finite).
 double lowest_turn(double x, double lo) { return std::isfinite(lo) ? x - kTwoPi * std::floor((x - lo) / kTwoPi) : x; }

@@ -33,7 +33,6 @@ namespace pinocchio_detail {
 
 constexpr double kNoLimit = 1e10;
 constexpr double kAxisTol = 1e-9;
-constexpr double kPi = 3.14159265358979323846;
 inline const char* supported_text() {
   return "revolute (RX, RY, RZ, RevoluteUnaligned) or continuous (RUBX, RUBY, RUBZ, RevoluteUnboundedUnaligned)";
 }
@@ -266,8 +265,8 @@ ImportedChain import_chain(const pinocchio::ModelTpl<Scalar, Options, JointColle
     }
     double lo, hi;
     if (continuous[k]) {
-      lo = -d::kPi;
-      hi = d::kPi;
+      lo = -kPi;
+      hi = kPi;
     } else {
       const int iq = (int)jm.idx_q();
       lo = (double)model.lowerPositionLimit[iq];
@@ -275,12 +274,12 @@ ImportedChain import_chain(const pinocchio::ModelTpl<Scalar, Options, JointColle
       const bool free_lo = !(std::isfinite(lo) && std::abs(lo) < d::kNoLimit);
       const bool free_hi = !(std::isfinite(hi) && std::abs(hi) < d::kNoLimit);
       if (free_lo && free_hi) {
-        lo = -d::kPi;
-        hi = d::kPi;
+        lo = -kPi;
+        hi = kPi;
       } else if (free_lo) {
-        lo = hi - 2 * d::kPi;
+        lo = hi - 2 * kPi;
       } else if (free_hi) {
-        hi = lo + 2 * d::kPi;
+        hi = lo + 2 * kPi;
       } else if (lo > hi) {
         throw InvalidChain("joint '" + model.names[j] + "' on " + where + " has lower limit " + std::to_string(lo) +
                            " above upper limit " + std::to_string(hi) + "; fix the limits in the model");

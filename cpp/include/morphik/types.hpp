@@ -10,6 +10,9 @@ using Mat3 = Eigen::Matrix3d;
 using Vec6 = Eigen::Matrix<double, 6, 1>;
 using Mat6 = Eigen::Matrix<double, 6, 6>;
 
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kTwoPi = 2 * kPi;  // exact: doubling a double only moves its exponent
+
 constexpr int kMaxJoints = 32;  // hard upper bound on joints per chain (stack buffers)
 
 // One chain of n revolute joints, viewed in row-major buffers: w (n,3) unit directions, p (n,3) axis
