@@ -1,5 +1,5 @@
 """DLS steps per target of the lazy polish, simulated: each seed source's seeds for the same targets, ordered
-best-first by the solver's rule (1 mm = 1 degree), 8 steps per seed until the first is within 1 mm / 1 degree;
+best-first by the solver's rule (`Polisher.score`), `solve()`'s 8 steps per seed until the first is in spec;
 the steps so spent, per target. It counts work, not time: the model's forward pass comes on top.
 
     python scripts/lazy_steps.py --manifest erd.json --arms icub_left_arm,panda,ur5 [--targets 256]
@@ -12,19 +12,18 @@ from pathlib import Path
 
 import numpy as np
 
+from morphik.solve.solver import POLISH_STEPS as STEPS_PER_SEED
 from speed_order import check_arguments, load_check
-
-STEPS_PER_SEED = 8
-"""`solve()`'s `polish_steps` default."""
 
 
 def steps_to_spec(polisher, theta: np.ndarray, Tc: np.ndarray, most: int = 20) -> np.ndarray:
-    """For each seed `theta (K,n)`, the first DLS step count that brings it within 1 mm / 1 deg (most + 1: never)."""
+    """For each seed `theta (K,n)`, the first DLS step count that brings it in spec (`Polisher.in_spec`; most + 1:
+    never)."""
     first = np.full(theta.shape[0], most + 1)
     cur = theta.copy()
     for k in range(1, most + 1):
         cur, ep, eo = polisher(cur, Tc, 1, early_stop=False)
-        first[(first > most) & (ep < 1e-3) & (eo < np.radians(1))] = k
+        first[(first > most) & polisher.in_spec(ep, eo)] = k
     return first
 
 
@@ -46,7 +45,7 @@ def main() -> None:
             B, _, n = th.shape
             Tk = np.repeat(Tc, S, axis=0)
             e_p, e_o = solver.polisher.errors(th.reshape(-1, n), Tk)
-            order = np.argsort((e_p / 1e-3 + np.degrees(e_o)).reshape(B, S), axis=1)
+            order = np.argsort(solver.polisher.score(e_p, e_o).reshape(B, S), axis=1)
             first = steps_to_spec(solver.polisher, th.reshape(-1, n), Tk).reshape(B, S)
             spent, failed = np.zeros(B), 0
             for b in range(B):

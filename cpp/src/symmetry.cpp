@@ -7,7 +7,6 @@
 namespace morphik {
 namespace {
 
-
 // The lowest of x + 2 pi k at or above lo (x itself where lo is not finite).
 double lowest_turn(double x, double lo) { return std::isfinite(lo) ? x - kTwoPi * std::floor((x - lo) / kTwoPi) : x; }
 

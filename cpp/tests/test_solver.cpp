@@ -101,7 +101,6 @@ void operator delete[](void* p, std::align_val_t, const std::nothrow_t&) noexcep
 
 namespace {
 
-
 // A UR5-like 6-DoF arm (z, y, y, y, z, y axes), limits +-2 pi, nq = 6 (joint i at q[i]).
 ImportedChain ur_like(int n = 6) {
   ImportedChain ic;

@@ -277,25 +277,29 @@ def distillation_loss(student: torch.nn.Module, teacher: MorphIK, chains: ChainT
     x_s = x_s.float()
     mask = chains.mask[:, None, :].float()
     dof = chains.dof.float()[:, None]
-    mse = (((x_s - x_t) ** 2) * mask).sum(-1) / dof
+
+    def per_draw_mse(target: torch.Tensor) -> torch.Tensor:  # (B,S): over each draw's joints
+        return (((x_s - target) ** 2) * mask).sum(-1) / dof
+
+    mse = per_draw_mse(x_t)
     if exact is not None:  # only exact solutions are regressed; the mean stays over every draw
         mse = mse * exact.to(mse.dtype)
     pos, ori = fk_losses(chains, x_s, targets, cfg.beta)
     per_sample = cfg.w_pos * pos + cfg.w_ori * ori
     fk = per_sample.mean()
     loss = cfg.lambda_d * mse.mean() + cfg.lambda_fk * fk
-    self_mse = torch.zeros((), device=x_s.device)
+    extra = {}
     if cfg.lambda_self > 0 and cfg.self_polish > 0:
         x_p = polish_targets(chains, targets, x_s.detach(), cfg.self_polish)
-        self_mse = ((((x_s - x_p) ** 2) * mask).sum(-1) / dof).mean()
+        self_mse = per_draw_mse(x_p).mean()
         loss = loss + cfg.lambda_self * self_mse
+        extra["self_mse"] = self_mse.detach()
     if cfg.lambda_wta > 0:
         # best-of-draws objective: only each target's most accurate draw is pulled onto the target, so the
         # other draws keep the teacher's branches (an FK loss on every draw collapses them onto one)
         loss = loss + cfg.lambda_wta * per_sample.view(B, cfg.draws).min(dim=1).values.mean()
-    parts = {"loss": loss.detach(), "mse": mse.detach().mean(), "pos": pos.detach().mean(), "ori": ori.detach().mean()}
-    if cfg.lambda_self > 0 and cfg.self_polish > 0:
-        parts["self_mse"] = self_mse.detach()
+    parts = {"loss": loss.detach(), "mse": mse.detach().mean(), "pos": pos.detach().mean(), "ori": ori.detach().mean(),
+             **extra}
     if not as_tensors:
         parts = {k: float(v) for k, v in parts.items()}
     return loss, parts

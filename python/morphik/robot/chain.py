@@ -7,8 +7,7 @@ times the home tool pose `M`; Jacobians are Pinocchio's LOCAL_WORLD_ALIGNED fram
 from __future__ import annotations
 
 import hashlib
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Optional
 
 import numpy as np
@@ -330,7 +329,8 @@ def network_view(chain: Chain) -> Chain:
     lower, upper = np.maximum(chain.lower, mid - np.pi), np.minimum(chain.upper, mid + np.pi)
     if np.array_equal(lower, chain.lower) and np.array_equal(upper, chain.upper):
         return chain
-    return dataclasses.replace(chain, lower=lower, upper=upper)
+    return replace(chain, lower=lower, upper=upper)
+
 
 def pack(chains: list[Chain], n_max: int = N_MAX) -> PackedChains:
     """Pad a list of chains into arrays with `n_max` joint slots."""
