@@ -48,14 +48,19 @@ def add_head(net: nn.Module, c: Any) -> None:
     net.out = nn.Linear(W, c.n_max)
 
 
-def run_head(net: nn.Module, h: torch.Tensor, chunks: Sequence[torch.Tensor]) -> torch.Tensor:
+def run_head(net: nn.Module, h: torch.Tensor, chunks: Sequence[torch.Tensor], blocks: Any = None, norm: Any = None,
+             out: Any = None) -> torch.Tensor:
     """The head from its input `h (..., W)`: the blocks, each modulated by its 3 `chunks` (shift, scale, gate),
-    the final norm modulated by the last 2, and `net.out` in float32 (outside autocast)."""
-    for i, blk in enumerate(net.blocks):
+    the final norm modulated by the last 2, and `net.out` in float32 (outside autocast). `blocks`, `norm` and
+    `out` name another head of the same shape (default: `net.blocks`, `net.final_norm`, `net.out`)."""
+    blocks = net.blocks if blocks is None else blocks
+    norm = net.final_norm if norm is None else norm
+    out = net.out if out is None else out
+    for i, blk in enumerate(blocks):
         h = blk(h, *chunks[3 * i:3 * i + 3])
-    h = modulate(net.final_norm(h), chunks[-2], chunks[-1])
+    h = modulate(norm(h), chunks[-2], chunks[-1])
     with torch.autocast(device_type=h.device.type, enabled=False):
-        return net.out(h.float())
+        return out(h.float())
 
 
 def init_linears(net: nn.Module) -> None:

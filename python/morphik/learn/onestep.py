@@ -12,6 +12,12 @@ to a conditioning vector that drives an AdaLN-Zero MLP head. Two changes make it
   joint values, trained by distilling the flow model's ODE map z -> x (`morphik.learn.distill`) plus the FK loss
   on the output. No time embedding, no integrator: one head evaluation per sample.
 
+- **Optional refinement stage** (`OneStepConfig.refine_width > 0`): a second, smaller AdaLN head reads the
+  first stage's joints and where they put the tool relative to the target (`tool_error_features`: forward
+  kinematics of the network's own output, no Jacobian and no iteration) and adds a correction. It targets the
+  orientation gap, which lives in the wrist (`results/orientation.md`, finding 2). `morphik widen --refine`
+  grows it onto an export without changing the outputs; the compiled CPU pass does not run it (torch does).
+
 Joint values are normalised by the limits exactly as in `MorphIK` (`ChainTensors.to_x` / `to_theta`).
 Parameter names of the token layers, the encoder and the conditioning projection match `MorphIK`'s, so a
 student starts from the teacher's encoder (`init_from_teacher`).
@@ -26,12 +32,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .kinematics import rotation_6d
-from .blocks import add_conditioning, add_head, init_linears, run_head
+from .kinematics import fk, rotation_6d
+from .blocks import HeadBlock, add_conditioning, add_head, init_linears, run_head
 from .tokens import ChainTensors, sample_inputs
 from ..errors import InvalidArgument
 
-__all__ = ["OneStepConfig", "ONESTEP_PRESETS", "OneStepIK", "RobotCache"]
+__all__ = ["OneStepConfig", "ONESTEP_PRESETS", "OneStepIK", "RobotCache", "REFINE_FEATURES", "tool_error_features"]
+
+REFINE_FEATURES = 9 + 9 + 3  # the refinement stage's input: first-stage joints, rotation error, position error
 
 
 @dataclass
@@ -47,6 +55,8 @@ class OneStepConfig:
     head_blocks: int = 3
     head_mlp_mult: int = 2
     n_max: int = 9
+    refine_width: int = 0      # > 0: a second head stage that reads the first stage's own FK error (`refine`)
+    refine_blocks: int = 2
     kind: str = "onestep"      # stored in checkpoints: which class rebuilds the network
 
 
@@ -112,6 +122,25 @@ class RobotCache(NamedTuple):
     mask: torch.Tensor  # (R, n_max) bool: joint slots
 
 
+def tool_error_features(chains: ChainTensors, x: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """The refinement stage's input `(B, S, REFINE_FEATURES)` for normalised joints `x (B,S,9)` of `chains` (one
+    per target) and canonical `targets (B,4,4)`: `x` itself, then where its clamped angles put the tool, seen
+    from the tool, `R^T R_target - I` (row-major) and `R^T (p_target - p)`; both zero at a solution. Forward
+    kinematics only, in float32: no Jacobian, no iteration."""
+    B, S, N = x.shape
+    theta = chains.to_theta(x.clamp(-1.0, 1.0)).float()
+
+    def rows(t: torch.Tensor) -> torch.Tensor:  # one row per draw
+        return t.float()[:, None].expand(B, S, *t.shape[1:]).reshape(B * S, *t.shape[1:])
+
+    T = fk(rows(chains.w), rows(chains.p), rows(chains.M), theta.reshape(B * S, N))
+    Tt = rows(targets)
+    Rt = T[:, :3, :3].transpose(1, 2)
+    e_rot = Rt @ Tt[:, :3, :3] - torch.eye(3, dtype=T.dtype, device=T.device)
+    e_pos = (Rt @ (Tt[:, :3, 3] - T[:, :3, 3])[..., None])[..., 0]
+    return torch.cat([x.reshape(B * S, N).float(), e_rot.reshape(B * S, 9), e_pos], dim=-1).reshape(B, S, -1)
+
+
 class OneStepIK(nn.Module):
     """Encoder (query isolated from the robot tokens) + one-step AdaLN-Zero head; see the module docstring."""
 
@@ -128,6 +157,13 @@ class OneStepIK(nn.Module):
         self.encoder.norm = nn.LayerNorm(d)
         add_conditioning(self, c)
         add_head(self, c)
+        if c.refine_width > 0:  # the refinement head, modulated by its own rows of `ada` (after the head's)
+            Wr = c.refine_width
+            self.refine_in = nn.Linear(REFINE_FEATURES, Wr)
+            self.refine_blocks = nn.ModuleList(HeadBlock(Wr, c.head_mlp_mult) for _ in range(c.refine_blocks))
+            self.refine_norm = nn.LayerNorm(Wr, elementwise_affine=False, eps=1e-6)
+            self.refine_out = nn.Linear(Wr, c.n_max)
+            self.ada = nn.Linear(c.cond_dim, self.n_mod + (3 * c.refine_blocks + 2) * Wr)
         self.initialize_weights()
 
     def initialize_weights(self) -> None:
@@ -136,7 +172,7 @@ class OneStepIK(nn.Module):
         for layer in self.encoder.layers:
             nn.init.xavier_uniform_(layer.self_attn.in_proj_weight)
         nn.init.normal_(self.joint_index.weight, std=0.02)
-        for m in (self.ada, self.out):
+        for m in (self.ada, self.out) + ((self.refine_out,) if self.config.refine_width > 0 else ()):
             nn.init.zeros_(m.weight)
             nn.init.zeros_(m.bias)
 
@@ -218,17 +254,33 @@ class OneStepIK(nn.Module):
         cond = F.silu(cache.cond_part[robot] + F.linear(h, lin.weight[:, -d:]))
         return self.ada(cond), cache.mask[robot]
 
-    def head(self, ada: torch.Tensor, mask: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """Normalised joint values `(B, S, 9)` from noise `z (B, S, 9)`: one head evaluation per sample."""
+    def head(self, ada: torch.Tensor, mask: torch.Tensor, z: torch.Tensor, chains: Optional[ChainTensors] = None,
+             targets: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """Normalised joint values `(B, S, 9)` from noise `z (B, S, 9)`: one head evaluation per sample (and, with
+        a refinement stage, one more per sample, which needs the `chains` and canonical `targets (B,4,4)`)."""
         W = self.config.head_width
         m = mask[:, None, :].to(z.dtype)
-        dx = run_head(self, self.x_in(z * m), ada[:, None, :].split(W, dim=-1))
-        return (z.float() + dx) * m
+        dx = run_head(self, self.x_in(z * m), ada[:, None, :self.n_mod].split(W, dim=-1))
+        x = (z.float() + dx) * m
+        if self.config.refine_width > 0:
+            if chains is None or targets is None:
+                raise InvalidArgument("a network with a refinement stage needs the chains and targets in head()")
+            x = self.refine(x, ada[:, self.n_mod:], m, chains, targets)
+        return x
+
+    def refine(self, x: torch.Tensor, ada: torch.Tensor, m: torch.Tensor, chains: ChainTensors,
+               targets: torch.Tensor) -> torch.Tensor:
+        """The second stage: `x + refine_head(tool_error_features(x))`, modulated by the refinement's rows of the
+        AdaLN modulation `ada (B, ...)`; `m (B,1,9)` the joint mask."""
+        f = tool_error_features(chains, x, targets)
+        dx = run_head(self, self.refine_in(f.to(x.dtype)), ada[:, None, :].split(self.config.refine_width, dim=-1),
+                      blocks=self.refine_blocks, norm=self.refine_norm, out=self.refine_out)
+        return (x + dx) * m
 
     def forward(self, chains: ChainTensors, targets: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """Training entry point (one call, for DDP): normalised outputs `(B,S,9)` for noise `z (B,S,9)`."""
         ada, mask = self.encode(chains, targets)
-        return self.head(ada, mask, z)
+        return self.head(ada, mask, z, chains, targets)
 
     @torch.no_grad()
     def sample(self, chains: Any, targets: Any, n_samples: int = 16, steps: int = 1,
@@ -243,7 +295,7 @@ class OneStepIK(nn.Module):
         ada, mask = self.encode(chains, targets)
         z = torch.randn(targets.shape[0], n_samples, self.config.n_max, generator=generator, device=p0.device,
                         dtype=p0.dtype)
-        return chains.to_theta(self.head(ada, mask, z).clamp(-1.0, 1.0))
+        return chains.to_theta(self.head(ada, mask, z, chains, targets).clamp(-1.0, 1.0))
 
     def config_dict(self) -> dict:
         """The config as a plain dict (what checkpoints store)."""

@@ -1,4 +1,9 @@
-"""Widen a one-step student's head without changing what it computes (net2net), to train on with more capacity.
+"""Grow a one-step student without changing what it computes (net2net), to train on with more capacity.
+
+Two growths: a wider head MLP (`widen_export`) and a refinement stage (`refine_export`, see
+`OneStepIK.refine`), whose output layer and modulation rows start at 0, so the grown network's outputs equal the
+original's exactly until training moves them.
+
 
 Each head block's MLP `Linear(W, W*m) -> GELU -> Linear(W*m, W)` gets `W*(m' - m)` more hidden units. Their
 input weights are copies of existing units' (with a little noise, so they do not stay copies), their biases 0 and
@@ -18,7 +23,7 @@ import torch
 
 from ..errors import InvalidArgument
 
-__all__ = ["widen_head_state", "widen_export"]
+__all__ = ["widen_head_state", "widen_export", "refine_export"]
 
 
 def widen_head_state(state: dict, blocks: int, mult_from: int, mult_to: int, seed: int = 0,
@@ -62,3 +67,40 @@ def widen_export(src: Union[str, os.PathLike], dst: Union[str, os.PathLike], mul
         ck["train_config"] = dict(tc, model=dict(tc.get("model") or {}, head_mlp_mult=mult))
     atomic_torch_save(ck, dst)
     return ck["model_config"]
+
+
+def refine_export(src: Union[str, os.PathLike], dst: Union[str, os.PathLike], width: int = 64, blocks: int = 2,
+                  seed: int = 0) -> dict:
+    """Write `dst`: the student export `src` with a refinement stage of `width` x `blocks` added (fresh input
+    layer and blocks; the output layer and its `ada` rows 0, so the outputs are unchanged). Returns its model
+    config."""
+    from .._files import atomic_torch_save
+    from .checkpoint import load_state
+    from .onestep import OneStepConfig, OneStepIK
+
+    ck = copy.deepcopy(load_state(src))
+    mc = ck.get("model_config") or {}
+    if mc.get("kind") != "onestep":
+        raise InvalidArgument(f"'{src}' is not a one-step student export")
+    if int(mc.get("refine_width", 0)) > 0:
+        raise InvalidArgument(f"'{src}' already has a refinement stage")
+    if width < 1 or blocks < 1:
+        raise InvalidArgument(f"a refinement stage needs width and blocks >= 1, got {width} x {blocks}")
+    grown = dict(mc, refine_width=int(width), refine_blocks=int(blocks))
+    torch.manual_seed(seed)
+    net = OneStepIK(OneStepConfig(**{k: v for k, v in grown.items() if k in OneStepConfig.__dataclass_fields__}))
+    state = net.state_dict()
+    for k, v in ck["ema"].items():
+        v = v.float() if v.is_floating_point() else v
+        if k in ("ada.weight", "ada.bias"):  # the head's rows; the refinement's stay 0
+            state[k][:v.shape[0]] = v
+        else:
+            state[k] = v
+    ck["ema"] = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
+    ck["model_config"] = grown
+    tc = ck.get("train_config")
+    if tc is not None:
+        ck["train_config"] = dict(tc, model=dict(tc.get("model") or {}, refine_width=int(width),
+                                                 refine_blocks=int(blocks)))
+    atomic_torch_save(ck, dst)
+    return grown

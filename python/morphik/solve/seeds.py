@@ -105,7 +105,7 @@ class ModelSeeds:
                 self._angles = lambda Tc, z, lower, upper: cpp.model_seeds(Tc, z)
                 if not self.bf16:
                     self.fast_path_samples = 1 << 62
-            elif self.device.type == "cpu":
+            elif self.device.type == "cpu" and getattr(net.config, "refine_width", 0) == 0:
                 from .fastpath import FastOneStep
 
                 self.fast = FastOneStep(net, chain)
@@ -209,7 +209,7 @@ class ModelSeeds:
         if self.one_step:
             with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
                 ada, mask = self.net.encode_query(self.cache, T)
-                x = self.net.head(ada, mask, z).float()
+                x = self.net.head(ada, mask, z, ch, T).float()
         else:
             cond = self.net.encode(ch, T)
             x = euler(lambda x_t, t: self.net.velocity(cond, x_t, t), z, self.flow_steps)

@@ -396,7 +396,8 @@ class Solver:
         cpp = None
         import torch
 
-        if isinstance(net, OneStepIK) and torch.device(self.device).type == "cpu" and not self.options.bf16:
+        if (isinstance(net, OneStepIK) and net.config.refine_width == 0 and torch.device(self.device).type == "cpu"
+                and not self.options.bf16):  # a refinement stage runs in torch (the C++ pass has none)
             from ..learn.weights import weights_bytes
 
             cpp = self._cpp_solver("model", weights_bytes(net.state_dict(), net.config_dict(), "F32"))
