@@ -79,7 +79,7 @@ def test_a_grown_refinement_stage_changes_no_output_then_trains(tmp_path):
 
 def _train_refinement(features_on: bool, steps: int = 100) -> tuple[float, float]:
     """FK error of a tiny network's output before and after `steps` Adam steps on its refinement stage alone (the
-    first stage frozen, its modulation rows included), with the tool-error features on or zeroed."""
+    first stage and its modulation frozen), with the tool-error features on or zeroed."""
     import morphik.learn.onestep as onestep
     from morphik.learn.kinematics import fk, pose_error
 
@@ -94,11 +94,8 @@ def _train_refinement(features_on: bool, steps: int = 100) -> tuple[float, float
     z = (x_true[:, None] + 0.15 * torch.randn(64, 2, 9)) * ch.mask[:, None]
     for p in net.parameters():
         p.requires_grad_(False)
-    for m in (net.refine_in, net.refine_out, *net.refine_blocks, net.ada):
+    for m in (net.refine_in, net.refine_out, *net.refine_blocks, net.refine_ada):
         m.requires_grad_(True)
-    n_mod = net.n_mod
-    net.ada.weight.register_hook(lambda g: torch.cat([torch.zeros_like(g[:n_mod]), g[n_mod:]]))
-    net.ada.bias.register_hook(lambda g: torch.cat([torch.zeros_like(g[:n_mod]), g[n_mod:]]))
     opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=3e-3)
     real = onestep.tool_error_features
 
@@ -196,3 +193,19 @@ def test_distillation_trains_a_grown_refinement_stage(tmp_path):
     net = out["ema"]
     assert net.config.refine_width == 16 and net.config.refine_blocks == 1
     assert grown.refine_out.weight.abs().max() == 0 and net.refine_out.weight.abs().max() > 0
+
+
+def test_the_refinement_stage_takes_its_own_learning_rate():
+    from morphik.learn.training.step import TrainStep, configure_optimizer
+
+    net = _net(refine_width=16, refine_blocks=1)
+    opt = configure_optimizer(net, lr=1e-3, weight_decay=0.01, lr_mults={"refine": 10.0})
+    seen = {id(p): g for g in opt.param_groups for p in g["params"]}
+    assert len(seen) == sum(1 for _ in net.parameters())            # every parameter in exactly one group
+    for name, p in net.named_parameters():
+        assert seen[id(p)]["lr"] == pytest.approx(1e-2 if name.startswith("refine") else 1e-3), name
+    step = TrainStep(net, optimizer=dict(lr=1e-3, lr_mults={"refine": 10.0}))
+    step.set_lr(2e-4)
+    assert sorted({g["lr"] for g in step.opt.param_groups}) == pytest.approx([2e-4, 2e-3])
+    plain = configure_optimizer(_net(), lr=1e-3, weight_decay=0.01, lr_mults={"refine": 10.0})
+    assert len(plain.param_groups) == 2                              # no refinement stage: the two usual groups

@@ -37,6 +37,8 @@ def build_parser(prog: str = "morphik distill") -> Parser:
     ap.add_argument("--lr-decay-start", type=int, default=None, help="step where a linear LR decay begins")
     ap.add_argument("--lr-decay-steps", type=int, default=None, help="steps of the decay to lr * --lr-final")
     ap.add_argument("--lr-final", type=float, default=None)
+    ap.add_argument("--refine-lr-mult", type=float, default=None,
+                    help="the refinement stage's learning rate, in multiples of --lr (a stage grown by morphik widen)")
     ap.add_argument("--lambda-fk", type=float, default=None)
     ap.add_argument("--lambda-d", type=float, default=None, help="weight of the MSE to the teacher's map")
     ap.add_argument("--lambda-wta", type=float, default=None,
@@ -102,7 +104,7 @@ def run(a) -> int:
     for flag, key in (("preset", "preset"), ("teacher", "teacher"), ("teacher_steps", "teacher_steps"),
                       ("targets_per_step", "targets_per_step"), ("draws", "draws"), ("lr", "lr"),
                       ("warmup_steps", "warmup_steps"), ("lr_decay_start", "lr_decay_start"),
-                      ("lr_decay_steps", "lr_decay_steps"), ("lr_final", "lr_final"), ("lambda_fk", "lambda_fk"), ("w_ori", "w_ori"), ("lambda_d", "lambda_d"),
+                      ("lr_decay_steps", "lr_decay_steps"), ("lr_final", "lr_final"), ("refine_lr_mult", "refine_lr_mult"), ("lambda_fk", "lambda_fk"), ("w_ori", "w_ori"), ("lambda_d", "lambda_d"),
                       ("lambda_wta", "lambda_wta"), ("teacher_polish", "teacher_polish"),
                       ("teacher_exact", "teacher_exact"), ("self_polish", "self_polish"),
                       ("lambda_self", "lambda_self"),

@@ -69,6 +69,7 @@ class DistillConfig:
     lr_decay_steps: int = 0        # ... reaching lr * lr_final this many steps later, and staying there
     lr_final: float = 0.1
     weight_decay: float = 0.01
+    refine_lr_mult: float = 1.0    # the refinement stage's parameters (`refine*`) at this many times the LR
     grad_clip: float = 1.0
     ema_decay: float = 0.999
     lambda_d: float = 1.0
@@ -473,6 +474,7 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
     # training's step: the objective is the distillation loss (teacher_fn and net are set below, before any step)
     stepper = TrainStep(model, grad_clip=cfg.grad_clip, ema_decay=cfg.ema_decay, ema=ema,
                         optimizer=dict(lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.99),
+                                       lr_mults={"refine": cfg.refine_lr_mult},
                                        **({"fused": True} if dev.type == "cuda" else {})),  # one kernel on a GPU
                         objective=lambda net_, ch, targets, _theta, g: distillation_loss(
                             net_, teacher, ch, targets, cfg, g, as_tensors=True, teacher_fn=teacher_fn))

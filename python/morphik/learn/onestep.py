@@ -163,7 +163,7 @@ class OneStepIK(nn.Module):
             self.refine_blocks = nn.ModuleList(HeadBlock(Wr, c.head_mlp_mult) for _ in range(c.refine_blocks))
             self.refine_norm = nn.LayerNorm(Wr, elementwise_affine=False, eps=1e-6)
             self.refine_out = nn.Linear(Wr, c.n_max)
-            self.ada = nn.Linear(c.cond_dim, self.n_mod + (3 * c.refine_blocks + 2) * Wr)
+            self.refine_ada = nn.Linear(c.cond_dim, (3 * c.refine_blocks + 2) * Wr)
         self.initialize_weights()
 
     def initialize_weights(self) -> None:
@@ -172,7 +172,7 @@ class OneStepIK(nn.Module):
         for layer in self.encoder.layers:
             nn.init.xavier_uniform_(layer.self_attn.in_proj_weight)
         nn.init.normal_(self.joint_index.weight, std=0.02)
-        for m in (self.ada, self.out) + ((self.refine_out,) if self.config.refine_width > 0 else ()):
+        for m in (self.ada, self.out) + ((self.refine_ada, self.refine_out) if self.config.refine_width > 0 else ()):
             nn.init.zeros_(m.weight)
             nn.init.zeros_(m.bias)
 
@@ -213,7 +213,7 @@ class OneStepIK(nn.Module):
             q, k, v = layer.qkv(x)
             x = layer.finish(x, _attend(q, k, v, allowed))
         h = self.encoder.norm(x) * keys_ok[..., None]
-        return self.ada(self.cond(h.reshape(B, -1))), chains.mask
+        return self.modulation(self.cond(h.reshape(B, -1))), chains.mask
 
     def robot_cache(self, chains: ChainTensors) -> RobotCache:
         """Everything about the robots that does not depend on the target (run once per robot)."""
@@ -252,7 +252,14 @@ class OneStepIK(nn.Module):
         lin = self.cond[0]
         d = self.config.d_model
         cond = F.silu(cache.cond_part[robot] + F.linear(h, lin.weight[:, -d:]))
-        return self.ada(cond), cache.mask[robot]
+        return self.modulation(cond), cache.mask[robot]
+
+    def modulation(self, cond: torch.Tensor) -> torch.Tensor:
+        """AdaLN modulation `(B, n_mod)` from the conditioning `(B, cond_dim)`: the head's, then (with a refinement
+        stage) the refinement head's."""
+        if self.config.refine_width > 0:
+            return torch.cat([self.ada(cond), self.refine_ada(cond)], dim=-1)
+        return self.ada(cond)
 
     def head(self, ada: torch.Tensor, mask: torch.Tensor, z: torch.Tensor, chains: Optional[ChainTensors] = None,
              targets: Optional[torch.Tensor] = None) -> torch.Tensor:

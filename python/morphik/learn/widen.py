@@ -1,7 +1,7 @@
 """Grow a one-step student without changing what it computes (net2net), to train on with more capacity.
 
 Two growths: a wider head MLP (`widen_export`) and a refinement stage (`refine_export`, see
-`OneStepIK.refine`), whose output layer and modulation rows start at 0, so the grown network's outputs equal the
+`OneStepIK.refine`), whose output layer and modulation start at 0, so the grown network's outputs equal the
 original's exactly until training moves them.
 
 
@@ -72,7 +72,7 @@ def widen_export(src: Union[str, os.PathLike], dst: Union[str, os.PathLike], mul
 def refine_export(src: Union[str, os.PathLike], dst: Union[str, os.PathLike], width: int = 64, blocks: int = 2,
                   seed: int = 0) -> dict:
     """Write `dst`: the student export `src` with a refinement stage of `width` x `blocks` added (fresh input
-    layer and blocks; the output layer and its `ada` rows 0, so the outputs are unchanged). Returns its model
+    layer and blocks; its output layer and modulation 0, so the outputs are unchanged). Returns its model
     config."""
     from .._files import atomic_torch_save
     from .checkpoint import load_state
@@ -90,12 +90,8 @@ def refine_export(src: Union[str, os.PathLike], dst: Union[str, os.PathLike], wi
     torch.manual_seed(seed)
     net = OneStepIK(OneStepConfig(**{k: v for k, v in grown.items() if k in OneStepConfig.__dataclass_fields__}))
     state = net.state_dict()
-    for k, v in ck["ema"].items():
-        v = v.float() if v.is_floating_point() else v
-        if k in ("ada.weight", "ada.bias"):  # the head's rows; the refinement's stay 0
-            state[k][:v.shape[0]] = v
-        else:
-            state[k] = v
+    for k, v in ck["ema"].items():  # the refinement's layers keep their initialisation (its output layer 0)
+        state[k] = v.float() if v.is_floating_point() else v
     ck["ema"] = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
     ck["model_config"] = grown
     tc = ck.get("train_config")

@@ -26,20 +26,34 @@ OPTIMIZER_DEFAULTS = {"lr": 5.4e-4, "weight_decay": 0.01, "betas": (0.9, 0.99)}
 """AdamW settings of pre-training (`TrainConfig` supplies `lr` and `weight_decay`)."""
 
 
-def optimizer_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
+def optimizer_groups(model: torch.nn.Module, weight_decay: float, lr_mults: Optional[dict] = None) -> list[dict]:
     """AdamW parameter groups: `weight_decay` on weight matrices and embeddings (dim >= 2), none on biases
     and norms. The order is fixed (decayed group first, parameters in `named_parameters` order), so an
-    optimiser state saved by a run loads into a new optimiser of the same model."""
-    decay = [p for _, p in model.named_parameters() if p.dim() >= 2]
-    other = [p for _, p in model.named_parameters() if p.dim() < 2]
-    return [{"params": decay, "weight_decay": weight_decay}, {"params": other, "weight_decay": 0.0}]
+    optimiser state saved by a run loads into a new optimiser of the same model. `lr_mults` {name prefix:
+    factor}: the parameters under a prefix take their own pair of groups, at `factor` times the learning rate
+    (`group["lr_mult"]`, which `TrainStep.set_lr` applies), after the others."""
+    def mult(name: str) -> float:
+        return next((f for prefix, f in (lr_mults or {}).items() if name.startswith(prefix)), 1.0)
+
+    groups = []
+    for factor in [1.0] + sorted({float(f) for f in (lr_mults or {}).values()} - {1.0}):
+        named = [(n, p) for n, p in model.named_parameters() if mult(n) == factor]
+        if not named and factor != 1.0:
+            continue
+        groups += [{"params": [p for _, p in named if p.dim() >= 2], "weight_decay": weight_decay, "lr_mult": factor},
+                   {"params": [p for _, p in named if p.dim() < 2], "weight_decay": 0.0, "lr_mult": factor}]
+    return groups
 
 
 def configure_optimizer(model: torch.nn.Module, **overrides: Any) -> torch.optim.AdamW:
-    """The model's AdamW: `OPTIMIZER_DEFAULTS` updated with `overrides` (lr, weight_decay, betas, eps, ...)."""
+    """The model's AdamW: `OPTIMIZER_DEFAULTS` updated with `overrides` (lr, weight_decay, betas, eps, ...;
+    `lr_mults` goes to `optimizer_groups`)."""
     settings = {**OPTIMIZER_DEFAULTS, **overrides}
     weight_decay = settings.pop("weight_decay")
-    return torch.optim.AdamW(optimizer_groups(model, weight_decay), **settings)
+    groups = optimizer_groups(model, weight_decay, settings.pop("lr_mults", None))
+    for g in groups:
+        g["lr"] = settings["lr"] * g["lr_mult"]
+    return torch.optim.AdamW(groups, **settings)
 
 
 @torch.no_grad()
@@ -99,9 +113,9 @@ class TrainStep:
                                   bf16=self.bf16)
 
     def set_lr(self, lr: float) -> None:
-        """The learning rate of every parameter group from now on."""
+        """The learning rate of every parameter group from now on (times the group's `lr_mult`)."""
         for group in self.opt.param_groups:
-            group["lr"] = lr
+            group["lr"] = lr * group.get("lr_mult", 1.0)
 
     def __call__(self, batch: tuple[ChainTensors, torch.Tensor, torch.Tensor], generator: torch.Generator,
                  step: int, as_tensors: bool = False) -> dict:
