@@ -689,7 +689,7 @@ PYBIND11_MODULE(_core, m) {
      "than bottom_tol, 3 a 3x3 block with |R R^T - I| or |det R - 1| above rot_tol (int8 (B,)).");
 
   m.def("spread_symmetries", [](const Arr& theta, const Arr& lower, const Arr& upper, const IntArr& turn_cols,
-                                 const IntArr& flip_first, const BoolArr& flip_parallel, std::uint64_t seed) {
+                                 const IntArr& flip_first, const Arr& flip_mirror, std::uint64_t seed) {
     require_shape(lower, {{kAny, "n"}}, "lower");
     const py::ssize_t n = lower.shape(0);
     require_shape(upper, {{n, "n"}}, "upper");
@@ -697,14 +697,15 @@ PYBIND11_MODULE(_core, m) {
     require_limits(lower, upper);
     require_shape(turn_cols, {{kAny, "turns"}}, "turn_cols");
     require_shape(flip_first, {{kAny, "flips"}}, "flip_first");
-    require_shape(flip_parallel, {{flip_first.shape(0), "flips"}}, "flip_parallel");
+    require_shape(flip_mirror, {{flip_first.shape(0), "flips"}}, "flip_mirror");
+    require_finite(flip_mirror, "flip_mirror");
     std::vector<int> cols(turn_cols.data(), turn_cols.data() + turn_cols.size());
     for (int c : cols) require(c >= 0 && c < n, "turn_cols: a joint index out of range");
     std::vector<Flip> flips;
     for (py::ssize_t f = 0; f < flip_first.size(); ++f) {
       const long long first = flip_first.data()[f];
       require(first >= 0 && first + 2 < n, "flip_first: a triple out of range");
-      flips.push_back({(int)first, flip_parallel.data()[f]});
+      flips.push_back({(int)first, flip_mirror.data()[f]});
     }
     py::array_t<double> out({theta.shape(0), n});
     std::copy(theta.data(), theta.data() + theta.size(), out.mutable_data());
@@ -712,9 +713,9 @@ PYBIND11_MODULE(_core, m) {
                       (int)cols.size(), flips.data(), (int)flips.size(), seed);
     return out;
   }, py::arg("theta"), py::arg("lower"), py::arg("upper"), py::arg("turn_cols"), py::arg("flip_first"),
-     py::arg("flip_parallel"), py::arg("seed"),
+     py::arg("flip_mirror"), py::arg("seed"),
      "theta (K, n) mapped at random through whole turns of `turn_cols` and the flips of the triples starting\n"
-     "at `flip_first` (`flip_parallel`: outer axes parallel), within [lower, upper]; a new array. Row k draws\n"
+     "at `flip_first` (middle angle mirror - b, `flip_mirror`), within [lower, upper]; a new array. Row k draws\n"
      "from its own stream of `seed`.");
 
   m.def("reach", [](const Arr& w, const Arr& p, const Arr& M) { return reach(chain_of(w, p, M)); },

@@ -486,7 +486,7 @@ def binding_calls():
         "pose_defects": (_core.pose_defects, dict(T=T, rot_tol=1e-6, bottom_tol=1e-9)),
         "spread_symmetries": (_core.spread_symmetries, dict(
             theta=q, lower=c.lower, upper=c.upper, turn_cols=np.array([0, 2]), flip_first=np.array([1, 4]),
-            flip_parallel=np.array([True, False]), seed=3)),
+            flip_mirror=np.array([0.0, np.pi]), seed=3)),
         "solve_candidates": (_core.solve_candidates, dict(
             one, lower=c.lower, upper=c.upper, theta=np.stack([q, q, q], axis=1), targets=T, polish_steps=2,
             damping=0.05, pos_weight=1.0, rot_weight=1.0, pos_spec=1e-3, rot_spec=0.0175, early_stop=True,

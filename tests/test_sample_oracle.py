@@ -33,13 +33,13 @@ def nudged(x, lo, hi):
     return v[(v >= lo) & (v <= hi)]
 
 
-def boundary_values(lo, hi, image):
-    """Angles in [lo, hi] whose image (`theta + pi`, `-theta` or `pi - theta`) plus whole turns is lo or hi."""
+def boundary_values(lo, hi, image, mirror=0.0):
+    """Angles in [lo, hi] whose image (`theta + pi`, `mirror - theta` or a whole turn) plus whole turns is lo or hi."""
     out = []
     for b in (lo, hi):
         for k in range(-3, 4):
-            for x in {"plus_pi": [b - TWO_PI * k - np.pi], "neg": [-(b - TWO_PI * k)],
-                      "pi_minus": [np.pi - (b - TWO_PI * k)], "turn": [b - TWO_PI * k]}[image]:
+            for x in {"plus_pi": [b - TWO_PI * k - np.pi], "mirror": [mirror - (b - TWO_PI * k)],
+                      "turn": [b - TWO_PI * k]}[image]:
                 if lo <= x <= hi:
                     out.append(x)
     return out
@@ -55,8 +55,8 @@ def boundary_seeds(sym: ChainSymmetries, rng, per_value=1):
         cols.append((j, np.concatenate([nudged(x, lo[j], hi[j]) for x in boundary_values(lo[j], hi[j], "turn")])))
     triples = []
     for t in sym.triples:
-        images = ("plus_pi", "neg" if t.parallel else "pi_minus", "plus_pi")
-        vals = [np.concatenate([nudged(x, lo[j], hi[j]) for x in boundary_values(lo[j], hi[j], im)] or [[]])
+        images = ("plus_pi", "mirror", "plus_pi")
+        vals = [np.concatenate([nudged(x, lo[j], hi[j]) for x in boundary_values(lo[j], hi[j], im, t.mirror)] or [[]])
                 for j, im in zip(range(t.first, t.first + 3), images)]
         cols += [(t.first + k, v) for k, v in enumerate(vals)]
         triples.append((t.first, vals))

@@ -42,19 +42,23 @@ def test_spread_turns_keeps_the_pose_and_the_limits_and_fills_every_turn():
 
 
 
-@pytest.mark.parametrize("name, want", [("panda", [FlipTriple(0, True)]),  # shoulder z-y-z
-                                        ("talos_left_arm", [FlipTriple(4, False)]),  # wrist, three perpendicular axes
+@pytest.mark.parametrize("name, want", [("panda", [(0, 0.0)]),  # shoulder z-y-z, parallel outer axes at zero
+                                        ("talos_left_arm", [(4, np.pi)]),  # wrist, three perpendicular axes
+                                        # the canonical zero (range middles) bends shoulder and elbow off the
+                                        # parallel and perpendicular poses: mirrors of 2 x the bend
+                                        ("human_left_arm", [(0, -5 * np.pi / 3), (2, -5 * np.pi / 6), (4, -np.pi)]),
                                         ("ur5", [])])  # offset wrist: no triple meets in a point
 def test_flip_triples_are_found_and_keep_the_pose(name, want):
-    """flip_triples finds the spherical triples of real arms (and none on UR5's offset wrist); each flip gives
-    Pinocchio's tip pose to 1e-10 at 50 random configurations, and flipping twice gives the angles back modulo
-    whole turns."""
+    """flip_triples finds the spherical triples of real arms, at any middle angle of the zero configuration (and
+    none on UR5's offset wrist); each flip gives Pinocchio's tip pose to 1e-10 at 50 random configurations, and
+    flipping twice gives the angles back modulo whole turns."""
     e = robots.get(name)
     model = e.pinocchio_model()
     s = Solver(model, tip=e.tip, base=e.base, seeds="uniform")
     cc = s.canonical.chain
     triples = flip_triples(cc.w, cc.p)
-    assert triples == want
+    assert [t.first for t in triples] == [f for f, _ in want]
+    np.testing.assert_allclose([t.mirror for t in triples], [m for _, m in want], atol=1e-5)  # URDF decimals
     # the canonical triples act on chain angles through the canonical map (sign flips and offsets)
     rng = np.random.default_rng(1)
     theta = cc.lower + rng.random((50, cc.n)) * (cc.upper - cc.lower)
@@ -93,12 +97,12 @@ def test_spread_symmetries_is_reproducible_and_checks_its_indices():
 
     lo, hi = -2 * np.pi * np.ones(6), 2 * np.pi * np.ones(6)
     theta = np.random.default_rng(0).uniform(-1, 1, (3, 50, 6))
-    t = [FlipTriple(3, True)]
+    t = [FlipTriple(3, 0.0)]
     sym = ChainSymmetries(lo, hi, np.arange(6), t)
     a, b = sym.spread(theta, np.random.default_rng(7)), sym.spread(theta, np.random.default_rng(7))
     np.testing.assert_array_equal(a, b)
     assert a.shape == theta.shape and not np.array_equal(a, theta)
     with pytest.raises(ValueError):
-        _core.spread_symmetries(theta, lo, hi, np.array([6]), np.zeros(0, np.int64), np.zeros(0, bool), 1)
+        _core.spread_symmetries(theta, lo, hi, np.array([6]), np.zeros(0, np.int64), np.zeros(0), 1)
     with pytest.raises(ValueError):
-        _core.spread_symmetries(theta, lo, hi, np.zeros(0, np.int64), np.array([4]), np.array([True]), 1)
+        _core.spread_symmetries(theta, lo, hi, np.zeros(0, np.int64), np.array([4]), np.array([0.0]), 1)

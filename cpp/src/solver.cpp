@@ -95,43 +95,6 @@ void check_options(const SolverOptions& o) {
   if (o.threads < 0) bad("threads must be >= 0");
 }
 
-// Whether lines p_k + t w_k (k < 3) pass through one point within tol (python/morphik/symmetry.py, _meet).
-bool meet(const double* w, const double* p, double tol) {
-  Eigen::Matrix3d A = Eigen::Matrix3d::Zero(), P[3];
-  Eigen::Vector3d rhs = Eigen::Vector3d::Zero();
-  for (int k = 0; k < 3; ++k) {
-    const Eigen::Vector3d wk(w[3 * k], w[3 * k + 1], w[3 * k + 2]), pk(p[3 * k], p[3 * k + 1], p[3 * k + 2]);
-    P[k] = Eigen::Matrix3d::Identity() - wk * wk.transpose();
-    A += P[k];
-    rhs += P[k] * pk;
-  }
-  const Eigen::Vector3d x = A.completeOrthogonalDecomposition().solve(rhs);
-  for (int k = 0; k < 3; ++k) {
-    const Eigen::Vector3d pk(p[3 * k], p[3 * k + 1], p[3 * k + 2]);
-    if (!((P[k] * (x - pk)).norm() < tol)) return false;
-  }
-  return true;
-}
-
-// Three consecutive axes through one point with the middle one perpendicular to the others (symmetry.flip_triples).
-std::vector<Flip> flip_triples(const Chain& c, double tol = 1e-9) {
-  std::vector<Flip> out;
-  int i = 0;
-  while (i + 2 < c.n) {
-    const Eigen::Map<const Eigen::Vector3d> a(c.w.data() + 3 * i), b(c.w.data() + 3 * i + 3),
-        cc(c.w.data() + 3 * i + 6);
-    const bool perp = std::abs(a.dot(b)) < tol && std::abs(b.dot(cc)) < tol;
-    const bool parallel = a.cross(cc).norm() < tol;
-    if (perp && (parallel || std::abs(a.dot(cc)) < tol) && meet(c.w.data() + 3 * i, c.p.data() + 3 * i, tol)) {
-      out.push_back(Flip{i, parallel});
-      i += 3;
-    } else {
-      ++i;
-    }
-  }
-  return out;
-}
-
 // The checks of python/morphik/poses.py, as_poses: NaN/inf first, then the bottom row, then the rotation block,
 // each naming every offending target (the first 10).
 void require_poses(const double* T, long B) {

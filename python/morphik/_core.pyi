@@ -45,9 +45,9 @@ def pose_defects(T: ArrayLike, rot_tol: float, bottom_tol: float) -> NDArray[np.
     than bottom_tol, 3 a 3x3 block with |R R^T - I| or |det R - 1| above rot_tol."""
 
 def spread_symmetries(theta: ArrayLike, lower: ArrayLike, upper: ArrayLike, turn_cols: ArrayLike, flip_first: ArrayLike,
-                      flip_parallel: ArrayLike, seed: int) -> NDArray[np.float64]:
+                      flip_mirror: ArrayLike, seed: int) -> NDArray[np.float64]:
     """theta (K, n) mapped at random through whole turns of `turn_cols` and the flips of the triples starting at
-    `flip_first` (`flip_parallel`: outer axes parallel), within [lower, upper]; a new array. Row k draws from its
+    `flip_first` (middle angle mirror - b, `flip_mirror`), within [lower, upper]; a new array. Row k draws from its
     own stream of `seed`."""
 
 def solver_defaults() -> dict:

@@ -1,17 +1,25 @@
 // Exact symmetries of a revolute chain's forward kinematics, applied at random to sampled configurations:
 // whole turns (theta + 2 pi k within the limits) and the flip of three consecutive axes through one point with
-// the middle one perpendicular to the others (a spherical wrist or shoulder): (a + pi, -b, c + pi) when the
-// outer axes are parallel, (a + pi, pi - b, c + pi) when all three are perpendicular. Either map reaches the
-// same tip pose; `morphik.symmetry` finds the triples and documents why a sampler wants them.
+// the middle one perpendicular to the others (a spherical wrist or shoulder): (a + pi, m - b, c + pi), where m is
+// twice the middle angle that turns the third axis onto the first (0 when the outer axes are parallel at the zero
+// configuration, pi when all three are perpendicular). Either map reaches the same tip pose;
+// `morphik.robot.symmetry` finds the triples the same way and documents why a sampler wants them.
 #pragma once
 #include <cstdint>
+#include <vector>
+
+#include "morphik/chain.hpp"
 
 namespace morphik {
 
 struct Flip {
   int first;      // joints first, first + 1, first + 2
-  bool parallel;  // outer axes parallel (middle angle negates) rather than perpendicular (pi - middle)
+  double mirror;  // the flipped middle angle is mirror - b
 };
+
+// Every triple of consecutive axes of `c` (at its zero configuration) through one point within tol (in c's
+// length unit) with the middle axis perpendicular to the other two, overlapping ones included.
+std::vector<Flip> flip_triples(const Chain& c, double tol = 1e-9);
 
 // For each of the K rows of theta (K*n, in place): each flip applied with probability 1/2 where the flipped
 // angles fit the limits after whole turns, then each joint in `turn_cols` moved to a turn drawn uniformly

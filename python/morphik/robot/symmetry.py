@@ -5,8 +5,9 @@ Two kinds, both exact (the same tip pose to rounding) and both free of any model
   theta and theta + 2 pi k are distinct configurations of one pose;
 - wrist (and shoulder) flips: three consecutive axes through one point, the middle one perpendicular to the other
   two, turn the chain beyond them by a rotation that has two decompositions into the three angles (the "wrist
-  flip" of a spherical wrist): (a + pi, -b, c + pi) when the outer axes are parallel, (a + pi, pi - b, c + pi)
-  when all three are perpendicular.
+  flip" of a spherical wrist): (a + pi, m - b, c + pi), m = 0 when the outer axes are parallel at the zero
+  configuration, pi when all three are perpendicular, and any other value where the zero (the canonical form's
+  range middle) sits between (`FlipTriple.mirror`).
 
 A learned prior puts its samples into the solution branches unevenly; `sample()` applies these maps at random,
 as a prior that had learned the symmetry would (seeds uniform within the limits have it already).
@@ -35,11 +36,13 @@ def turn_joints(lower: np.ndarray, upper: np.ndarray, skip: Optional[np.ndarray]
 
 @dataclass(frozen=True)
 class FlipTriple:
-    """Joints `first, first + 1, first + 2` meet in one point with the middle axis perpendicular to the others;
-    `parallel`: the outer two are parallel (the middle angle negates) rather than perpendicular (pi - middle)."""
+    """Joints `first, first + 1, first + 2` meet in one point with the middle axis perpendicular to the other two.
+    The flip is `(a + pi, mirror - b, c + pi)`; `mirror` is twice the middle angle that turns the third axis onto
+    the first: 0 where the outer axes are parallel at the zero configuration (the middle angle negates), +-pi
+    where they are perpendicular (pi - middle), anything between where the canonical zero sits elsewhere."""
 
     first: int
-    parallel: bool
+    mirror: float
 
     def apply(self, theta: np.ndarray) -> np.ndarray:
         """The other decomposition, for every row of `theta (..., n)` (a new array)."""
@@ -49,26 +52,23 @@ class FlipTriple:
 
     def flip(self, abc: np.ndarray) -> np.ndarray:
         """The three angles `abc (..., 3)` of the triple, flipped (a new array)."""
-        a, b, c = abc[..., 0] + np.pi, (-abc[..., 1] if self.parallel else np.pi - abc[..., 1]), abc[..., 2] + np.pi
-        return np.stack([a, b, c], axis=-1)
+        return np.stack([abc[..., 0] + np.pi, self.mirror - abc[..., 1], abc[..., 2] + np.pi], axis=-1)
 
 
 def flip_triples(w: np.ndarray, p: np.ndarray, length: float = 1.0, tol: float = 1e-9) -> list[FlipTriple]:
     """The flip triples of a chain given by unit axes `w (n,3)` and a point on each `p (n,3)` at its zero
-    configuration (a product-of-exponentials chain); `tol` in units of `length` and in radians. Triples do not
-    overlap (scanned from the base)."""
+    configuration (a product-of-exponentials chain); `tol` in units of `length` and in radians. Every triple is
+    listed, overlapping ones too (each flip is exact, so applied one after another they stay exact).
+
+    Why the flip holds: with the middle axis b perpendicular to a and c, `R_b(m) c = a` for the middle angle m
+    (`mirror = 2 m`), and `R_a(pi) R_b(x) R_c(pi) = R_b(2 m - x)`, so `R_a(a + pi) R_b(2 m - b) R_c(c + pi) =
+    R_a(a) R_b(b) R_c(c)`, and the three screws turn about one point."""
     w, p = np.asarray(w, dtype=np.float64), np.asarray(p, dtype=np.float64)
     out: list[FlipTriple] = []
-    i = 0
-    while i + 2 < len(w):
+    for i in range(len(w) - 2):
         a, b, c = w[i], w[i + 1], w[i + 2]
-        perp = abs(a @ b) < tol and abs(b @ c) < tol
-        parallel = np.linalg.norm(np.cross(a, c)) < tol
-        if perp and (parallel or abs(a @ c) < tol) and _meet(w[i:i + 3], p[i:i + 3], tol * length):
-            out.append(FlipTriple(i, bool(parallel)))
-            i += 3
-        else:
-            i += 1
+        if abs(a @ b) < tol and abs(b @ c) < tol and _meet(w[i:i + 3], p[i:i + 3], tol * length):
+            out.append(FlipTriple(i, float(2.0 * np.arctan2(b @ np.cross(c, a), a @ c))))
     return out
 
 
@@ -90,7 +90,7 @@ class ChainSymmetries:
         self.turn_cols = np.asarray(turn_cols, dtype=np.int64)
         self.triples = list(triples)
         self._first = np.array([t.first for t in self.triples], dtype=np.int64)
-        self._parallel = np.array([t.parallel for t in self.triples], dtype=bool)
+        self._mirror = np.array([t.mirror for t in self.triples], dtype=np.float64)
 
     @classmethod
     def of_chain(cls, w: np.ndarray, p: np.ndarray, lower: np.ndarray, upper: np.ndarray,
@@ -107,5 +107,5 @@ class ChainSymmetries:
         uniformly among those within its limits. One C++ call; one integer drawn from `rng`."""
         theta = np.asarray(theta, dtype=np.float64)
         flat = theta.reshape(-1, theta.shape[-1])
-        return _core.spread_symmetries(flat, self.lower, self.upper, self.turn_cols, self._first, self._parallel,
+        return _core.spread_symmetries(flat, self.lower, self.upper, self.turn_cols, self._first, self._mirror,
                                        int(rng.integers(1 << 63))).reshape(theta.shape)
