@@ -17,6 +17,7 @@
 #include "morphik/chain_solver.hpp"
 #include "morphik/kinematics.hpp"
 #include "morphik/onestep.hpp"
+#include "morphik/symmetry.hpp"
 #include "morphik/weights.hpp"
 
 using namespace morphik;
@@ -567,5 +568,34 @@ TEST_CASE("the Python pipeline, reproduced exactly from its stream (fixtures): t
       const BatchResult out = run(key, k, f.a(key + "_q_init").v.data());
       CHECK(out.shortcut == (f.a(key + "_shortcut").v[0] != 0.0));
     }
+  }
+}
+
+TEST_CASE("flip_triples finds a spherical wrist bent off its parallel pose, and its flip keeps the tool pose") {
+  // a 6-joint arm: z shoulder, y, y elbow, then a z-y-z' wrist through one point whose last axis is the z axis
+  // turned by 0.7 rad about the wrist's y axis: parallel outer axes only at a middle angle of -0.7
+  const double beta = 0.7;
+  Chain c;
+  c.n = 6;
+  c.w = {0, 0, 1, 0, 1, 0, 0, 1, 0, 0, 0, 1, 0, 1, 0, std::sin(beta), 0, std::cos(beta)};
+  c.p = {0, 0, 0, 0, 0, 0.3, 0.4, 0, 0.3, 0.4, 0, 0.7, 0.4, 0, 0.7, 0.4, 0, 0.7};
+  c.M = {1, 0, 0, 0.5, 0, 1, 0, 0.1, 0, 0, 1, 0.9, 0, 0, 0, 1};
+  c.lower.assign(6, -kPi);
+  c.upper.assign(6, kPi);
+  const std::vector<Flip> flips = flip_triples(c);
+  REQUIRE(flips.size() == 1);
+  CHECK(flips[0].first == 3);
+  CHECK(std::abs(std::remainder(flips[0].mirror + 2 * beta, kTwoPi)) < 1e-12);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(-kPi, kPi);
+  for (int k = 0; k < 20; ++k) {
+    double q[6], f[6];
+    for (int j = 0; j < 6; ++j) q[j] = f[j] = u(rng);
+    f[3] += kPi;
+    f[4] = flips[0].mirror - q[4];
+    f[5] += kPi;
+    const Pose a = fk(c.view(), q), b = fk(c.view(), f);
+    CHECK((a.t - b.t).norm() < 1e-12);
+    CHECK((a.R - b.R).norm() < 1e-12);
   }
 }
