@@ -209,3 +209,19 @@ def test_the_refinement_stage_takes_its_own_learning_rate():
     assert sorted({g["lr"] for g in step.opt.param_groups}) == pytest.approx([2e-4, 2e-3])
     plain = configure_optimizer(_net(), lr=1e-3, weight_decay=0.01, lr_mults={"refine": 10.0})
     assert len(plain.param_groups) == 2                              # no refinement stage: the two usual groups
+
+
+def test_the_compiled_pass_refuses_a_refinement_stage_rather_than_skip_it():
+    """C++ reads the safetensors of any one-step network; one with a refinement stage would lose that stage
+    silently, so the loader refuses it (CheckpointError) and a plain network still loads."""
+    from morphik import _core
+    from morphik.errors import CheckpointError
+    from morphik.learn.weights import weights_bytes
+
+    chain = toy_chains(1, dofs=(7,), seed=1).chain(0)
+    args = (chain.w, chain.p, chain.lower, chain.upper, chain.M)
+    net = _net(refine_width=16, refine_blocks=1)
+    with pytest.raises(CheckpointError, match="refinement stage"):
+        _core._OneStepForward(weights_bytes(net.state_dict(), net.config_dict(), "F32"), *args)
+    plain = _net()
+    _core._OneStepForward(weights_bytes(plain.state_dict(), plain.config_dict(), "F32"), *args)

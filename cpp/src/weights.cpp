@@ -252,6 +252,9 @@ OneStepModel parse_weights(const char* data, std::size_t size, const std::string
   c.n_max = config_int(cfg, "n_max", source);
   if (c.n_heads < 1 || c.d_model < 1 || c.d_model % c.n_heads != 0 || c.n_max < 1 || c.n_max > kMaxJoints)
     throw bad("has an inconsistent model_config (d_model, n_heads, n_max)");
+  if (const Json* r = cfg.find("refine_width"); r != nullptr && !(r->kind == Json::Number && r->number == 0))
+    throw bad("holds a network with a refinement stage (refine_width > 0), which the C++ forward pass does not "
+              "run; its seeds come from torch (morphik.Solver does that itself)");
   for (const auto& [name, t] : root.fields) {
     if (name == "__metadata__") continue;
     const Json* dt = t.find("dtype");
