@@ -157,7 +157,7 @@ class OneStepIK(nn.Module):
         self.encoder.norm = nn.LayerNorm(d)
         add_conditioning(self, c)
         add_head(self, c)
-        if c.refine_width > 0:  # the refinement head, modulated by its own rows of `ada` (after the head's)
+        if c.refine_width > 0:  # the refinement head, with a modulation layer of its own (`refine_ada`)
             Wr = c.refine_width
             self.refine_in = nn.Linear(REFINE_FEATURES, Wr)
             self.refine_blocks = nn.ModuleList(HeadBlock(Wr, c.head_mlp_mult) for _ in range(c.refine_blocks))
