@@ -4,7 +4,6 @@ Two growths: a wider head MLP (`widen_export`) and a refinement stage (`refine_e
 `OneStepIK.refine`), whose output layer and modulation start at 0, so the grown network's outputs equal the
 original's exactly until training moves them.
 
-
 Each head block's MLP `Linear(W, W*m) -> GELU -> Linear(W*m, W)` gets `W*(m' - m)` more hidden units. Their
 input weights are copies of existing units' (with a little noise, so they do not stay copies), their biases 0 and
 their output weights 0: the widened network's outputs equal the original's exactly, and training grows the new
@@ -49,9 +48,10 @@ def widen_head_state(state: dict, blocks: int, mult_from: int, mult_to: int, see
     return out
 
 
-def widen_export(src: Union[str, os.PathLike], dst: Union[str, os.PathLike], mult: int, seed: int = 0) -> dict:
-    """Write `dst`: the student export `src` with its head MLPs widened to `mult` x the head width (EMA weights
-    in float16 as exports are; config, recipe, progress and metrics carried over). Returns its model config."""
+def _grow_export(src: Union[str, os.PathLike], dst: Union[str, os.PathLike], grow, changes: dict) -> dict:
+    """Write `dst`: the student export `src` with its EMA weights replaced by `grow(float32 state, model_config)`
+    (stored in float16 as exports are) and `changes` applied to its model config and its recipe's model; config,
+    recipe, progress and metrics otherwise carried over. Returns the new model config."""
     from .._files import atomic_torch_save
     from .checkpoint import load_state
 
@@ -59,14 +59,22 @@ def widen_export(src: Union[str, os.PathLike], dst: Union[str, os.PathLike], mul
     mc = ck.get("model_config") or {}
     if mc.get("kind") != "onestep":
         raise InvalidArgument(f"'{src}' is not a one-step student export")
-    wide = widen_head_state(ck["ema"], int(mc["head_blocks"]), int(mc["head_mlp_mult"]), mult, seed=seed)
-    ck["ema"] = {k: v.half() if v.is_floating_point() else v for k, v in wide.items()}
-    ck["model_config"] = dict(mc, head_mlp_mult=mult)
+    state = grow({k: v.float() if v.is_floating_point() else v for k, v in ck["ema"].items()}, mc)
+    ck["ema"] = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
+    ck["model_config"] = dict(mc, **changes)
     tc = ck.get("train_config")
     if tc is not None:
-        ck["train_config"] = dict(tc, model=dict(tc.get("model") or {}, head_mlp_mult=mult))
+        ck["train_config"] = dict(tc, model=dict(tc.get("model") or {}, **changes))
     atomic_torch_save(ck, dst)
     return ck["model_config"]
+
+
+def widen_export(src: Union[str, os.PathLike], dst: Union[str, os.PathLike], mult: int, seed: int = 0) -> dict:
+    """Write `dst`: the student export `src` with its head MLPs widened to `mult` x the head width. Returns its
+    model config."""
+    return _grow_export(src, dst, lambda state, mc: widen_head_state(state, int(mc["head_blocks"]),
+                                                                      int(mc["head_mlp_mult"]), mult, seed=seed),
+                        dict(head_mlp_mult=mult))
 
 
 def refine_export(src: Union[str, os.PathLike], dst: Union[str, os.PathLike], width: int = 64, blocks: int = 2,
@@ -74,29 +82,18 @@ def refine_export(src: Union[str, os.PathLike], dst: Union[str, os.PathLike], wi
     """Write `dst`: the student export `src` with a refinement stage of `width` x `blocks` added (fresh input
     layer and blocks; its output layer and modulation 0, so the outputs are unchanged). Returns its model
     config."""
-    from .._files import atomic_torch_save
-    from .checkpoint import load_state
     from .onestep import OneStepConfig, OneStepIK
 
-    ck = copy.deepcopy(load_state(src))
-    mc = ck.get("model_config") or {}
-    if mc.get("kind") != "onestep":
-        raise InvalidArgument(f"'{src}' is not a one-step student export")
-    if int(mc.get("refine_width", 0)) > 0:
-        raise InvalidArgument(f"'{src}' already has a refinement stage")
     if width < 1 or blocks < 1:
         raise InvalidArgument(f"a refinement stage needs width and blocks >= 1, got {width} x {blocks}")
-    grown = dict(mc, refine_width=int(width), refine_blocks=int(blocks))
-    torch.manual_seed(seed)
-    net = OneStepIK(OneStepConfig(**{k: v for k, v in grown.items() if k in OneStepConfig.__dataclass_fields__}))
-    state = net.state_dict()
-    for k, v in ck["ema"].items():  # the refinement's layers keep their initialisation (its output layer 0)
-        state[k] = v.float() if v.is_floating_point() else v
-    ck["ema"] = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
-    ck["model_config"] = grown
-    tc = ck.get("train_config")
-    if tc is not None:
-        ck["train_config"] = dict(tc, model=dict(tc.get("model") or {}, refine_width=int(width),
-                                                 refine_blocks=int(blocks)))
-    atomic_torch_save(ck, dst)
-    return grown
+    changes = dict(refine_width=int(width), refine_blocks=int(blocks))
+
+    def grow(state: dict, mc: dict) -> dict:
+        if int(mc.get("refine_width", 0)) > 0:
+            raise InvalidArgument(f"'{src}' already has a refinement stage")
+        torch.manual_seed(seed)
+        grown = {**mc, **changes}
+        net = OneStepIK(OneStepConfig(**{k: v for k, v in grown.items() if k in OneStepConfig.__dataclass_fields__}))
+        return {**net.state_dict(), **state}  # the refinement's layers keep their initialisation (output layer 0)
+
+    return _grow_export(src, dst, grow, changes)

@@ -15,7 +15,15 @@ import torch
 
 from ..robot.chain import Chain
 
-__all__ = ["FastOneStep"]
+__all__ = ["FastOneStep", "compiled_pass_runs"]
+
+
+def compiled_pass_runs(net: torch.nn.Module) -> bool:
+    """Whether the compiled forward pass computes `net`: a one-step student without a refinement stage (that one
+    runs in torch; the C++ loader refuses it)."""
+    from ..learn.onestep import OneStepIK
+
+    return isinstance(net, OneStepIK) and net.config.refine_width == 0
 
 
 class FastOneStep:

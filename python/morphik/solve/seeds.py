@@ -82,6 +82,7 @@ class ModelSeeds:
 
         from ..learn.tokens import chain_tensors
         from ..learn.onestep import OneStepIK
+        from .fastpath import compiled_pass_runs
 
         self.net = net
         self.n = chain.n
@@ -105,7 +106,7 @@ class ModelSeeds:
                 self._angles = lambda Tc, z, lower, upper: cpp.model_seeds(Tc, z)
                 if not self.bf16:
                     self.fast_path_samples = 1 << 62
-            elif self.device.type == "cpu" and getattr(net.config, "refine_width", 0) == 0:
+            elif self.device.type == "cpu" and compiled_pass_runs(net):
                 from .fastpath import FastOneStep
 
                 self.fast = FastOneStep(net, chain)

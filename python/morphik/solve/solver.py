@@ -390,14 +390,13 @@ class Solver:
                             self.tip, weights=weights, seeds=kind, options=options)
 
     def _install(self, net: torch.nn.Module) -> None:
-        from ..learn.onestep import OneStepIK
+        from .fastpath import compiled_pass_runs
 
         self._net = net.eval()
         cpp = None
         import torch
 
-        if (isinstance(net, OneStepIK) and net.config.refine_width == 0 and torch.device(self.device).type == "cpu"
-                and not self.options.bf16):  # a refinement stage runs in torch (the C++ pass has none)
+        if compiled_pass_runs(net) and torch.device(self.device).type == "cpu" and not self.options.bf16:
             from ..learn.weights import weights_bytes
 
             cpp = self._cpp_solver("model", weights_bytes(net.state_dict(), net.config_dict(), "F32"))
