@@ -179,8 +179,9 @@ py::tuple run_dls(const Packed* packed, const ChainView* single, const Arr& lowe
 }
 
 DLSOptions dls_options(double damping, double pos_weight, double rot_weight, bool adaptive, double pos_tol,
-                       double rot_tol) {
+                       double rot_tol, bool active_set = false) {
   DLSOptions o;
+  o.active_set = active_set;
   o.damping = damping;
   o.pos_weight = pos_weight;
   o.rot_weight = rot_weight;
@@ -359,6 +360,7 @@ std::unique_ptr<Solver> make_solver(const Arr& w, const Arr& p, const Arr& lower
     else if (k == "restart_share") o.restart_share = v.cast<double>();
     else if (k == "restart_yield") o.restart_yield = v.cast<double>();
     else if (k == "early_stop") o.early_stop = v.cast<bool>();
+    else if (k == "active_set") o.active_set = v.cast<bool>();
     else if (k == "lazy_polish") o.lazy_polish = v.cast<bool>();
     else if (k == "noise_scale") o.noise_scale = v.cast<double>();
     else if (k == "sample_noise_scale") o.sample_noise_scale = v.is_none() ? NAN : v.cast<double>();
@@ -511,6 +513,7 @@ PYBIND11_MODULE(_core, m) {
     d["restart_share"] = o.restart_share;
     d["restart_yield"] = o.restart_yield;
     d["early_stop"] = o.early_stop;
+    d["active_set"] = o.active_set;
     d["lazy_polish"] = o.lazy_polish;
     d["noise_scale"] = o.noise_scale;
     d["sample_noise_scale"] = o.sample_noise_scale;
@@ -569,12 +572,12 @@ PYBIND11_MODULE(_core, m) {
                                int refine_steps, int refine_candidates, int restarts, int restart_rounds,
                                int restart_steps, int final_steps, bool select, double scale, std::uint64_t seed,
                                int final_candidates, int restart_targets, double restart_share,
-                               double restart_yield, bool lazy) {
+                               double restart_yield, bool lazy, bool active_set) {
     const ChainView c = chain_of(w, p, M);
     PipelineOptions opt;
     // early stop at the spec tolerances (a part of weight 0 counts as met); tolerances 0 turn it off
     opt.dls = dls_options(damping, pos_weight, rot_weight, true, early_stop ? pos_spec : 0.0,
-                          early_stop ? rot_spec : 0.0);
+                          early_stop ? rot_spec : 0.0, active_set);
     opt.pos_spec = pos_spec;
     opt.rot_spec = rot_spec;
     opt.polish_steps = polish_steps;
@@ -600,6 +603,7 @@ PYBIND11_MODULE(_core, m) {
      py::arg("restart_targets") = PipelineOptions{}.restart_targets,
      py::arg("restart_share") = PipelineOptions{}.restart_share,
      py::arg("restart_yield") = PipelineOptions{}.restart_yield, py::arg("lazy") = false,
+     py::arg("active_set") = SolverOptions{}.active_set,
      "The candidate stages of a solve per target (polish, refine, uniform restarts, select, final polish) on\n"
      "canonical candidates theta (B,S,n) towards targets (B,4,4); tolerances pos_spec (chain units), rot_spec [rad].\n"
      "Returns (theta (B,S,n), pos_err (B,S), rot_err (B,S), ok (B,S)) and, with select, (pick (B,), selected (B,n),\n"
@@ -609,23 +613,26 @@ PYBIND11_MODULE(_core, m) {
      "final_candidates) while it stops short; the targets no candidate reached get restarts in chunks of\n"
      "max(restart_targets, ceil(restart_share * B)), nearest to spec first, the next chunk only while at least\n"
      "restart_yield of the last one got solved. lazy (with select): the seeds polished best first by their own\n"
-     "errors, the first in spec that polishes to machine precision selected at once, the others left as seeded.");
+     "errors, the first in spec that polishes to machine precision selected at once, the others left as seeded.\n"
+     "active_set: every DLS step freezes the joints at a limit that it pushes outwards (the final polish always).");
 
   m.def("dls", [](const Arr& w, const Arr& p, const Arr& M, const Arr& lower, const Arr& upper, const Arr& q0,
                   const Arr& targets, int steps, double damping, double pos_weight, double rot_weight, bool adaptive,
-                  double pos_tol, double rot_tol, bool return_steps) {
+                  double pos_tol, double rot_tol, bool return_steps, bool active_set) {
     const ChainView c = chain_of(w, p, M);
     batch_of(q0, c.n, "q0");
     return run_dls(nullptr, &c, lower, upper, q0, targets, steps,
-                   dls_options(damping, pos_weight, rot_weight, adaptive, pos_tol, rot_tol), return_steps);
+                   dls_options(damping, pos_weight, rot_weight, adaptive, pos_tol, rot_tol, active_set), return_steps);
   }, py::arg("w"), py::arg("p"), py::arg("M"), py::arg("lower"), py::arg("upper"), py::arg("q0"), py::arg("targets"),
      py::arg("steps") = DLSOptions{}.steps, py::arg("damping") = DLSOptions{}.damping,
      py::arg("pos_weight") = 1.0, py::arg("rot_weight") = 1.0,
      py::arg("adaptive") = true, py::kw_only(), py::arg("pos_tol") = 0.0, py::arg("rot_tol") = 0.0,
-     py::arg("return_steps") = false,
+     py::arg("return_steps") = false, py::arg("active_set") = false,
      "Damped least squares: (q (B,n), pos_err (B,steps+1), rot_err (B,steps+1)), plus steps_taken (B,) int64 with\n"
      "return_steps=True. A sample stops early once pos_err < pos_tol and rot_err < rot_tol (a part with weight 0\n"
-     "counts as met); both 0 (the default) turns early stop off. q stays within [lower, upper] exactly.");
+     "counts as met); both 0 (the default) turns early stop off. q stays within [lower, upper] exactly. With\n"
+     "active_set, a joint at a limit that a step pushes outwards sits that step out (the step solved again without\n"
+     "it) instead of being clamped after a step that counted on it.");
 
   m.def("self_collision", [](const Arr& w, const Arr& p, const Arr& M, const Arr& q, const Arr& radii, double margin) {
     const ChainView c = chain_of(w, p, M);

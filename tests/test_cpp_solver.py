@@ -90,3 +90,25 @@ def test_cpp_solver_uniform_seeds_match_python_uniform_pipeline():
     T = s.forward(s.chain.to_pinocchio_q(s.chain.random_q(4, np.random.default_rng(2))))
     a, b = s.solve(T, seed=3), s.solve(T, seed=3)
     assert np.array_equal(a.q, b.q) and a.converged.all()
+
+
+def test_cpp_seed_stage_is_the_python_polish_with_and_without_the_active_set():
+    """The C++ Solver's seed stage (given seeds; no refinement, no restarts, every seed polished) is the Python
+    Polisher's DLS on the same seeds to 1e-12 rad with `active_set` on and off, and the two settings differ on
+    uniform seeds (some of which start at a limit): the option reaches the C++ pipeline."""
+    from morphik import SolverOptions
+    from morphik.solve.seeds import UniformSeeds
+
+    e = robots.get("panda")
+    polished = {}
+    for active in (True, False):
+        s = Solver(e.urdf, e.tip, base=e.base, seeds="uniform",
+                   options=SolverOptions(active_set=active, lazy_polish=False, refine_steps=0, restarts=0))
+        T = s.forward(s.chain.to_pinocchio_q(s.chain.random_q(32, np.random.default_rng(2))))
+        Tc = s._cpp.to_canonical(T)
+        theta = UniformSeeds(s.canonical.chain)(Tc, 8, np.random.default_rng(3))
+        cand = s._cpp.solve(T, seeds=np.ascontiguousarray(theta), polish_steps=8)[5][0]
+        th, _, _ = s.polisher(theta.reshape(-1, theta.shape[-1]), np.repeat(Tc, 8, axis=0), 8)
+        np.testing.assert_allclose(cand, th.reshape(cand.shape), rtol=0, atol=1e-12)
+        polished[active] = cand
+    assert np.abs(polished[True] - polished[False]).max() > 1e-3

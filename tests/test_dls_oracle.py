@@ -46,17 +46,26 @@ def oracle_error(P, X):
     return np.concatenate([X.translation - P.translation, P.rotation @ w_local])
 
 
-def oracle_step(name, angles, X, damping, pos_weight=1.0, rot_weight=1.0, adaptive=True):
+def oracle_step(name, angles, X, damping, pos_weight=1.0, rot_weight=1.0, adaptive=True, active_set=False):
     """One damped least-squares step from `angles` (n,) towards X (SE3): (new angles clamped to the limits,
-    position error, orientation error before the step)."""
+    position error, orientation error before the step). With `active_set`, the joints at a limit that the step
+    pushes outwards are dropped from J and the step solved again on the others, until none is pushed out."""
     chain = loaded(name)[3]
     P, J = pin_pose_jacobian(name, angles)
     e = oracle_error(P, X)
     W = np.diag([pos_weight] * 3 + [rot_weight] * 3)
     Jw, ew = W @ J, W @ e
     s = min(1.0, np.linalg.norm(ew) / ADAPTIVE_REF) if adaptive else 1.0
-    y = np.linalg.solve(Jw @ Jw.T + (damping ** 2 * s + 1e-18) * np.eye(6), ew)
-    new = np.clip(angles + Jw.T @ y, chain.lower, chain.upper)
+    frozen = np.zeros(chain.n, dtype=bool)
+    while True:
+        Ja = np.where(frozen, 0.0, Jw)
+        dq = Ja.T @ np.linalg.solve(Ja @ Ja.T + (damping ** 2 * s + 1e-18) * np.eye(6), ew)
+        pushed_out = ((angles <= chain.lower) & (dq < 0)) | ((angles >= chain.upper) & (dq > 0))
+        newly = pushed_out & ~frozen & (np.abs(Jw).sum(axis=0) > 0)
+        if not active_set or not newly.any():
+            break
+        frozen |= newly
+    new = np.clip(angles + dq, chain.lower, chain.upper)
     return new, np.linalg.norm(e[:3]), np.linalg.norm(pin.log3(P.rotation.T @ X.rotation))
 
 
@@ -106,6 +115,59 @@ def test_one_dls_step_equals_numpy_damped_least_squares_on_pinocchio(name):
     assert min(scales) < 0.1 and max(scales) > 1.0
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_one_active_set_step_equals_the_oracle(name):
+    """With `active_set`, one step lands on the oracle's active-set step to 1e-12 rad in every case; on the starts
+    at a limit with the target beyond it, that step differs from the plain clamped one (the set acted)."""
+    chain = loaded(name)[3]
+    acted = 0
+    for k, (lam, pw, rw, adaptive, spread) in enumerate(CASES):
+        start, targets = starts_and_targets(name, 8, spread, seed=k)
+        T = np.stack([X.homogeneous for X in targets])
+        r = chain.dls(start, T, 1, lam, pw, rw, adaptive, active_set=True)
+        for i, X in enumerate(targets):
+            want = oracle_step(name, start[i], X, lam, pw, rw, adaptive, active_set=True)[0]
+            np.testing.assert_allclose(r.q[i], want, rtol=0, atol=TOL, err_msg=f"case {k} row {i}")
+            acted += np.abs(want - oracle_step(name, start[i], X, lam, pw, rw, adaptive)[0]).max() > 1e-6
+        assert np.all((r.q >= chain.lower) & (r.q <= chain.upper))
+    assert acted >= len(CASES)  # about one row per case of the 2 at a limit
+
+
+def starts_at_a_limit(name, count, seed):
+    """Targets by Pinocchio FK of configurations with one joint exactly at a limit; starts 0.15 rad away in the
+    other joints, that joint at its limit too (where a plain clamped step keeps counting on it)."""
+    chain = loaded(name)[3]
+    rng = np.random.default_rng(seed)
+    goal = chain.random_q(count, rng)
+    rows, j = np.arange(count), rng.integers(0, chain.n, count)
+    goal[rows, j] = np.where(rng.random(count) < 0.5, chain.upper[j], chain.lower[j])
+    start = np.clip(goal + rng.uniform(-0.15, 0.15, goal.shape), chain.lower, chain.upper)
+    start[rows, j] = goal[rows, j]
+    return start, [pin_pose_jacobian(name, g[None])[0] for g in goal]
+
+
+@pytest.mark.parametrize("name", ["panda", "tiago_arm"])
+def test_active_set_converges_where_a_joint_sits_at_its_limit(name):
+    """Redundant arms, a joint at its limit in the solution and the start: 10 active-set steps reach 1e-9 m and
+    rad by Pinocchio's FK on at least 85% of 64 targets, at least 25 points more than the plain clamped step
+    (panda 92% against 53%, tiago 95% against 39% when written)."""
+    chain = loaded(name)[3]
+    start, targets = starts_at_a_limit(name, 64, seed=5)
+    T = np.stack([X.homogeneous for X in targets])
+
+    def reached(q):
+        out = []
+        for qi, X in zip(q, targets):
+            P = pin_pose_jacobian(name, qi[None])[0]
+            out.append(np.linalg.norm(P.translation - X.translation) < 1e-9
+                       and np.linalg.norm(pin.log3(P.rotation.T @ X.rotation)) < 1e-9)
+        return np.mean(out)
+
+    active = reached(chain.dls(start, T, 10, 0.05, 1.0, 1.0, True, active_set=True).q)
+    plain = reached(chain.dls(start, T, 10, 0.05, 1.0, 1.0, True, active_set=False).q)
+    assert active >= 0.85 and active >= plain + 0.25, (active, plain)
+
+
 @pytest.mark.parametrize("name", ["panda", "tiago_arm"])
 def test_dls_steps_follow_the_oracle_and_converge_by_pinocchio_fk(name):
     """Ten steps of Chain.polish equal ten oracle steps (each to 1e-12 rad of the oracle's step from the same
@@ -129,21 +191,23 @@ def test_dls_steps_follow_the_oracle_and_converge_by_pinocchio_fk(name):
 @pytest.mark.parametrize("name", ["ur5", "panda", "talos_torso_left_arm"])
 def test_solver_polish_is_the_oracle_step_on_the_unit_length_chain(name):
     """Solver.polish runs DLS on the canonical chain (reach 1): one step equals the oracle's step in the robot's
-    frame with the position rows scaled by the canonical scale and the solver's damping, to 1e-12 rad; its
-    errors equal Pinocchio's; the default damping is the one SolverOptions documents."""
+    frame with the position rows scaled by the canonical scale and the solver's damping, to 1e-12 rad, with and
+    without the active set; its errors equal Pinocchio's; the defaults are the ones SolverOptions documents."""
     e, model = loaded(name)[:2]
-    for lam, pw, rw in ((SolverOptions().damping, 1.0, 1.0), (0.2, 3.0, 0.5)):
+    for lam, pw, rw, active in ((SolverOptions().damping, 1.0, 1.0, True), (0.2, 3.0, 0.5, True),
+                                (SolverOptions().damping, 1.0, 1.0, False)):
         s = Solver(model, tip=e.tip, base=e.base, seeds="uniform",
-                   options=SolverOptions(damping=lam, position_weight=pw, orientation_weight=rw, early_stop=False))
+                   options=SolverOptions(damping=lam, position_weight=pw, orientation_weight=rw, early_stop=False,
+                                         active_set=active))
         sc = s.canonical.scale
         start, targets = starts_and_targets(name, 8, 0.2, seed=3)
         res = s.polish(s.chain.to_pinocchio_q(start), np.stack([X.homogeneous for X in targets]), steps=1)
         for i, X in enumerate(targets):
-            want = oracle_step(name, start[i], X, lam, pw * sc, rw)[0]
+            want = oracle_step(name, start[i], X, lam, pw * sc, rw, active_set=active)[0]
             np.testing.assert_allclose(res.joint_angles[i], want, rtol=0, atol=TOL)
             P = pin_pose_jacobian(name, res.joint_angles[i][None])[0]
             np.testing.assert_allclose(res.position_error[i], np.linalg.norm(P.translation - X.translation),
                                        rtol=0, atol=TOL)
             np.testing.assert_allclose(res.orientation_error[i], np.linalg.norm(pin.log3(P.rotation.T @ X.rotation)),
                                        rtol=0, atol=TOL)
-    assert SolverOptions().damping == 0.05
+    assert SolverOptions().damping == 0.05 and SolverOptions().active_set

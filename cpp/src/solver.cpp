@@ -304,6 +304,7 @@ Solver::Solver(ImportedChain chain, SolverOptions options, const OneStepModel& w
   p.dls.pos_weight = o.position_weight;
   p.dls.rot_weight = o.orientation_weight;
   p.dls.adaptive = true;
+  p.dls.active_set = o.active_set;
   p.dls.pos_tol = o.early_stop ? p.pos_spec : 0.0;
   p.dls.rot_tol = o.early_stop ? p.rot_spec : 0.0;
   p.polish_steps = o.polish_steps;

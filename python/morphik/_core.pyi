@@ -59,7 +59,8 @@ def solve_candidates(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike,
                      pos_spec: float, rot_spec: float, early_stop: bool, refine_steps: int, refine_candidates: int,
                      restarts: int, restart_rounds: int, restart_steps: int, final_steps: int, select: bool = True,
                      scale: float = 1.0, seed: int = 0, final_candidates: int = 4, restart_targets: int = 8,
-                     restart_share: float = 0.015, restart_yield: float = 0.25, lazy: bool = False) -> tuple:
+                     restart_share: float = 0.015, restart_yield: float = 0.25, lazy: bool = False,
+                     active_set: bool = True) -> tuple:
     """A solve's candidate stages per target on canonical candidates theta (B, S, n) towards targets (B, 4, 4):
     polish_steps DLS steps on each (early stop at pos_spec / rot_spec when early_stop), refine_steps more on
     the best refine_candidates of a target none reached, up to restart_rounds rounds of restarts uniform seeds
@@ -69,7 +70,8 @@ def solve_candidates(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike,
     candidate and up to final_steps steps on it towards machine precision (active set, kept where better; the
     next in-spec candidates up to final_candidates, then one round of restarts, where it stops short). lazy
     (with select): the seeds polished best first by their own errors, the first in spec that polishes to
-    machine precision selected at once, the others left as seeded.
+    machine precision selected at once, the others left as seeded. active_set: every DLS step freezes the joints
+    at a limit that it pushes outwards (the final polish always does).
 
     Returns (theta (B, S, n), pos_err (B, S), rot_err (B, S), ok (B, S) bool) and, with select, (pick (B,) int64,
     selected (B, n), pos_err (B,), rot_err (B,), ok (B,)); position errors divided by scale."""
@@ -77,16 +79,16 @@ def solve_candidates(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike,
 def dls(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike, upper: ArrayLike, q0: ArrayLike,
         targets: ArrayLike, steps: int = 3, damping: float = 0.05, pos_weight: float = 1.0, rot_weight: float = 1.0,
         adaptive: bool = True, *, pos_tol: float = 0.0, rot_tol: float = 0.0,
-        return_steps: Literal[False] = False) -> tuple[_F, _F, _F]: ...
+        return_steps: Literal[False] = False, active_set: bool = False) -> tuple[_F, _F, _F]: ...
 @overload
 def dls(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike, upper: ArrayLike, q0: ArrayLike,
         targets: ArrayLike, steps: int = 3, damping: float = 0.05, pos_weight: float = 1.0, rot_weight: float = 1.0,
         adaptive: bool = True, *, pos_tol: float = 0.0, rot_tol: float = 0.0,
-        return_steps: Literal[True]) -> tuple[_F, _F, _F, NDArray[np.int64]]: ...
+        return_steps: Literal[True], active_set: bool = False) -> tuple[_F, _F, _F, NDArray[np.int64]]: ...
 def dls(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike, upper: ArrayLike, q0: ArrayLike,
         targets: ArrayLike, steps: int = 3, damping: float = 0.05, pos_weight: float = 1.0, rot_weight: float = 1.0,
         adaptive: bool = True, *, pos_tol: float = 0.0, rot_tol: float = 0.0,
-        return_steps: bool = False) -> tuple[_F, _F, _F] | tuple[_F, _F, _F, NDArray[np.int64]]:
+        return_steps: bool = False, active_set: bool = False) -> tuple[_F, _F, _F] | tuple[_F, _F, _F, NDArray[np.int64]]:
     """Damped least squares from q0 (B, n) towards targets (B, 4, 4), limits lower, upper (n,).
 
     Returns (q (B, n), pos_err (B, steps + 1), rot_err (B, steps + 1)): the errors before each step and after
@@ -95,7 +97,9 @@ def dls(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike, upper: Array
     in the step and in convergence), then q is clamped into [lower, upper] exactly. A sample stops early once
     pos_err < pos_tol and rot_err < rot_tol (a part with weight 0 counts as met; a tolerance of 0 is never met;
     a start outside the limits takes at least one step); its remaining error entries repeat the final errors.
-    Both tolerances 0 (the default) turn early stop off. damping, weights and tolerances must be >= 0.
+    Both tolerances 0 (the default) turn early stop off. damping, weights and tolerances must be >= 0. With
+    active_set, a joint at a limit that a step pushes outwards sits that step out (its Jacobian column dropped,
+    the step solved again on the others) instead of being clamped after a step that counted on it.
     """
 
 def self_collision(w: ArrayLike, p: ArrayLike, M: ArrayLike, q: ArrayLike, radii: ArrayLike,

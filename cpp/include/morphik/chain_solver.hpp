@@ -64,6 +64,9 @@ struct SolverOptions {
   double restart_share = PipelineOptions{}.restart_share;
   double restart_yield = PipelineOptions{}.restart_yield;
   bool early_stop = true;        // each sample stops iterating once it is within the tolerances
+  bool active_set = true;        // every DLS step freezes a joint at its limit that the step pushes outwards
+                                 // (DLSOptions::active_set): a seed clamped at a limit keeps converging on the
+                                 // other joints instead of stalling there and sending its target to the rescue
   bool lazy_polish = true;       // solve(): seeds polished best first, the first in spec that polishes exactly
                                  // returned (the rest unpolished); false: every seed polished, the most accurate
   double noise_scale = 1.25;     // the prior's temperature in solve(): noise = noise_scale * N(0, I)

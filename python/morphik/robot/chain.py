@@ -170,12 +170,14 @@ class Chain:
 
     def dls(self, q0: np.ndarray, targets: np.ndarray, steps: int, damping: float = DEFAULT_DAMPING,
             pos_weight: float = 1.0, rot_weight: float = 1.0, adaptive: bool = True, pos_tol: float = 0.0,
-            rot_tol: float = 0.0) -> DLSResult:
+            rot_tol: float = 0.0, active_set: bool = False) -> DLSResult:
         """`polish` without its input checks, on contiguous float64 `q0 (B,n)` and `targets (B,4,4)` that the
-        caller has checked: the one wrapper of the C++ DLS (`polish` and the solve stages' `Polisher` use it)."""
+        caller has checked: the one wrapper of the C++ DLS (`polish` and the solve stages' `Polisher` use it).
+        `active_set`: a joint at a limit that a step pushes outwards sits that step out."""
         q, ep, eo, taken = _core.dls(self.w, self.p, self.M, self.lower, self.upper, q0, targets, int(steps),
                                      float(damping), float(pos_weight), float(rot_weight), bool(adaptive),
-                                     pos_tol=float(pos_tol), rot_tol=float(rot_tol), return_steps=True)
+                                     pos_tol=float(pos_tol), rot_tol=float(rot_tol), return_steps=True,
+                                     active_set=bool(active_set))
         return DLSResult(q, ep, eo, taken)
 
     def self_collision(self, q: Any, radii: Optional[np.ndarray] = None, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

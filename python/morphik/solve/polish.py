@@ -4,7 +4,8 @@
 units, and per-component weights. A weight of 0 takes that component out of the DLS step *and* out of the
 convergence test and the selection score (a position-only target: `orientation_weight=0`). The polish runs
 on the canonical chain (reach 1), so one damping value suits every robot size; errors come back in the
-robot's length unit. With `early_stop`, a sample stops iterating once it is in spec (C++ side).
+robot's length unit. With `early_stop`, a sample stops iterating once it is in spec (C++ side); with
+`active_set`, a joint at a limit that a step pushes outwards sits that step out rather than stall the others.
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ class Polisher:
                  orientation_tolerance: float = _DEFAULTS["orientation_tolerance"],
                  position_weight: float = _DEFAULTS["position_weight"],
                  orientation_weight: float = _DEFAULTS["orientation_weight"],
-                 early_stop: bool = _DEFAULTS["early_stop"]):
+                 early_stop: bool = _DEFAULTS["early_stop"], active_set: bool = _DEFAULTS["active_set"]):
         if position_weight < 0 or orientation_weight < 0 or position_weight + orientation_weight <= 0:
             raise InvalidArgument("weights must be >= 0 and not both 0")
         self.canonical = canonical
@@ -39,6 +40,7 @@ class Polisher:
         self.position_tolerance, self.orientation_tolerance = float(position_tolerance), float(orientation_tolerance)
         self.position_weight, self.orientation_weight = float(position_weight), float(orientation_weight)
         self.early_stop = bool(early_stop)
+        self.active_set = bool(active_set)
 
     def __call__(self, theta: np.ndarray, Tc: np.ndarray, steps: int, early_stop: Optional[bool] = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -51,7 +53,7 @@ class Polisher:
             pos_tol = self.position_tolerance * self.scale if self.position_weight > 0 else float("inf")
             rot_tol = self.orientation_tolerance if self.orientation_weight > 0 else float("inf")
         r = self.canonical.chain.dls(theta, Tc, steps, self.damping, self.position_weight, self.orientation_weight,
-                                     True, pos_tol, rot_tol)
+                                     True, pos_tol, rot_tol, active_set=self.active_set)
         return r.q, r.position_error[:, -1] / self.scale, np.array(r.orientation_error[:, -1])
 
     def candidates(self, theta: np.ndarray, Tc: np.ndarray, steps: int, *, refine_steps: int, refine_candidates: int,
@@ -80,7 +82,7 @@ class Polisher:
             restarts=int(restarts), restart_rounds=int(restart_rounds), restart_steps=int(restart_steps),
             final_steps=int(final_steps), select=bool(select), scale=self.scale, seed=int(seed),
             final_candidates=int(final_candidates), restart_targets=int(restart_targets),
-            restart_share=float(restart_share), restart_yield=float(restart_yield))
+            restart_share=float(restart_share), restart_yield=float(restart_yield), active_set=self.active_set)
 
     def errors(self, theta: np.ndarray, Tc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position [m] and orientation [rad] errors without moving (a zero-step polish)."""

@@ -105,6 +105,11 @@ class SolverOptions:
             batch (one chunk), a batch the seeds serve badly still gets every rescue, and the bound is a count,
             not a time: a given seed reproduces the same result.
         early_stop: each sample stops iterating once it is within the tolerances.
+        active_set: every DLS step of the solve freezes a joint at its limit that the step pushes outwards (its
+            Jacobian column dropped, the step solved again on the others) instead of clamping it after a step
+            that counted on it. A seed clamped at a limit then keeps converging instead of stalling there and
+            sending its target to the refinement and the restarts (results/active_set.md). The final polish
+            always uses it; False: the plain clamped step.
         lazy_polish: `solve()` polishes the seeds best first by their own errors and returns the first that is
             in spec after `polish_steps` and polishes to machine precision; the refinement of a failing target
             stops the same way, and so does each round of restarts (at its first start that does). A good
@@ -151,6 +156,7 @@ class SolverOptions:
     restart_share: float = _DEFAULTS["restart_share"]
     restart_yield: float = _DEFAULTS["restart_yield"]
     early_stop: bool = _DEFAULTS["early_stop"]
+    active_set: bool = _DEFAULTS["active_set"]
     lazy_polish: bool = _DEFAULTS["lazy_polish"]
     seed: Optional[int] = None
     threads: Optional[int] = None
@@ -294,7 +300,8 @@ class Solver:
         o = self.options
         self.polisher = Polisher(self.canonical, damping=o.damping, position_tolerance=o.position_tolerance,
                                  orientation_tolerance=o.orientation_tolerance, position_weight=o.position_weight,
-                                 orientation_weight=o.orientation_weight, early_stop=o.early_stop)
+                                 orientation_weight=o.orientation_weight, early_stop=o.early_stop,
+                                 active_set=o.active_set)
         self.uniform = UniformSeeds(self.canonical.chain)
         self.geometry_model = geometry_model
         self._geometry_data = geometry_model.createData() if geometry_model is not None else None
@@ -384,7 +391,7 @@ class Solver:
                        restart_steps=o.restart_steps, restart_rounds=o.restart_rounds, final_steps=o.final_steps,
                        final_candidates=o.final_candidates, restart_targets=o.restart_targets,
                        restart_share=o.restart_share, restart_yield=o.restart_yield, early_stop=o.early_stop,
-                       lazy_polish=o.lazy_polish, noise_scale=o.noise_scale, int8=o.int8, threads=0)
+                       active_set=o.active_set, lazy_polish=o.lazy_polish, noise_scale=o.noise_scale, int8=o.int8, threads=0)
         return _core.Solver(c.w, c.p, c.lower, c.upper, c.M, m.nq, m.idx_q, m.continuous, m.q_ref,
                             list(c.joint_names or [f"joint{i}" for i in range(c.n)]), c.name, self.base or "",
                             self.tip, weights=weights, seeds=kind, options=options)
