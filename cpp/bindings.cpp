@@ -695,6 +695,25 @@ PYBIND11_MODULE(_core, m) {
      "Per matrix of T (B,4,4): 0 a rigid transform, 1 NaN/inf entries, 2 a bottom row off [0,0,0,1] by more\n"
      "than bottom_tol, 3 a 3x3 block with |R R^T - I| or |det R - 1| above rot_tol (int8 (B,)).");
 
+  m.def("flip_triples", [](const Arr& w, const Arr& p, double tol) {
+    require_shape(w, {{kAny, "n"}, 3}, "w");
+    require_shape(p, {{w.shape(0), "n"}, 3}, "p");
+    require_finite(w, "w");
+    require_finite(p, "p");
+    require_number(tol, true, "tol");
+    Chain c;
+    c.n = (int)w.shape(0);
+    c.w.assign(w.data(), w.data() + w.size());
+    c.p.assign(p.data(), p.data() + p.size());
+    py::list out;
+    for (const Flip& f : flip_triples(c, tol)) out.append(py::make_tuple(f.first, f.mirror));
+    return out;
+  }, py::arg("w"), py::arg("p"), py::arg("tol") = 1e-9,
+     "The flip triples of the chain with unit axes w (n,3) through points p (n,3) at its zero configuration:\n"
+     "[(first, mirror)], every triple of consecutive axes through one point within tol (the chain's length unit)\n"
+     "with the middle axis perpendicular to the other two (within tol rad), overlapping ones included; the flip is\n"
+     "(a + pi, mirror - b, c + pi) (cpp/include/morphik/symmetry.hpp).");
+
   m.def("spread_symmetries", [](const Arr& theta, const Arr& lower, const Arr& upper, const IntArr& turn_cols,
                                  const IntArr& flip_first, const Arr& flip_mirror, std::uint64_t seed) {
     require_shape(lower, {{kAny, "n"}}, "lower");

@@ -47,8 +47,8 @@ def test_cpp_and_python_seeds_read_the_same_view(ur5):
     assert np.all(theta >= v.lower - 1e-12) and np.all(theta <= v.upper + 1e-12)
     Tt, zt = torch.as_tensor(T, dtype=torch.float32), torch.from_numpy(z)
     with torch.inference_mode():
-        seen = ModelSeeds(ur5.net, v)._draw(Tt, zt)
-        blind = ModelSeeds(ur5.net, c)._draw(Tt, zt)
+        seen = ModelSeeds(ur5.net, c)._draw(Tt, zt)  # ModelSeeds applies the view itself
+        blind = ModelSeeds(ur5.net, c, view=False)._draw(Tt, zt)
     d_seen, d_blind = np.abs(theta - seen).mean(), np.abs(theta - blind).mean()
     assert d_seen < 0.05 and d_blind > 5 * d_seen, (d_seen, d_blind)
 
@@ -66,7 +66,8 @@ def test_the_view_makes_the_prior_better_on_plus_minus_two_pi_joints(ur5):
         return np.linalg.norm(P[..., :3, 3] - T[:, None, :3, 3], axis=-1).min(axis=1).mean() / c.reach
 
     net = load_checkpoint()
-    seen = raw_error(ModelSeeds(net, network_view(c), noise_scale=1.25))
-    blind = raw_error(ModelSeeds(net, c, noise_scale=1.25))
+    seen = raw_error(ModelSeeds(net, c, noise_scale=1.25))  # the view, applied by ModelSeeds
+    blind = raw_error(ModelSeeds(net, c, noise_scale=1.25, view=False))
     assert seen < 0.8 * blind, (seen, blind)
     assert raw_error(ur5.seed_source) < 0.8 * blind  # what solve() draws
+    assert raw_error(ModelSeeds(net, network_view(c), noise_scale=1.25)) == seen  # the view is idempotent

@@ -11,7 +11,7 @@ namespace {
 // The lowest of x + 2 pi k at or above lo (x itself where lo is not finite).
 double lowest_turn(double x, double lo) { return std::isfinite(lo) ? x - kTwoPi * std::floor((x - lo) / kTwoPi) : x; }
 
-// Whether lines p_k + t w_k (k < 3) pass through one point within tol (python/morphik/robot/symmetry.py, _meet).
+// Whether lines p_k + t w_k (k < 3) pass through one point within tol: the least-squares point's distance to each.
 bool meet(const double* w, const double* p, double tol) {
   Eigen::Matrix3d A = Eigen::Matrix3d::Zero(), P[3];
   Eigen::Vector3d rhs = Eigen::Vector3d::Zero();

@@ -44,6 +44,12 @@ def pose_defects(T: ArrayLike, rot_tol: float, bottom_tol: float) -> NDArray[np.
     """Per matrix of T (B, 4, 4): 0 a rigid transform, 1 NaN/inf entries, 2 a bottom row off [0, 0, 0, 1] by more
     than bottom_tol, 3 a 3x3 block with |R R^T - I| or |det R - 1| above rot_tol."""
 
+def flip_triples(w: ArrayLike, p: ArrayLike, tol: float = 1e-9) -> list[tuple[int, float]]:
+    """The flip triples of the chain with unit axes w (n, 3) through points p (n, 3) at its zero configuration:
+    [(first, mirror)], every triple of consecutive axes through one point within tol (the chain's length unit)
+    with the middle axis perpendicular to the other two (within tol rad), overlapping ones included; the flip
+    is (a + pi, mirror - b, c + pi)."""
+
 def spread_symmetries(theta: ArrayLike, lower: ArrayLike, upper: ArrayLike, turn_cols: ArrayLike, flip_first: ArrayLike,
                       flip_mirror: ArrayLike, seed: int) -> NDArray[np.float64]:
     """theta (K, n) mapped at random through whole turns of `turn_cols` and the flips of the triples starting at

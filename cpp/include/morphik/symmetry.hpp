@@ -3,7 +3,7 @@
 // the middle one perpendicular to the others (a spherical wrist or shoulder): (a + pi, m - b, c + pi), where m is
 // twice the middle angle that turns the third axis onto the first (0 when the outer axes are parallel at the zero
 // configuration, pi when all three are perpendicular). Either map reaches the same tip pose;
-// `morphik.robot.symmetry` finds the triples the same way and documents why a sampler wants them.
+// `morphik.robot.symmetry` reads the triples from here (`_core.flip_triples`) and documents why a sampler wants them.
 #pragma once
 #include <cstdint>
 #include <vector>

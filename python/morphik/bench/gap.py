@@ -40,7 +40,6 @@ def _summary(p: list, o: list) -> dict:
 
 def compare_groups(net: Any, real: list, generated: list, targets: int = 32, seed: int = 0) -> dict:
     """`real`/`generated`: lists of (canonical chain, reach in metres). Returns a summary per group."""
-    from ..robot.chain import network_view
     from ..solve.seeds import ModelSeeds, UniformSeeds
 
     out = {}
@@ -49,7 +48,7 @@ def compare_groups(net: Any, real: list, generated: list, targets: int = 32, see
             rng = np.random.default_rng(seed)
             p, o = [], []
             for chain, reach in group:
-                src = ModelSeeds(net, network_view(chain)) if kind == "model" else UniformSeeds(chain)
+                src = ModelSeeds(net, chain) if kind == "model" else UniformSeeds(chain)
                 a, b = raw_errors(src, chain, targets, rng, reach)
                 p.append(a)
                 o.append(b)

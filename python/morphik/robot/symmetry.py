@@ -55,29 +55,18 @@ class FlipTriple:
         return np.stack([abc[..., 0] + np.pi, self.mirror - abc[..., 1], abc[..., 2] + np.pi], axis=-1)
 
 
-def flip_triples(w: np.ndarray, p: np.ndarray, length: float = 1.0, tol: float = 1e-9) -> list[FlipTriple]:
+def flip_triples(w: np.ndarray, p: np.ndarray, tol: float = 1e-9) -> list[FlipTriple]:
     """The flip triples of a chain given by unit axes `w (n,3)` and a point on each `p (n,3)` at its zero
-    configuration (a product-of-exponentials chain); `tol` in units of `length` and in radians. Every triple is
-    listed, overlapping ones too (each flip is exact, so applied one after another they stay exact).
+    configuration (a product-of-exponentials chain); `tol` in the chain's length unit and in radians. Every
+    triple is listed, overlapping ones too (each flip is exact, so applied one after another they stay exact).
+    The C++ core finds them (`_core.flip_triples`, cpp/src/symmetry.cpp), the one rule the C++ Solver uses too.
 
     Why the flip holds: with the middle axis b perpendicular to a and c, `R_b(m) c = a` for the middle angle m
     (`mirror = 2 m`), and `R_a(pi) R_b(x) R_c(pi) = R_b(2 m - x)`, so `R_a(a + pi) R_b(2 m - b) R_c(c + pi) =
     R_a(a) R_b(b) R_c(c)`, and the three screws turn about one point."""
-    w, p = np.asarray(w, dtype=np.float64), np.asarray(p, dtype=np.float64)
-    out: list[FlipTriple] = []
-    for i in range(len(w) - 2):
-        a, b, c = w[i], w[i + 1], w[i + 2]
-        if abs(a @ b) < tol and abs(b @ c) < tol and _meet(w[i:i + 3], p[i:i + 3], tol * length):
-            out.append(FlipTriple(i, float(2.0 * np.arctan2(b @ np.cross(c, a), a @ c))))
-    return out
-
-
-def _meet(w: np.ndarray, p: np.ndarray, tol: float) -> bool:
-    """Whether lines `p_k + t w_k` pass through one point (within `tol`): the least-squares point's distance to each."""
-    P = np.eye(3)[None] - w[:, :, None] * w[:, None, :]  # projectors orthogonal to each axis
-    A, rhs = P.sum(axis=0), np.einsum("kij,kj->i", P, p)
-    x = np.linalg.lstsq(A, rhs, rcond=None)[0]
-    return bool(np.all(np.linalg.norm(np.einsum("kij,kj->ki", P, x[None] - p), axis=1) < tol))
+    w = np.ascontiguousarray(w, dtype=np.float64).reshape(-1, 3)
+    p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 3)
+    return [FlipTriple(int(first), float(mirror)) for first, mirror in _core.flip_triples(w, p, float(tol))]
 
 
 class ChainSymmetries:

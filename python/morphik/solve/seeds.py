@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, Optional, Protocol
 
 import numpy as np
 
-from ..robot.chain import Chain, PackedChains, pack
+from ..robot.chain import Chain, PackedChains, network_view, pack
 
 if TYPE_CHECKING:  # torch loads with the first network, not with `import morphik`
     import torch
@@ -73,17 +73,23 @@ class ModelSeeds:
 
     `cpp`: a `_core.Solver` of this chain and network (what `morphik.Solver` builds): its robot encoding and
     forward pass serve the fast path, so the seeds are the ones its `solve` draws from the same noise.
+
+    The network sees the chain's `network_view` (each range at most one turn around its middle, as in training
+    and in the C++ Solver), applied here so that no caller can forget it; `view=False` gives it the limits as
+    they are (only to measure what the view buys).
     """
 
     def __init__(self, net: torch.nn.Module, chain: Chain, flow_steps: int = 10, threads: Optional[int] = None,
                  bf16: bool = False, fast_path_samples: int = FAST_PATH_SAMPLES, noise_scale: float = 1.0,
-                 cpp: Any = None, packed: Optional[PackedChains] = None):
+                 cpp: Any = None, packed: Optional[PackedChains] = None, view: bool = True):
         import torch
 
         from ..learn.tokens import chain_tensors
         from ..learn.onestep import OneStepIK
         from .fastpath import compiled_pass_runs
 
+        if view:
+            chain = network_view(chain)
         self.net = net
         self.n = chain.n
         self.flow_steps = int(flow_steps)

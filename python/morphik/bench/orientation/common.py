@@ -12,7 +12,7 @@ from typing import Optional
 
 import numpy as np
 
-from ...robot.chain import N_MAX, PackedChains, network_view
+from ...robot.chain import N_MAX, PackedChains
 from ...errors import InvalidArgument
 from ..pipeline import packed_errors, random_targets
 
@@ -88,7 +88,7 @@ def prior_draws(net, group: RobotGroup, per_robot: int, rng: np.random.Generator
     for r in range(len(group)):
         rows = np.flatnonzero(idx == r)
         chain = group.chains.chain(r)
-        src = ModelSeeds(net, network_view(chain), noise_scale=noise_scale)
+        src = ModelSeeds(net, chain, noise_scale=noise_scale)
         theta[rows, :, :chain.n] = src(T[rows], samples, rng)
     return _errors(group, idx, q, T, theta)
 
