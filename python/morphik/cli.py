@@ -242,7 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--targets", type=positive_int, default=64, help="random reachable targets per robot (one batch call)")
     d.add_argument("--single", type=nonnegative_int, default=8, help="single-target calls per robot for the timing")
     d.add_argument("--distinct-targets", type=nonnegative_int, default=4, help="targets per robot for the distinct count (128 samples)")
-    d.add_argument("--samples", type=positive_int, default=None, help="seeds per target (default: the solver's, 4 model seeds)")
+    d.add_argument("--samples", type=positive_int, default=None, help="seeds per target (default: the solver's, 2 model seeds)")
     d.add_argument("--figure-robot", default=None, help="robot of the PNG (default: the pose with the most distinct solutions)")
     d.add_argument("--out", default="morphik-demo.png", help="PNG path")
     d.add_argument("--checkpoint", default=None)

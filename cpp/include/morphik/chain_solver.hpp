@@ -32,10 +32,12 @@ struct OneStepModel;
 // baseline).
 enum class SeedSource { Model, Uniform };
 
-// Seeds per solve when SolverOptions::samples is 0: a measured table chose them (results/seed_budget.md); the
-// Python defaults (`MODEL_SAMPLES`, `UNIFORM_SAMPLES`) are read from here.
-constexpr int kModelSamples = 4;
-constexpr int kUniformSamples = 16;
+// Seeds per solve when SolverOptions::samples is 0: a measured table chose them for each seed source on its own
+// (results/seed_budget.md, 0.12: with the active set in every step, 2 model seeds and 12 uniform ones are each
+// source's fastest at one target and at 512); the Python defaults (`MODEL_SAMPLES`, `UNIFORM_SAMPLES`) are read
+// from here.
+constexpr int kModelSamples = 2;
+constexpr int kUniformSamples = 12;
 
 // Tolerances and knobs of a Solver; the fields of the Python SolverOptions, plus the arguments of the Python
 // solve() and sample() that a C++ caller sets once. Lengths are in the robot's unit (metres). The pipeline's

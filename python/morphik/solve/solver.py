@@ -49,11 +49,15 @@ __all__ = ["Solver", "SolverOptions", "IKResult", "SampleSet", "distinct_solutio
            "POLISH_STEPS", "MODEL_SAMPLES", "UNIFORM_SAMPLES"]
 
 MODEL_SAMPLES: int = _DEFAULTS["model_samples"]
-"""Default seeds per target of a model-seeded `solve()`: with 8 DLS steps per seed and lazy restarts, 4 seeds
-solve as many targets as 6 and are faster at one target (1.29 against 1.46 of the uniform-seeded pipeline's
-median, dev set) and at 512 (1.21 against 1.12 of its throughput) (results/seed_budget.md, 0.8)."""
+"""Default seeds per target of a model-seeded `solve()`: 2 since 0.12. With the active set in every DLS step,
+2 seeds solve every target 4 do and are the model's fastest at one target (0.92-0.93 of 4 seeds' median against
+uniform seeds, dev and example-robot-data arms) and at 512 (1.10-1.14x 4 seeds' throughput); 1 seed is as fast
+at one target and slower at 512 (results/seed_budget.md, 0.12). 4 from 0.8 to 0.11."""
 UNIFORM_SAMPLES: int = _DEFAULTS["uniform_samples"]
-"""Default seeds per target of a `solve()` with uniform or custom seeds (the baseline's own default)."""
+"""Default seeds per target of a `solve()` with uniform or custom seeds (the baseline's own default): 12 since
+0.12, tuned for uniform seeds on their own. With the active set, 12 are faster than 16 at one target (0.88-0.93
+of the median, mean 0.036-0.042 against 0.062-0.067 ms) and at 512 (1.03-1.06x); 8 are as fast at one target
+and no faster at 512 (results/seed_budget.md, 0.12). 16 until 0.11."""
 
 POLISH_STEPS: int = _DEFAULTS["polish_steps"]
 """Default DLS steps on each seed a `solve()` polishes, for either seed source. Under the lazy polish a seed in
@@ -72,8 +76,8 @@ class SolverOptions:
     `morphik::SolverOptions`' (`_core.solver_defaults()`), so the Python and C++ solvers cannot disagree.
 
     Attributes:
-        samples: seeds per target of `solve()` when the call does not say; None: `MODEL_SAMPLES` (4) with model
-            seeds, whose seeds land near a solution, and `UNIFORM_SAMPLES` (16) with uniform or custom seeds
+        samples: seeds per target of `solve()` when the call does not say; None: `MODEL_SAMPLES` (2) with model
+            seeds, whose seeds land near a solution, and `UNIFORM_SAMPLES` (12) with uniform or custom seeds
             (the measured table: results/seed_budget.md).
         position_tolerance: a solution converges within this position error [m].
         orientation_tolerance: ... and this orientation error [rad] (default 1 degree).
@@ -476,7 +480,7 @@ class Solver:
 
         Args:
             samples: seeds per target from the seed source (None: `SolverOptions.samples`, whose default depends
-                on the seed source: 4 model seeds, 16 uniform ones).
+                on the seed source: 2 model seeds, 12 uniform ones).
             polish_steps: DLS steps on each seed polished (`POLISH_STEPS`, 8; every seed, or best first until one converges:
                 `SolverOptions.lazy_polish`); 0 returns the raw best-of-`samples` seeds (no DLS, no
                 refinement, no restarts, no final polish).
