@@ -84,10 +84,10 @@ def _script_commands() -> dict:
 SCRIPTS = _script_commands()
 
 
-DEV_TOOLS = {"mutate", "speed_order", "single_target", "batch_ratio", "lazy_steps"}
+DEV_TOOLS = {"mutate", "speed_order", "single_target", "batch_ratio", "lazy_steps", "active_set_ab"}
 """Scripts that are tools of the checkout, not package features (scripts/mutate.py edits a copy of the source
-tree; scripts/speed_order.py, single_target.py, batch_ratio.py and lazy_steps.py time or count the acceptance check's own calls): exempt from being thin, still barred from
-sys.path."""
+tree; scripts/speed_order.py, single_target.py, batch_ratio.py, lazy_steps.py and active_set_ab.py time or count
+the acceptance check's own calls): exempt from being thin, still barred from sys.path."""
 
 
 def test_every_script_is_a_thin_entry_point():
