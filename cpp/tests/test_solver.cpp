@@ -15,6 +15,7 @@
 
 #include "fixtures.hpp"
 #include "morphik/chain_solver.hpp"
+#include "morphik/dls.hpp"
 #include "morphik/kinematics.hpp"
 #include "morphik/onestep.hpp"
 #include "morphik/symmetry.hpp"
@@ -598,4 +599,38 @@ TEST_CASE("flip_triples finds a spherical wrist bent off its parallel pose, and 
     CHECK((a.t - b.t).norm() < 1e-12);
     CHECK((a.R - b.R).norm() < 1e-12);
   }
+}
+
+TEST_CASE("the active set: where a joint sits at its limit in the solution, DLS converges where the clamped step stalls") {
+  // a 7-joint arm with +-2 rad limits; goals with one joint exactly at a limit, starts 0.15 rad away in the others
+  // with that joint at its limit too; 10 steps each way, judged by the chain's own FK (Python judges by Pinocchio)
+  ImportedChain ic = ur_like(7);
+  for (int i = 0; i < 7; ++i) ic.chain.lower[i] = -2.0, ic.chain.upper[i] = 2.0;
+  const ChainView c = ic.chain.view();
+  std::mt19937_64 gen(5);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const int count = 64;
+  int reached[2] = {0, 0};
+  for (int k = 0; k < count; ++k) {
+    double goal[7], start[7];
+    for (int i = 0; i < 7; ++i) goal[i] = 1.8 * u(gen);
+    const int j = k % 7;
+    goal[j] = (k / 7) % 2 ? ic.chain.upper[j] : ic.chain.lower[j];
+    for (int i = 0; i < 7; ++i) start[i] = std::min(2.0, std::max(-2.0, goal[i] + 0.15 * u(gen)));
+    start[j] = goal[j];
+    const Pose target = fk(c, goal);
+    for (int active = 0; active < 2; ++active) {
+      DLSOptions o;
+      o.steps = 10;
+      o.active_set = active == 1;
+      double q[7], pe[11], re[11];
+      std::copy(start, start + 7, q);
+      dls(c, ic.chain.lower.data(), ic.chain.upper.data(), q, target, o, pe, re);
+      for (int i = 0; i < 7; ++i) REQUIRE((q[i] >= -2.0 && q[i] <= 2.0));  // within the limits exactly
+      reached[active] += pe[10] < 1e-9 && re[10] < 1e-9;
+    }
+  }
+  MESSAGE("reached: clamped " << reached[0] << ", active set " << reached[1] << " of " << count);
+  CHECK(reached[1] >= 0.85 * count);
+  CHECK(reached[1] >= reached[0] + count / 4);
 }
