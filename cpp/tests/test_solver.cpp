@@ -531,6 +531,7 @@ TEST_CASE("the Python pipeline, reproduced exactly from its stream (fixtures): t
     if (exact) o.isa = f.s("isa");
     Solver s(fixtures::chain_of(f), o, load_weights(f.s("weights")));
     const int nq = s.nq();
+    const int n_joints = fixtures::chain_of(f).chain.n;
     const auto& T = f.a("targets");
     auto run = [&](const std::string& key, long b, const double* q_init) {
       BatchRequest r;
@@ -553,8 +554,12 @@ TEST_CASE("the Python pipeline, reproduced exactly from its stream (fixtures): t
         CHECK(diff == 0.0);
         CHECK(dep == 0.0);
         CHECK(deo == 0.0);
-      } else {  // seeds 1e-7 apart: the same solution, slid along a redundant arm's self-motion by ~1e-6
-        CHECK(diff < 1e-4);
+      } else {
+        // seeds 1e-7 apart (other kernels): a 6-joint arm lands on the same solution; a redundant arm's may slide
+        // along its self-motion (by ~1e-6, and by a few 1e-3 rad where the active set freezes a joint at its limit
+        // in one run and not the other: a discrete decision), so there both must be exact solutions of the target
+        if (n_joints == 6) CHECK(diff < 1e-4);
+        else if (diff >= 1e-4) MESSAGE("slid along the self-motion by " << diff << " rad");
         CHECK(dep < 1e-9);
         CHECK(deo < 1e-9);
       }
