@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from speed_order import check_arguments, load_check  # its neighbour in scripts/
+from batch_ratio import alternating_batch_times, seed_stage_rate  # neighbours in scripts/
+from speed_order import check_arguments, load_check
 
 ARMS = [(seeds, active) for active in (False, True) for seeds in ("model", "uniform")]
 
@@ -29,8 +30,6 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=512)
     ap.add_argument("--per-arm", action="store_true", help="a line per arm")
     args = ap.parse_args()
-    import dataclasses
-
     import morphik
 
     check = load_check(Path(args.check))
@@ -45,16 +44,7 @@ def main() -> None:
                                           options=morphik.SolverOptions(active_set=a)) for s, a in ARMS}
         B = np.stack([X.homogeneous for X in check.targets_for(R, args.batch, rng)])
         singles = check.targets_for(R, args.targets, rng)
-        for s in solvers.values():
-            s.solve(B)
-        times = {k: [] for k in ARMS}
-        for rep in range(3):
-            for k in (ARMS if rep % 2 == 0 else ARMS[::-1]):
-                t0 = time.perf_counter()
-                res = solvers[k].solve(B)
-                times[k].append(time.perf_counter() - t0)
-                if rep == 0:
-                    solved[k] += int(res.converged.sum())
+        times, converged = alternating_batch_times(solvers, B)
         for T in singles:  # warm: each solver's own call just before
             for k in ARMS:
                 solvers[k].solve(T)
@@ -64,9 +54,8 @@ def main() -> None:
         line = []
         for k, s in solvers.items():
             batch_s[k] += float(np.median(times[k]))
-            alone = morphik.Solver(R.full, tip=R.tip_name, base=R.base, seeds=k[0],
-                                   options=dataclasses.replace(s.options, restarts=0, refine_steps=0))
-            stage[k].append(float(alone.solve(B[:128]).converged.mean()))
+            solved[k] += converged[k]
+            stage[k].append(seed_stage_rate(R, k[0], s.options, B))
             line.append(f"{label(*k)} {args.batch / np.median(times[k]):6.0f}/s {stage[k][-1]:4.0%}")
         poses += args.batch
         if args.per_arm:

@@ -34,18 +34,10 @@ def main() -> None:
     for R in check.load_manifest(args.manifest):
         B = np.stack([X.homogeneous for X in check.targets_for(R, args.batch, rng)])
         solvers = {"model": check.model_solver(R), "uniform": check.uniform_solver(R)}
-        for s in solvers.values():
-            s.solve(B)
-        times = {k: [] for k in solvers}
-        for rep in range(3):
-            for k in (("model", "uniform") if rep % 2 == 0 else ("uniform", "model")):
-                t0 = time.perf_counter()
-                res = solvers[k].solve(B)
-                times[k].append(time.perf_counter() - t0)
-                if rep == 0:
-                    solved[k] += int(res.converged.sum())
+        times, converged = alternating_batch_times(solvers, B)
         for k in solvers:
             total[k] += float(np.median(times[k]))
+            solved[k] += converged[k]
         n += args.batch
         if args.per_arm:
             print(per_arm_line(R, solvers, B, times), flush=True)
@@ -53,17 +45,39 @@ def main() -> None:
           f"uniform {n / total['uniform']:.0f} ({solved['uniform'] / n:.1%}), ratio {total['uniform'] / total['model']:.3f}")
 
 
-def per_arm_line(R, solvers, B, times) -> str:
-    """One arm: the throughput ratio, the seed stage's solve rate per seed source, the prior's raw best-of-16."""
+def alternating_batch_times(solvers: dict, B: np.ndarray, reps: int = 3) -> tuple[dict, dict]:
+    """Each solver's `solve(B)` after a warm-up at full size, `reps` rounds in alternating order (forwards, then
+    backwards): (the times per solver, the targets each converged in the first round)."""
+    for s in solvers.values():
+        s.solve(B)
+    order = list(solvers)
+    times = {k: [] for k in order}
+    converged = {}
+    for rep in range(reps):
+        for k in (order if rep % 2 == 0 else order[::-1]):
+            t0 = time.perf_counter()
+            res = solvers[k].solve(B)
+            times[k].append(time.perf_counter() - t0)
+            if rep == 0:
+                converged[k] = int(res.converged.sum())
+    return times, converged
+
+
+def seed_stage_rate(R, seeds: str, options, B: np.ndarray) -> float:
+    """The share of the first 128 targets of `B` that `seeds` solve in the seed stage alone: the solver of
+    `options` without the refinement and the restarts."""
     import dataclasses
 
     import morphik
 
-    stage = {}
-    for k, s in solvers.items():
-        o = dataclasses.replace(s.options, restarts=0, refine_steps=0)
-        alone = morphik.Solver(R.full, tip=R.tip_name, base=R.base, seeds=k, options=o)
-        stage[k] = float(alone.solve(B[:128]).converged.mean())
+    o = dataclasses.replace(options, restarts=0, refine_steps=0)
+    return float(morphik.Solver(R.full, tip=R.tip_name, base=R.base, seeds=seeds, options=o).solve(B[:128])
+                 .converged.mean())
+
+
+def per_arm_line(R, solvers, B, times) -> str:
+    """One arm: the throughput ratio, the seed stage's solve rate per seed source, the prior's raw best-of-16."""
+    stage = {k: seed_stage_rate(R, k, s.options, B) for k, s in solvers.items()}
     raw = solvers["model"].solve(B[:32], samples=16, polish_steps=0)
     ratio = np.median(times["uniform"]) / np.median(times["model"])
     return (f"{R.name:38s} {R.n} ratio {ratio:.2f}; seed stage alone solves model {stage['model']:.0%}, uniform "

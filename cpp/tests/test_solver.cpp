@@ -529,9 +529,10 @@ TEST_CASE("the Python pipeline, reproduced exactly from its stream (fixtures): t
     const auto isas = OneStepForward::available_isas();
     const bool exact = std::find(isas.begin(), isas.end(), f.s("isa")) != isas.end();
     if (exact) o.isa = f.s("isa");
-    Solver s(fixtures::chain_of(f), o, load_weights(f.s("weights")));
+    const ImportedChain chain = fixtures::chain_of(f);
+    Solver s(chain, o, load_weights(f.s("weights")));
     const int nq = s.nq();
-    const int n_joints = fixtures::chain_of(f).chain.n;
+    const int n_joints = chain.chain.n;
     const auto& T = f.a("targets");
     auto run = [&](const std::string& key, long b, const double* q_init) {
       BatchRequest r;
