@@ -243,6 +243,24 @@ struct Target {
     if (exact(e_p, e_o)) last_step(q, e_p, e_o);
   }
 
+  // The final polish of a candidate out of spec (the best effort for a target that no candidate reached; e_p,
+  // e_o in: its errors): as `polish_to_precision`, but a candidate far from spec (score over kFarFromSpec)
+  // takes at most kBestEffortSteps steps. Beyond reach, or at an orientation the arm cannot take, more steps
+  // trade position against orientation without getting nearer (the selection keeps them only where they
+  // score better) and made a batch of unreachable targets cost 6-7x a reachable one (`results/precision.md`);
+  // near spec, where the steps may still converge, all of them are taken.
+  static constexpr double kFarFromSpec = 10.0;
+  static constexpr int kBestEffortSteps = 5;
+  void polish_best_effort(double* q, double& e_p, double& e_o) {
+    DLSOptions full = opt.dls;
+    full.pos_tol = full.rot_tol = kPrecision;
+    full.active_set = true;
+    full.adaptive_power = 2.0;
+    const bool far = spec_score(opt, e_p, e_o) > kFarFromSpec;
+    polish(q, T, full, far ? std::min(opt.final_steps, kBestEffortSteps) : opt.final_steps, e_p, e_o);
+    if (exact(e_p, e_o)) last_step(q, e_p, e_o);
+  }
+
   bool exact(double e_p, double e_o) const {
     return (opt.dls.pos_weight == 0.0 || e_p < kPrecision) && (opt.dls.rot_weight == 0.0 || e_o < kPrecision);
   }
@@ -268,8 +286,11 @@ struct Target {
     for (int j = 0; j < tries && (j == 0 || ok[order[j]]) && !exact(out.ep, out.eo); ++j) {
       const int s = order[j];
       std::copy(theta + s * n, theta + (s + 1) * n, start.begin());
-      double e_p, e_o;
-      polish_to_precision(start.data(), e_p, e_o);
+      double e_p = ep[s], e_o = eo[s];
+      if (out.ok)
+        polish_to_precision(start.data(), e_p, e_o);
+      else
+        polish_best_effort(start.data(), e_p, e_o);
       const bool spec = accepted(start.data(), e_p, e_o);
       if (spec_score(opt, e_p, e_o) < spec_score(opt, out.ep, out.eo) && (spec || !out.ok)) {
         std::copy(start.begin(), start.end(), selected);

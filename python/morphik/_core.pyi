@@ -73,7 +73,8 @@ def solve_candidates(w: ArrayLike, p: ArrayLike, M: ArrayLike, lower: ArrayLike,
     (restart_steps each, replacing the worst candidates where better; drawn from `seed`, per target) for the
     failing targets in chunks of max(restart_targets, ceil(restart_share * B)), nearest to spec first, the next
     chunk only while at least restart_yield of the last got solved; then with select the most accurate in-spec
-    candidate and up to final_steps steps on it towards machine precision (active set, kept where better; the
+    candidate and up to final_steps steps on it towards machine precision (active set, kept where better; at most 5
+    for a best effort over 10 tolerances from spec; the
     next in-spec candidates up to final_candidates, then one round of restarts, where it stops short). lazy
     (with select): the seeds polished best first by their own errors, the first in spec that polishes to
     machine precision selected at once, the others left as seeded. active_set: every DLS step freezes the joints

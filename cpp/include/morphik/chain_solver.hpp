@@ -57,7 +57,7 @@ struct SolverOptions {
   int restart_steps = PipelineOptions{}.restart_steps;
   int restart_rounds = PipelineOptions{}.restart_rounds;
   // DLS steps on the selected solution, towards machine precision; in-spec candidates given that final polish in
-  // turn where one stops short
+  // turn where one stops short (a best effort far from spec, over 10 tolerances, takes at most 5)
   int final_steps = PipelineOptions{}.final_steps;
   int final_candidates = PipelineOptions{}.final_candidates;
   // restarts per batch: failing targets in chunks of max(restart_targets, ceil(restart_share * B)), the next chunk

@@ -29,7 +29,8 @@ struct PipelineOptions {
   int restarts = 16;       // uniform seeds within the limits replacing the worst candidates, per round
   int restart_rounds = 5;
   int restart_steps = 20;
-  int final_steps = 20;    // steps on the selected candidate, until kPrecision (machine precision, near enough)
+  int final_steps = 20;    // steps on the selected candidate, until kPrecision (machine precision, near enough);
+                           // a best effort far from spec (score over 10) takes at most 5
   int final_candidates = 4;  // in-spec candidates tried in turn, best first, until one polishes to kPrecision
   // The rescue per batch: the targets that no candidate reached get the refinement and the restarts in chunks
   // of `max(restart_targets, ceil(restart_share * B))`, nearest to spec first; the next chunk starts only while

@@ -4,7 +4,8 @@ cost of batches of unreachable targets beside reachable ones.
 For each arm: 1000 FK targets of uniform in-limit configurations, one `solve` call, every error recomputed by
 Pinocchio's FK of the returned q; the share within 1e-9 m and 1e-9 rad, the share converged, the largest error
 of a converged solution. Then 512 reachable targets against 512 beyond reach and 512 within reach at an
-orientation the arm cannot take there (a reachable position, the tool turned by a random rotation), timed:
+orientation the arm cannot take there (a reachable position, the tool turned by a random rotation), timed
+(medians of 3 rounds in which the batches take turns):
 
     morphik precision                       # the dev set (../shared/robots) and example-robot-data arms
     morphik precision --robots panda,ur5 --targets 200
@@ -53,12 +54,18 @@ def unreachable(solver: "Solver", T: np.ndarray, rng: np.random.Generator) -> tu
     return far, np.array(kept[:len(T)])
 
 
-def timed(solver: "Solver", T: np.ndarray) -> tuple[float, "IKResult"]:
-    """Seconds of one `solve` of `T` after a warm-up, and its result."""
-    solver.solve(T[:8], seed=0)  # warm-up
-    t0 = time.perf_counter()
-    r = solver.solve(T, seed=1)
-    return time.perf_counter() - t0, r
+def timed(solver: "Solver", batches: dict, rounds: int = 3) -> dict:
+    """Median seconds of one `solve` of each batch of targets in `batches` (name -> (B,4,4)), over `rounds`
+    rounds in which the batches take turns (after a warm-up): their ratios then share the machine's state."""
+    solver.solve(next(iter(batches.values()))[:8], seed=0)  # warm-up
+    times: dict = {name: [] for name in batches}
+    for k in range(rounds):
+        names = list(batches) if k % 2 == 0 else list(reversed(list(batches)))
+        for name in names:
+            t0 = time.perf_counter()
+            solver.solve(batches[name], seed=1)
+            times[name].append(time.perf_counter() - t0)
+    return {name: float(np.median(v)) for name, v in times.items()}
 
 
 def build_parser(prog: str = "morphik precision") -> Parser:
@@ -96,10 +103,15 @@ def run(a) -> int:
         exact = np.mean((ep < 1e-9) & (eo < 1e-9))
         c = r.converged
         far, turned = unreachable(solver, T[:a.batch], rng)
-        t_r, _ = timed(solver, T[:a.batch])
-        t_f, r_f = timed(solver, far)
-        t_t, r_t = timed(solver, turned) if len(turned) else (float("nan"), None)
-        t_r2 = timed(solver, T[:len(turned)])[0] if 0 < len(turned) < len(far) else t_r  # a reachable batch as large
+        batches = {"reach": T[:a.batch], "far": far}
+        if len(turned):
+            batches["turned"] = turned
+        if 0 < len(turned) < len(far):
+            batches["reach_as_turned"] = T[:len(turned)]  # a reachable batch as large
+        t = timed(solver, batches)
+        t_r, t_f = t["reach"], t["far"]
+        t_t = t.get("turned", float("nan"))
+        t_r2 = t.get("reach_as_turned", t_r)
         rows.append(dict(robot=name, dof=solver.chain.n, exact=exact, converged=float(c.mean()),
                          max_ep=float(ep[c].max()) if c.any() else float("nan"),
                          max_eo=float(eo[c].max()) if c.any() else float("nan"), reach_ms=1e3 * t_r,

@@ -98,7 +98,10 @@ class SolverOptions:
             arms' targets after one round, with either seed source).
         final_steps: DLS steps on each selected solution (B of them, cheap), taking converged solutions from
             the tolerance down to machine precision (adaptive damping converges quadratically there; a solution
-            stops stepping once its errors are below 1e-11 of the reach and 1e-11 rad).
+            stops stepping once its errors are below 1e-11 of the reach and 1e-11 rad). A target that no
+            candidate reached keeps its best effort, and one far from spec (over 10 tolerances: beyond reach, or
+            an orientation the arm cannot take) gets at most 5 of these steps, which keeps a batch of unreachable
+            targets within about 5x the time of a reachable one (`morphik precision`).
         final_candidates: where the selected solution stops short of machine precision (a slow basin, a joint
             limit in the way), the next in-spec candidates, best first, get the same final polish, up to this
             many in all; the most accurate result is returned.
@@ -414,7 +417,7 @@ class Solver:
             self._cpp, self._cpp_noise = cpp, True
         elif self._cpp_noise:  # a network C++ does not run replaces one it did
             self._cpp, self._cpp_noise = self._cpp_solver("uniform"), False
-        self._model_seeds = ModelSeeds(net, self._net_chain, flow_steps=self.options.flow_steps,
+        self._model_seeds = ModelSeeds(net, self.canonical.chain, flow_steps=self.options.flow_steps,
                                        threads=self.options.threads, bf16=self.options.bf16,
                                        noise_scale=self.options.noise_scale, cpp=cpp, packed=self._packed)
         hot = self.options.sample_noise_scale
