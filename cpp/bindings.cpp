@@ -714,6 +714,22 @@ PYBIND11_MODULE(_core, m) {
      "with the middle axis perpendicular to the other two (within tol rad), overlapping ones included; the flip is\n"
      "(a + pi, mirror - b, c + pi) (cpp/include/morphik/symmetry.hpp).");
 
+  m.def("triples_meet", [](const Arr& w, const Arr& p, double tol) {
+    require_shape(w, {{kAny, "n"}, 3}, "w");
+    require_shape(p, {{w.shape(0), "n"}, 3}, "p");
+    require_finite(w, "w");
+    require_finite(p, "p");
+    require_number(tol, true, "tol");
+    const py::ssize_t n = w.shape(0), T = n > 2 ? n - 2 : 0;
+    py::array_t<bool> out(T);
+    bool* o = out.mutable_data();
+    for (py::ssize_t i = 0; i < T; ++i) o[i] = lines_meet(w.data() + 3 * i, p.data() + 3 * i, tol);
+    return out;
+  }, py::arg("w"), py::arg("p"), py::arg("tol"),
+     "For each triple of consecutive lines p_k + t w_k (w, p (n,3)), whether they pass through one point within\n"
+     "tol (the least-squares point's distance to each line; three parallel lines meet only where they coincide):\n"
+     "bool (n-2,) (cpp/include/morphik/symmetry.hpp, the test that flip_triples uses).");
+
   m.def("spread_symmetries", [](const Arr& theta, const Arr& lower, const Arr& upper, const IntArr& turn_cols,
                                  const IntArr& flip_first, const Arr& flip_mirror, std::uint64_t seed) {
     require_shape(lower, {{kAny, "n"}}, "lower");

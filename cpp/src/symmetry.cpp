@@ -11,8 +11,9 @@ namespace {
 // The lowest of x + 2 pi k at or above lo (x itself where lo is not finite).
 double lowest_turn(double x, double lo) { return std::isfinite(lo) ? x - kTwoPi * std::floor((x - lo) / kTwoPi) : x; }
 
-// Whether lines p_k + t w_k (k < 3) pass through one point within tol: the least-squares point's distance to each.
-bool meet(const double* w, const double* p, double tol) {
+}  // namespace
+
+bool lines_meet(const double* w, const double* p, double tol) {
   Eigen::Matrix3d A = Eigen::Matrix3d::Zero(), P[3];
   Eigen::Vector3d rhs = Eigen::Vector3d::Zero();
   for (int k = 0; k < 3; ++k) {
@@ -29,14 +30,13 @@ bool meet(const double* w, const double* p, double tol) {
   return true;
 }
 
-}  // namespace
 
 std::vector<Flip> flip_triples(const Chain& c, double tol) {
   std::vector<Flip> out;
   for (int i = 0; i + 2 < c.n; ++i) {
     const Eigen::Map<const Eigen::Vector3d> a(c.w.data() + 3 * i), b(c.w.data() + 3 * i + 3),
         cc(c.w.data() + 3 * i + 6);
-    if (std::abs(a.dot(b)) < tol && std::abs(b.dot(cc)) < tol && meet(c.w.data() + 3 * i, c.p.data() + 3 * i, tol))
+    if (std::abs(a.dot(b)) < tol && std::abs(b.dot(cc)) < tol && lines_meet(c.w.data() + 3 * i, c.p.data() + 3 * i, tol))
       out.push_back(Flip{i, 2.0 * std::atan2(b.dot(cc.cross(a)), a.dot(cc))});
   }
   return out;

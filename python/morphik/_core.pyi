@@ -50,6 +50,11 @@ def flip_triples(w: ArrayLike, p: ArrayLike, tol: float = 1e-9) -> list[tuple[in
     with the middle axis perpendicular to the other two (within tol rad), overlapping ones included; the flip
     is (a + pi, mirror - b, c + pi)."""
 
+def triples_meet(w: ArrayLike, p: ArrayLike, tol: float) -> NDArray[np.bool_]:
+    """For each triple of consecutive lines p_k + t w_k (w, p (n, 3)), whether they pass through one point within
+    tol (the least-squares point's distance to each line; three parallel lines meet only where they coincide):
+    bool (n-2,), the test that flip_triples uses."""
+
 def spread_symmetries(theta: ArrayLike, lower: ArrayLike, upper: ArrayLike, turn_cols: ArrayLike, flip_first: ArrayLike,
                       flip_mirror: ArrayLike, seed: int) -> NDArray[np.float64]:
     """theta (K, n) mapped at random through whole turns of `turn_cols` and the flips of the triples starting at

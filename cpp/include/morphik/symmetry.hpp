@@ -17,6 +17,11 @@ struct Flip {
   double mirror;  // the flipped middle angle is mirror - b
 };
 
+// Whether the lines p_k + t w_k (k < 3; w and p 9 values each, unit w) pass through one point within tol: the
+// least-squares point's distance to each line (three parallel lines meet only where they coincide). The one test
+// of meeting axes: the flips here and the dataset table's Pieper flag (`morphik.robots.metrics`).
+bool lines_meet(const double* w, const double* p, double tol);
+
 // Every triple of consecutive axes of `c` (at its zero configuration) through one point within tol (in c's
 // length unit) with the middle axis perpendicular to the other two, overlapping ones included.
 std::vector<Flip> flip_triples(const Chain& c, double tol = 1e-9);

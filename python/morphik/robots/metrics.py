@@ -82,29 +82,24 @@ def _condition(s: np.ndarray) -> np.ndarray:
     return np.where(ok, s[:, 0] / np.where(ok, s[:, -1], 1.0), np.inf)
 
 
+def _parallel_triples(chain: Chain, tol: float) -> np.ndarray:
+    """`(n-2,)` whether joints i, i+1, i+2 have pairwise parallel axes (1 - |w_i . w_j| below `tol`)."""
+    par = 1.0 - np.abs(np.sum(chain.w[1:] * chain.w[:-1], axis=1)) < tol
+    return par[1:] & par[:-1]
+
+
 def three_parallel(chain: Chain, tol: float = PARALLEL_TOL) -> bool:
     """Whether some three consecutive joint axes are pairwise parallel (Pieper's first case)."""
-    par = 1.0 - np.abs(np.sum(chain.w[1:] * chain.w[:-1], axis=1)) < tol
-    return bool(np.any(par[1:] & par[:-1]))
-
-
-def _lines_meet(w: np.ndarray, p: np.ndarray, tol: float) -> np.ndarray:
-    """`(T,)` whether each triple of lines `(p[t,k], w[t,k])`, k = 0..2, not all parallel, passes through one
-    point within `tol` (the least-squares point of the three lines)."""
-    P = np.eye(3) - w[..., :, None] * w[..., None, :]  # (T,3,3,3): projectors onto each line's normal plane
-    A, b = P.sum(axis=1), np.einsum("tkij,tkj->ti", P, p)
-    ok = np.linalg.eigvalsh(A)[:, 0] > 1e-6  # all three parallel: they meet only at infinity
-    x = np.linalg.solve(np.where(ok[:, None, None], A, np.eye(3)), b[..., None])[..., 0]
-    dist = np.linalg.norm(np.einsum("tkij,tkj->tki", P, x[:, None] - p), axis=2).max(axis=1)
-    return ok & (dist < tol)
+    return bool(np.any(_parallel_triples(chain, tol)))
 
 
 def three_meeting(chain: Chain, tol: float = MEETING_TOL) -> bool:
-    """Whether some three consecutive joint axes meet in one point (Pieper's second case: a spherical wrist)."""
+    """Whether some three consecutive joint axes, not all parallel, meet in one point (Pieper's second case: a
+    spherical wrist). The meeting test is the C++ one that finds `sample()`'s flips (`_core.triples_meet`)."""
     if chain.n < 3:
         return False
-    idx = np.arange(chain.n - 2)[:, None] + np.arange(3)
-    return bool(np.any(_lines_meet(chain.w[idx], chain.p[idx], tol * max(chain.reach, 1e-300))))
+    meet = _core.triples_meet(chain.w, chain.p, tol * max(chain.reach, 1e-300))
+    return bool(np.any(meet & ~_parallel_triples(chain, PARALLEL_TOL)))
 
 
 def robot_metrics(chain: Chain, rng: np.random.Generator, n_configs: int = N_CONFIGS) -> dict:
