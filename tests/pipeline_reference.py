@@ -66,14 +66,20 @@ def _restart(solver, theta, ep, eo, Tc, rng, failing) -> None:
 
 
 def select(solver, theta, ep, eo, ok, Tc, polish_steps):
-    """The most accurate in-spec candidate per target, then `final_steps` DLS steps kept where they improve it:
-    (theta (B,n), position errors, orientation errors, converged)."""
+    """The most accurate in-spec candidate per target, then `final_steps` DLS steps kept where they improve it (a
+    best effort far from spec, out of it by a score over 10, at most 5): (theta (B,n), position errors,
+    orientation errors, converged)."""
     pol, B = solver.polisher, theta.shape[0]
     pick = most_accurate(pol.score(ep, eo), ok)
     r = np.arange(B)
     th, e_p, e_o, k = theta[r, pick], ep[r, pick], eo[r, pick], ok[r, pick]
     if polish_steps > 0 and solver.options.final_steps > 0:
-        th2, ep2, eo2 = pol(th, Tc, solver.options.final_steps, early_stop=False)
+        steps = np.full(B, solver.options.final_steps)
+        steps[~k & (pol.score(e_p, e_o) > 10.0)] = min(solver.options.final_steps, 5)
+        th2, ep2, eo2 = th.copy(), e_p.copy(), e_o.copy()
+        for s in np.unique(steps):
+            m = steps == s
+            th2[m], ep2[m], eo2[m] = pol(th[m], Tc[m], int(s), early_stop=False)
         spec = pol.in_spec(ep2, eo2)
         better = (pol.score(ep2, eo2) < pol.score(e_p, e_o)) & (spec | ~k)
         th[better], e_p[better], e_o[better], k[better] = th2[better], ep2[better], eo2[better], spec[better]

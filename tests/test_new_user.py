@@ -181,6 +181,38 @@ def test_restarts_go_to_the_target_nearest_to_spec_first():
     np.testing.assert_array_equal(r.q, again.q)  # a count, not a time: the same seed, the same result
 
 
+@pytest.mark.parametrize("closest", [False, True])
+def test_a_best_effort_far_from_spec_takes_at_most_five_final_steps(closest):
+    """A target no candidate reached, far from spec (beyond reach), gets at most 5 of the final polish's steps
+    (which bounds what a batch of unreachable targets costs: `results/precision.md`), whatever `final_steps`
+    says; a reachable one still ends at machine precision. Both selections (the most accurate, and the one
+    nearest `closest_to`) follow the rule."""
+    e = robots.get("panda")
+    model = e.pinocchio_model()
+    probe = morphik.Solver(model, tip=e.tip, base=e.base, seeds="uniform")
+    rng = np.random.default_rng(3)
+    q = probe.chain.random_q(2, rng)
+    T = probe.chain.fk(q)
+    far = T.copy()
+    far[:, :3, 3] = [[2.5, 0.0, 0.4], [0.0, -2.5, 0.8]]
+    near = T.copy()
+    near[:, :3, 3] += 0.004  # 4 mm off a reachable pose, from the configuration that reached it
+    seeds = ConfigurationSeeds(probe.canonical.to_canonical_q(q))
+
+    def solve(final_steps, X):
+        o = morphik.SolverOptions(refine_steps=0, restarts=0, final_steps=final_steps, lazy_polish=False)
+        s = morphik.Solver(model, tip=e.tip, base=e.base, seeds=seeds, options=o)
+        ref = dict(closest_to=probe.chain.to_pinocchio_q(q)) if closest else {}
+        return s.solve(X, samples=1, polish_steps=1, seed=0, **ref)
+
+    f5, f20, f40 = solve(5, far), solve(20, far), solve(40, far)
+    assert not f20.converged.any()
+    np.testing.assert_array_equal(f20.q, f5.q)  # the same 5 steps, whatever final_steps says
+    np.testing.assert_array_equal(f40.q, f5.q)
+    n20 = solve(20, near)
+    assert n20.converged.all() and n20.position_error.max() < 1e-9
+
+
 def test_chain_messages_say_what_is_wrong():
     model = robots.get("panda").pinocchio_model()
     with pytest.raises(morphik.InvalidChain, match="same frame") as e:

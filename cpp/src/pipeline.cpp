@@ -244,20 +244,13 @@ struct Target {
   }
 
   // The final polish of a candidate out of spec (the best effort for a target that no candidate reached; e_p,
-  // e_o in: its errors): as `polish_to_precision`, but a candidate far from spec (score over kFarFromSpec)
-  // takes at most kBestEffortSteps steps. Beyond reach, or at an orientation the arm cannot take, more steps
-  // trade position against orientation without getting nearer (the selection keeps them only where they
-  // score better) and made a batch of unreachable targets cost 6-7x a reachable one (`results/precision.md`);
-  // near spec, where the steps may still converge, all of them are taken.
-  static constexpr double kFarFromSpec = 10.0;
-  static constexpr int kBestEffortSteps = 5;
+  // e_o in: its errors): as `polish_to_precision`, in `final_polish_steps` steps (at most 5 far from spec).
   void polish_best_effort(double* q, double& e_p, double& e_o) {
     DLSOptions full = opt.dls;
     full.pos_tol = full.rot_tol = kPrecision;
     full.active_set = true;
     full.adaptive_power = 2.0;
-    const bool far = spec_score(opt, e_p, e_o) > kFarFromSpec;
-    polish(q, T, full, far ? std::min(opt.final_steps, kBestEffortSteps) : opt.final_steps, e_p, e_o);
+    polish(q, T, full, final_polish_steps(opt.final_steps, spec_score(opt, e_p, e_o), false), e_p, e_o);
     if (exact(e_p, e_o)) last_step(q, e_p, e_o);
   }
 

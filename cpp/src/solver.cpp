@@ -596,7 +596,8 @@ void Solver::Impl::run(const BatchRequest& r, BatchResult& out, Work& w) {
       if (r.polish_steps > 0 && opt.final_steps > 0) {
         w.ang_row.assign(sel, sel + n);
         double e2p, e2o;
-        polish(w.ang_row.data(), Tc + 16 * b, opt.final_steps, false, e2p, e2o, w.pe, w.re);
+        polish(w.ang_row.data(), Tc + 16 * b, final_polish_steps(opt.final_steps, score_user(sep, seo), sok), false,
+               e2p, e2o, w.pe, w.re);
         const bool spec = in_spec_user(e2p, e2o) && veto(w.ang_row.data());
         if (score_user(e2p, e2o) < score_user(sep, seo) && (spec || !sok)) {
           std::copy(w.ang_row.begin(), w.ang_row.end(), sel);

@@ -53,6 +53,15 @@ struct PipelineOptions {
 // The final polish's goal: position (chain units) and orientation [rad] errors below it count as exact.
 constexpr double kPrecision = 1e-11;
 
+// The final polish's steps on a selected candidate with spec score `score` (errors in units of their
+// tolerances): all `final_steps`, but a best effort far from spec (out of spec, score over 10) takes at most 5.
+// Beyond reach, or at an orientation the arm cannot take, more steps trade position against orientation without
+// getting nearer, and made a batch of unreachable targets cost 6-7x a reachable one (results/precision.md); near
+// spec, where the steps may still converge, all of them are taken.
+constexpr int final_polish_steps(int final_steps, double score, bool in_spec) {
+  return (!in_spec && score > 10.0 && final_steps > 5) ? 5 : final_steps;
+}
+
 // Whether errors (ep, eo) are within the spec tolerances (components of weight 0 ignored).
 bool in_spec(const PipelineOptions& opt, double ep, double eo);
 // Errors in units of their spec tolerances, summed over the components of non-zero weight.
