@@ -485,6 +485,7 @@ def binding_calls():
         "self_collision_packed": (_core.self_collision_packed, dict(packed, q=q9, radii=P.radii)),
         "pose_defects": (_core.pose_defects, dict(T=T, rot_tol=1e-6, bottom_tol=1e-9)),
         "flip_triples": (_core.flip_triples, dict(w=c.w, p=c.p)),
+        "triples_meet": (_core.triples_meet, dict(w=c.w, p=c.p, tol=1e-9)),
         "spread_symmetries": (_core.spread_symmetries, dict(
             theta=q, lower=c.lower, upper=c.upper, turn_cols=np.array([0, 2]), flip_first=np.array([1, 4]),
             flip_mirror=np.array([0.0, np.pi]), seed=3)),
@@ -515,7 +516,8 @@ def wrong_shapes(a, rows_free=False):
 SIZE_DEFINING = {(name, "w") for name in ("fk", "fk_jacobian", "link_points", "dls", "self_collision", "canonicalize",
                                           "reach", "fk_packed", "dls_packed", "self_collision_packed",
                                           "solve_candidates", "Solver")} | {("dls", "q0"), ("solve_candidates", "theta")} | \
-    {("spread_symmetries", "lower"), ("spread_symmetries", "flip_first"), ("flip_triples", "w"), ("Solver.solve", "targets"),
+    {("spread_symmetries", "lower"), ("spread_symmetries", "flip_first"), ("flip_triples", "w"), ("triples_meet", "w"),
+     ("Solver.solve", "targets"),
      ("Solver.model_seeds", "Tc")}
 ROWS_FREE = {("fk", "q"), ("fk_jacobian", "q"), ("link_points", "q"), ("self_collision", "q"), ("pose_defects", "T"),
              ("spread_symmetries", "theta"), ("Solver.solve", "q_init"), ("Solver.solve", "closest_to"),
