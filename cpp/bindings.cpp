@@ -90,6 +90,15 @@ void require_number(double x, bool nonnegative, const char* name) {
   if (nonnegative) require(x >= 0.0, std::string(name) + " must be >= 0");
 }
 
+// Lines p_k + t w_k of a chain's axes, w and p (n,3), finite, and a tolerance >= 0 (flip_triples, triples_meet).
+void require_axis_lines(const Arr& w, const Arr& p, double tol) {
+  require_shape(w, {{kAny, "n"}, 3}, "w");
+  require_shape(p, {{w.shape(0), "n"}, 3}, "p");
+  require_finite(w, "w");
+  require_finite(p, "p");
+  require_number(tol, true, "tol");
+}
+
 ChainView chain_of(const Arr& w, const Arr& p, const Arr& M) {
   require_shape(w, {{kAny, "n"}, 3}, "w");
   const int n = (int)w.shape(0);
@@ -696,11 +705,7 @@ PYBIND11_MODULE(_core, m) {
      "than bottom_tol, 3 a 3x3 block with |R R^T - I| or |det R - 1| above rot_tol (int8 (B,)).");
 
   m.def("flip_triples", [](const Arr& w, const Arr& p, double tol) {
-    require_shape(w, {{kAny, "n"}, 3}, "w");
-    require_shape(p, {{w.shape(0), "n"}, 3}, "p");
-    require_finite(w, "w");
-    require_finite(p, "p");
-    require_number(tol, true, "tol");
+    require_axis_lines(w, p, tol);
     Chain c;
     c.n = (int)w.shape(0);
     c.w.assign(w.data(), w.data() + w.size());
@@ -715,11 +720,7 @@ PYBIND11_MODULE(_core, m) {
      "(a + pi, mirror - b, c + pi) (cpp/include/morphik/symmetry.hpp).");
 
   m.def("triples_meet", [](const Arr& w, const Arr& p, double tol) {
-    require_shape(w, {{kAny, "n"}, 3}, "w");
-    require_shape(p, {{w.shape(0), "n"}, 3}, "p");
-    require_finite(w, "w");
-    require_finite(p, "p");
-    require_number(tol, true, "tol");
+    require_axis_lines(w, p, tol);
     const py::ssize_t n = w.shape(0), T = n > 2 ? n - 2 : 0;
     py::array_t<bool> out(T);
     bool* o = out.mutable_data();

@@ -232,25 +232,14 @@ struct Target {
     }
   }
 
-  // The final polish of q (n, in place): up to `final_steps` steps towards kPrecision, active set at the limits,
-  // damping fading as the error squared; from below kPrecision, the last step.
-  void polish_to_precision(double* q, double& e_p, double& e_o) {
+  // The final polish of q (n, in place): up to `steps` (default `final_steps`) steps towards kPrecision, active
+  // set at the limits, damping fading as the error squared; from below kPrecision, the last step.
+  void polish_to_precision(double* q, double& e_p, double& e_o, int steps = -1) {
     DLSOptions full = opt.dls;
     full.pos_tol = full.rot_tol = kPrecision;
     full.active_set = true;     // solutions with joints at their limits converge too
     full.adaptive_power = 2.0;  // and near-singular ones in a few steps
-    polish(q, T, full, opt.final_steps, e_p, e_o);
-    if (exact(e_p, e_o)) last_step(q, e_p, e_o);
-  }
-
-  // The final polish of a candidate out of spec (the best effort for a target that no candidate reached; e_p,
-  // e_o in: its errors): as `polish_to_precision`, in `final_polish_steps` steps (at most 5 far from spec).
-  void polish_best_effort(double* q, double& e_p, double& e_o) {
-    DLSOptions full = opt.dls;
-    full.pos_tol = full.rot_tol = kPrecision;
-    full.active_set = true;
-    full.adaptive_power = 2.0;
-    polish(q, T, full, final_polish_steps(opt.final_steps, spec_score(opt, e_p, e_o), false), e_p, e_o);
+    polish(q, T, full, steps < 0 ? opt.final_steps : steps, e_p, e_o);
     if (exact(e_p, e_o)) last_step(q, e_p, e_o);
   }
 
@@ -279,11 +268,8 @@ struct Target {
     for (int j = 0; j < tries && (j == 0 || ok[order[j]]) && !exact(out.ep, out.eo); ++j) {
       const int s = order[j];
       std::copy(theta + s * n, theta + (s + 1) * n, start.begin());
-      double e_p = ep[s], e_o = eo[s];
-      if (out.ok)
-        polish_to_precision(start.data(), e_p, e_o);
-      else
-        polish_best_effort(start.data(), e_p, e_o);
+      double e_p, e_o;  // a best effort far from spec takes fewer steps (final_polish_steps)
+      polish_to_precision(start.data(), e_p, e_o, final_polish_steps(opt.final_steps, score[s], ok[s]));
       const bool spec = accepted(start.data(), e_p, e_o);
       if (spec_score(opt, e_p, e_o) < spec_score(opt, out.ep, out.eo) && (spec || !out.ok)) {
         std::copy(start.begin(), start.end(), selected);
