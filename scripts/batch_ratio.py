@@ -12,7 +12,7 @@ first (SIGSTOP).
 """
 from __future__ import annotations
 
-import time
+from functools import partial
 
 import numpy as np
 
@@ -48,19 +48,10 @@ def main() -> None:
 def alternating_batch_times(solvers: dict, B: np.ndarray, reps: int = 3) -> tuple[dict, dict]:
     """Each solver's `solve(B)` after a warm-up at full size, `reps` rounds in alternating order (forwards, then
     backwards): (the times per solver, the targets each converged in the first round)."""
-    for s in solvers.values():
-        s.solve(B)
-    order = list(solvers)
-    times = {k: [] for k in order}
-    converged = {}
-    for rep in range(reps):
-        for k in (order if rep % 2 == 0 else order[::-1]):
-            t0 = time.perf_counter()
-            res = solvers[k].solve(B)
-            times[k].append(time.perf_counter() - t0)
-            if rep == 0:
-                converged[k] = int(res.converged.sum())
-    return times, converged
+    from morphik.bench.turns import taking_turns
+
+    times, first = taking_turns({k: partial(s.solve, B) for k, s in solvers.items()}, reps)
+    return times, {k: int(r.converged.sum()) for k, r in first.items()}
 
 
 def seed_stage_rate(R, seeds: str, options, B: np.ndarray) -> float:

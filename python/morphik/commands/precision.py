@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import os
-import time
+from functools import partial
 from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
@@ -57,14 +57,9 @@ def unreachable(solver: "Solver", T: np.ndarray, rng: np.random.Generator) -> tu
 def timed(solver: "Solver", batches: dict, rounds: int = 3) -> dict:
     """Median seconds of one `solve` of each batch of targets in `batches` (name -> (B,4,4)), over `rounds`
     rounds in which the batches take turns (after a warm-up): their ratios then share the machine's state."""
-    solver.solve(next(iter(batches.values()))[:8], seed=0)  # warm-up
-    times: dict = {name: [] for name in batches}
-    for k in range(rounds):
-        names = list(batches) if k % 2 == 0 else list(reversed(list(batches)))
-        for name in names:
-            t0 = time.perf_counter()
-            solver.solve(batches[name], seed=1)
-            times[name].append(time.perf_counter() - t0)
+    from ..bench.turns import taking_turns
+
+    times, _ = taking_turns({name: partial(solver.solve, B, seed=1) for name, B in batches.items()}, rounds)
     return {name: float(np.median(v)) for name, v in times.items()}
 
 

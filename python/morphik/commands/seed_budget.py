@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from functools import partial
 from typing import Optional, Sequence
 
 import numpy as np
@@ -35,6 +36,7 @@ def build_parser(prog: str = "morphik seed-budget") -> Parser:
 
 
 def run(a) -> int:
+    from ..bench.turns import taking_turns
     from ..solve.solver import Solver
 
     root = os.path.dirname(a.manifest)
@@ -64,16 +66,10 @@ def run(a) -> int:
                 ok1[c] += bool(r.converged[0])
         if i % a.batch_every == 0:
             B = chain.fk(chain.random_q(a.batch, np.random.default_rng(100 + i)))
+            tb, first = taking_turns({c: partial(sv[c[0]].solve, B, samples=c[1], polish_steps=c[2])
+                                      for c in configs})
             for c in configs:
-                sv[c[0]].solve(B, samples=c[1], polish_steps=c[2])
-            tb = {c: [] for c in configs}
-            for rep in range(3):
-                for c in (configs if rep % 2 == 0 else configs[::-1]):
-                    t0 = time.perf_counter()
-                    r = sv[c[0]].solve(B, samples=c[1], polish_steps=c[2])
-                    tb[c].append(time.perf_counter() - t0)
-                    if rep == 0:
-                        okb[c].append(float(r.converged.mean()))
+                okb[c].append(float(first[c].converged.mean()))
             for c in configs:
                 thr[c].append(a.batch / np.median(tb[c]))
         print(f"{e['name']}: done", flush=True)
