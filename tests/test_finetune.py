@@ -154,3 +154,40 @@ def test_solver_budget_is_one_constant(ur5, tmp_path, monkeypatch):
     Solver(ur5.pinocchio_model(), tip=ur5.tip, base=ur5.base, checkpoint=one, adapt=True)
     assert seen == [(2, 8), (2, 8)]
 
+
+
+def tiny_one_step():
+    from morphik.learn.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
+
+    torch.manual_seed(0)
+    return OneStepIK(OneStepConfig(**ONESTEP_PRESETS["tiny"]))
+
+
+def test_anchor_weights_reach_the_one_step_objective(ur5):
+    """`anchor=` sets the anchored objective's weights: with both terms weighted 0 the gradient is 0 and the
+    weights do not move (no weight decay), while the default weights and another w_ori each move them, apart."""
+    from morphik.robot.chain import pack
+
+    packed = pack([ur5.chain().canonical().chain])
+    net = tiny_one_step()
+    start = _params(net).clone()
+    run = lambda anchor: _params(finetune.finetune_network(net, packed, steps=3, batch_size=16, progress=False,  # noqa: E731
+                                                           anchor=anchor)[0])
+    assert torch.equal(run({"lambda_anchor": 0, "lambda_fk": 0}), start)
+    default, more_ori = run(None), run(finetune.anchor_config({"w_ori": 4.0}))
+    assert not torch.equal(default, start) and not torch.equal(more_ori, default)
+    assert torch.equal(run(finetune.anchor_config()), default)  # the default is AnchorConfig()
+
+
+def test_anchor_weights_are_checked(ur5):
+    """An unknown weight, a wrong type, and anchor weights for a flow network are errors that say why."""
+    from morphik.errors import InvalidArgument
+    from morphik.robot.chain import pack
+
+    packed = pack([ur5.chain().canonical().chain])
+    with pytest.raises(InvalidArgument, match="unknown anchor weight.*wori"):
+        finetune.anchor_config({"wori": 2.0})
+    with pytest.raises(InvalidArgument, match="AnchorConfig or a mapping"):
+        finetune.anchor_config(2.0)
+    with pytest.raises(InvalidArgument, match="one-step network"):
+        finetune.finetune_network(tiny_net(), packed, steps=1, progress=False, anchor={"w_ori": 2.0})

@@ -67,3 +67,33 @@ def test_wrist_resolve_reaches_orientation_when_the_draws_are_exact(monkeypatch)
     out = wrist_resolve(None, g, 4, restarts=2, steps=10)
     for tag in ("local", "global"):   # restarts find other wrist solutions of equal orientation: not taken
         assert out[f"ori_{tag}"]["full_mean"] < 1e-4 and out[f"move_{tag}"]["mean"] < 1e-6
+
+
+def test_parse_variant_reads_anchor_weights_and_refuses_others():
+    from morphik.bench.orientation.finetune_weights import parse_variant
+    from morphik.errors import InvalidArgument
+
+    assert parse_variant("lambda_anchor=1,w_ori=2") == {"lambda_anchor": 1.0, "w_ori": 2.0}
+    assert parse_variant("") == {}
+    with pytest.raises(InvalidArgument, match="unknown anchor weight"):
+        parse_variant("w_orientation=2")
+    with pytest.raises(ValueError, match="key=value"):
+        parse_variant("w_ori")
+
+
+def test_finetune_weights_measures_each_variant_on_the_same_targets(monkeypatch):
+    """Every variant starts from the same weights and targets (equal 'before'); weights of 0 on both terms leave
+    the network as it was (equal 'after'), the default weights move it."""
+    from morphik.learn import finetune
+    from morphik.learn.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
+    from morphik.bench.orientation.finetune_weights import finetune_weights
+
+    monkeypatch.setattr(finetune, "ADAPT_STEPS_ONE_STEP", 3)
+    monkeypatch.setattr(finetune, "ADAPT_BATCH_SIZE_ONE_STEP", 16)
+    torch.manual_seed(0)
+    net = OneStepIK(OneStepConfig(**ONESTEP_PRESETS["tiny"]))
+    rows = finetune_weights(["ur5"], [{}, {"lambda_anchor": 0.0, "lambda_fk": 0.0}], targets=8, distinct_targets=1,
+                            checkpoint=net)
+    assert [r["variant"] for r in rows] == [{}, {"lambda_anchor": 0.0, "lambda_fk": 0.0}]
+    assert rows[0]["before"] == rows[1]["before"]
+    assert rows[1]["after"] == rows[1]["before"] and rows[0]["after"] != rows[0]["before"]

@@ -239,6 +239,34 @@ def cmd_capacity(a) -> dict:
     return r
 
 
+def cmd_finetune_weights(a) -> dict:
+    import numpy as np
+
+    from ..bench.orientation.finetune_weights import finetune_weights, parse_variant
+
+    variants = [parse_variant(v) for v in a.variants]
+    rows = finetune_weights(a.robots.split(","), variants, targets=a.targets, distinct_targets=a.distinct_targets,
+                            checkpoint=a.checkpoint)
+    label = lambda v: ", ".join(f"{k} {x:g}" for k, x in v.items()) or "defaults"  # noqa: E731
+    print(f"### Fine-tuning's anchor weights (default budget; raw best-of-16 on {a.targets} targets per arm, "
+          f"distinct arm shapes of sample(n=128) on {a.distinct_targets})\n")
+    print(markdown_table(
+        ["arm", "weights", "before: pos % / ori deg [median]", "after: pos % / ori deg [median]", "s",
+         "distinct before -> after"],
+        [[r["robot"], label(r["variant"]), "{:.2f} / {:.1f} [{:.1f}]".format(*r["before"]),
+          "{:.2f} / {:.1f} [{:.1f}]".format(*r["after"]), f"{r['seconds']:.0f}",
+          f"{r['distinct_before']:.1f} -> {r['distinct_after']:.1f}"] for r in rows]))
+    means = []
+    for v in variants:
+        mine = [r for r in rows if r["variant"] == v]
+        means.append([label(v), f"{np.mean([r['after'][0] for r in mine]):.2f}",
+                      f"{np.mean([r['after'][1] for r in mine]):.1f} [{np.mean([r['after'][2] for r in mine]):.1f}]",
+                      f"{np.mean([r['distinct_before'] for r in mine]):.1f} -> {np.mean([r['distinct_after'] for r in mine]):.1f}"])
+    print("\nMeans over the arms:\n")
+    print(markdown_table(["weights", "after: pos %", "after: ori deg [median]", "distinct"], means))
+    return {"rows": rows}
+
+
 def build_parser(prog: str = "morphik orientation-diagnosis") -> Parser:
     """The parser: one subcommand per part of the diagnosis."""
     ap = Parser(prog=prog, description=__doc__)
@@ -286,6 +314,14 @@ def build_parser(prog: str = "morphik orientation-diagnosis") -> Parser:
     c.add_argument("--w-ori", type=float, default=1.0)
     c.add_argument("--eval-every", type=float, default=60.0, help="seconds of training between monitor runs")
     c.add_argument("--tag", default=None, help="JSON name suffix")
+    f = sub.add_parser("finetune-weights", help="Solver.finetune()'s anchor weights: raw error and diversity")
+    f.add_argument("--robots", default="kuka_kr6r900sixx,trossen_vx300s,ur5,kinova_jaco2_j2s6s200,panda,tiago_arm",
+                   help="catalogue names, comma-separated")
+    f.add_argument("--variants", nargs="+", default=["lambda_anchor=4", "lambda_anchor=1", "lambda_anchor=2,w_ori=2",
+                                                     "lambda_anchor=1,w_ori=2"],
+                   help="AnchorConfig fields per variant, e.g. lambda_anchor=1,w_ori=2 (an empty one: the defaults)")
+    f.add_argument("--targets", type=int, default=64, help="raw best-of-16 targets per arm (as check.py finetune)")
+    f.add_argument("--distinct-targets", type=int, default=10, help="sample(n=128) targets per arm")
     return ap
 
 
@@ -295,7 +331,7 @@ def run(a) -> int:
 
     set_threads(1)
     data = {"metric": cmd_metric, "evaluate": cmd_evaluate, "wrist": cmd_wrist, "ratio": cmd_ratio, "signal": cmd_signal, "capacity": cmd_capacity,
-            "rule-weight": cmd_rule_weight}[a.cmd](a)
+            "rule-weight": cmd_rule_weight, "finetune-weights": cmd_finetune_weights}[a.cmd](a)
     _write(a.out, a.cmd + (f"-{a.tag}" if getattr(a, "tag", None) else ""), {"args": {k: v for k, v in vars(a).items()}, **data})
     return 0
 

@@ -18,7 +18,7 @@ import os
 import signal
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Optional, Union
+from typing import TYPE_CHECKING, Mapping, Optional, Union
 
 import torch
 
@@ -29,8 +29,9 @@ from .training import LossConfig, OnlineData, TrainStep, ema_copy
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..robot.chain import PackedChains
+    from .training.anchored import AnchorConfig
 
-__all__ = ["ADAPT_STEPS", "ADAPT_BATCH_SIZE", "ADAPT_LR", "FINETUNE_OPTIMIZER", "FineTuner", "finetune_network",
+__all__ = ["ADAPT_STEPS", "ADAPT_BATCH_SIZE", "ADAPT_LR", "FINETUNE_OPTIMIZER", "FineTuner", "finetune_network", "anchor_config",
            "adapted_network", "save_finetuned", "cache_path", "base_tag", "adapt_steps", "adapt_batch_size", "ADAPT_STEPS_ONE_STEP",
            "ADAPT_BATCH_SIZE_ONE_STEP"]
 
@@ -94,19 +95,43 @@ def save_finetuned(net: torch.nn.Module, path: Union[str, os.PathLike], info: Op
                                        progress=dict(info or {}), finetune_format=FINETUNE_FORMAT), path)
 
 
-def one_step_objective(net: torch.nn.Module, draws: int):
+def anchor_config(anchor: "Union[None, AnchorConfig, Mapping[str, float]]" = None) -> "AnchorConfig":
+    """The anchored objective's weights: `AnchorConfig()` for None, a given `AnchorConfig`, or one made of a
+    mapping of its fields (e.g. `{"w_ori": 2.0}`: results/orientation.md, section 13, measures that trade)."""
+    from dataclasses import fields
+
+    from .training.anchored import AnchorConfig
+
+    if anchor is None:
+        return AnchorConfig()
+    if isinstance(anchor, AnchorConfig):
+        return anchor
+    if not isinstance(anchor, Mapping):
+        raise InvalidArgument(f"anchor must be an AnchorConfig or a mapping of its fields, got {type(anchor).__name__}")
+    known = {f.name for f in fields(AnchorConfig)}
+    unknown = sorted(set(anchor) - known)
+    if unknown:
+        raise InvalidArgument(f"unknown anchor weight(s) {unknown}; AnchorConfig has {sorted(known)}")
+    return AnchorConfig(**{k: float(v) for k, v in anchor.items()})
+
+
+def one_step_objective(net: torch.nn.Module, draws: int, anchor=None):
     """For a one-step network, the anchored FK objective (`training.anchored`: a frozen copy of `net` keeps the
-    draws in their solution branches); None (the flow-matching objective) for a flow network."""
+    draws in their solution branches) with `anchor_config(anchor)`'s weights; None (the flow-matching
+    objective) for a flow network, which takes no anchor."""
     from .onestep import OneStepIK
-    from .training.anchored import AnchorConfig, anchored_fk_loss
+    from .training.anchored import anchored_fk_loss
 
     if not isinstance(net, OneStepIK):
+        if anchor is not None:
+            raise InvalidArgument("anchor weights apply to a one-step network; a flow network fine-tunes on its "
+                                  "training loss (pass loss=LossConfig(...))")
         return None
-    anchor = copy.deepcopy(net).float().eval().requires_grad_(False)
-    cfg = AnchorConfig()
+    cfg = anchor_config(anchor)
+    frozen = copy.deepcopy(net).float().eval().requires_grad_(False)
 
     def objective(model, chains, targets, theta, generator):
-        return anchored_fk_loss(model, anchor, chains, targets, cfg, draws=draws, generator=generator)
+        return anchored_fk_loss(model, frozen, chains, targets, cfg, draws=draws, generator=generator)
 
     return objective
 
@@ -143,19 +168,20 @@ class FineTuner:
     Args:
         net: the base network (not modified). packed: the robot's canonical chain, packed (`Solver.packed`).
         batch_size, lr, draws, ema_decay, seed, loss: the recipe (defaults: the adapt budget's).
+        anchor: a one-step network's objective weights (`anchor_config`; None: `AnchorConfig()`).
         name: shown on the progress bar.
     """
 
     def __init__(self, net: torch.nn.Module, packed: "PackedChains", batch_size: int = ADAPT_BATCH_SIZE,
                  lr: float = ADAPT_LR, draws: int = FINETUNE_DRAWS, ema_decay: float = FINETUNE_EMA_DECAY,
-                 seed: int = 0, loss: Optional[LossConfig] = None, name: str = "robot"):
+                 seed: int = 0, loss: Optional[LossConfig] = None, name: str = "robot", anchor=None):
         if batch_size < 1:
             raise InvalidArgument(f"batch_size must be >= 1, got {batch_size}")
         device = next(net.parameters()).device
         model = copy.deepcopy(net).float().train().requires_grad_(True)  # `net` may be a frozen EMA
         self.step = TrainStep(model, loss=loss, draws=draws, grad_clip=1.0, ema_decay=ema_decay,
                               optimizer={**FINETUNE_OPTIMIZER, "lr": lr}, ema=ema_copy(model),
-                              objective=one_step_objective(net, draws))
+                              objective=one_step_objective(net, draws, anchor))
         self.data = OnlineData(packed, device=device)
         self.gen = torch.Generator()
         self.gen.manual_seed(seed)
@@ -212,10 +238,11 @@ class FineTuner:
 def finetune_network(net: torch.nn.Module, packed: "PackedChains", steps: Optional[int] = None,
                      batch_size: Optional[int] = None, lr: float = ADAPT_LR, draws: int = FINETUNE_DRAWS,
                      ema_decay: float = FINETUNE_EMA_DECAY, seed: int = 0, loss: Optional[LossConfig] = None,
-                     progress: bool = True, name: str = "robot") -> tuple[torch.nn.Module, dict]:
+                     progress: bool = True, name: str = "robot", anchor=None) -> tuple[torch.nn.Module, dict]:
     """Fine-tune a copy of `net` on the one chain in `packed` for `steps` steps (None: `ADAPT_STEPS`).
 
-    `net` is left unchanged. Interrupting (Ctrl-C) keeps the EMA weights of the last finished step.
+    `net` is left unchanged. Interrupting (Ctrl-C) keeps the EMA weights of the last finished step. `anchor`: a
+    one-step network's objective weights (`anchor_config`: an `AnchorConfig` or a mapping of its fields).
 
     Returns:
         (the fine-tuned network, eval mode, on `net`'s device; summary: finetune_steps, seconds, final_loss).
@@ -227,7 +254,7 @@ def finetune_network(net: torch.nn.Module, packed: "PackedChains", steps: Option
         raise InvalidArgument(f"fine-tuning takes one packed chain, got {len(packed)}")
     batch_size = adapt_batch_size(net) if batch_size is None else int(batch_size)
     tuner = FineTuner(net, packed, batch_size=batch_size, lr=lr, draws=draws, ema_decay=ema_decay, seed=seed,
-                      loss=loss, name=name)
+                      loss=loss, name=name, anchor=anchor)
     tuner.run(steps, progress=progress)
     return tuner.ema, tuner.summary()
 

@@ -578,7 +578,12 @@ class Solver:
 
         `steps` None: the default budget (`morphik.learn.finetune.adapt_steps(net)`). Interrupting keeps the last good
         weights; `save` writes a checkpoint `Solver(..., checkpoint=save)` loads, and for a one-step network the
-        same weights beside it as `<save>.safetensors` for C++ (`SolverOptions::weights`). Returns a summary."""
+        same weights beside it as `<save>.safetensors` for C++ (`SolverOptions::weights`). Returns a summary.
+
+        `kwargs` go to `morphik.learn.finetune.finetune_network` (batch_size, lr, draws, ema_decay, seed, ...);
+        `anchor={"w_ori": 2.0}` weighs orientation twice as much in a one-step network's objective: on six real
+        arms that trades about 0.5 points of position for 7 degrees of raw orientation, and a lower
+        `lambda_anchor` costs `sample()` about 8% of its distinct arm shapes (results/orientation.md, section 13)."""
         from ..learn.finetune import finetune_network, save_finetuned
 
         net, summary = finetune_network(self.net, self._packed, steps=steps,
