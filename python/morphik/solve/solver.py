@@ -581,9 +581,9 @@ class Solver:
         same weights beside it as `<save>.safetensors` for C++ (`SolverOptions::weights`). Returns a summary.
 
         `kwargs` go to `morphik.learn.finetune.finetune_network` (batch_size, lr, draws, ema_decay, seed, ...);
-        `anchor={"w_ori": 2.0}` weighs orientation twice as much in a one-step network's objective: on six real
-        arms that trades about 0.5 points of position for 7 degrees of raw orientation, and a lower
-        `lambda_anchor` costs `sample()` about 8% of its distinct arm shapes (results/orientation.md, section 13)."""
+        `anchor=` sets a one-step network's objective weights (`morphik.learn.training.anchored.AnchorConfig`, or a
+        dict of its fields): `{"lambda_anchor": 2, "w_ori": 2}` took six real arms from 3.0% of reach / 28 deg raw
+        to 3.4% / 22 deg, with 4% fewer distinct arm shapes in `sample()` (results/orientation.md, section 13)."""
         from ..learn.finetune import finetune_network, save_finetuned
 
         net, summary = finetune_network(self.net, self._packed, steps=steps,
