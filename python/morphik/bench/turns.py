@@ -9,6 +9,8 @@ from __future__ import annotations
 import time
 from typing import Callable, Hashable, Mapping, TypeVar
 
+from ..errors import InvalidArgument
+
 __all__ = ["taking_turns"]
 
 K = TypeVar("K", bound=Hashable)
@@ -19,7 +21,7 @@ def taking_turns(calls: Mapping[K, Callable[[], R]], rounds: int = 3) -> tuple[d
     """Call each of `calls` once to warm up, then `rounds` times each, in the given order in even rounds and in
     the reverse order in odd ones: (seconds of each call per round, each call's result of the first timed round)."""
     if rounds < 1:
-        raise ValueError(f"rounds must be at least 1, got {rounds}")
+        raise InvalidArgument(f"rounds must be at least 1, got {rounds}")
     order = list(calls)
     for k in order:
         calls[k]()

@@ -11,6 +11,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from ...errors import InvalidArgument
+
 __all__ = ["parse_variant", "finetune_weights"]
 
 
@@ -22,7 +24,7 @@ def parse_variant(text: str) -> dict:
     for part in filter(None, text.split(",")):
         key, sep, value = part.partition("=")
         if not sep:
-            raise ValueError(f"a variant is key=value pairs separated by commas, got {text!r}")
+            raise InvalidArgument(f"a variant is key=value pairs separated by commas, got {text!r}")
         out[key.strip()] = float(value)
     anchor_config(out)
     return out
