@@ -31,7 +31,11 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..robot.chain import PackedChains
     from .training.anchored import AnchorConfig
 
-__all__ = ["ADAPT_STEPS", "ADAPT_BATCH_SIZE", "ADAPT_LR", "FINETUNE_OPTIMIZER", "FineTuner", "finetune_network", "anchor_config",
+AnchorWeights = Union[None, "AnchorConfig", Mapping[str, float]]
+"""What `anchor=` takes: None (the defaults), an `AnchorConfig`, or a mapping of its fields."""
+
+__all__ = ["ADAPT_STEPS", "ADAPT_BATCH_SIZE", "ADAPT_LR", "FINETUNE_OPTIMIZER", "FineTuner", "finetune_network",
+           "anchor_config", "AnchorWeights",
            "adapted_network", "save_finetuned", "cache_path", "base_tag", "adapt_steps", "adapt_batch_size", "ADAPT_STEPS_ONE_STEP",
            "ADAPT_BATCH_SIZE_ONE_STEP"]
 
@@ -95,7 +99,7 @@ def save_finetuned(net: torch.nn.Module, path: Union[str, os.PathLike], info: Op
                                        progress=dict(info or {}), finetune_format=FINETUNE_FORMAT), path)
 
 
-def anchor_config(anchor: "Union[None, AnchorConfig, Mapping[str, float]]" = None) -> "AnchorConfig":
+def anchor_config(anchor: AnchorWeights = None) -> AnchorConfig:
     """The anchored objective's weights: `AnchorConfig()` for None, a given `AnchorConfig`, or one made of a
     mapping of its fields (e.g. `{"w_ori": 2.0}`: results/orientation.md, section 13, measures that trade)."""
     from dataclasses import fields
@@ -115,7 +119,7 @@ def anchor_config(anchor: "Union[None, AnchorConfig, Mapping[str, float]]" = Non
     return AnchorConfig(**{k: float(v) for k, v in anchor.items()})
 
 
-def one_step_objective(net: torch.nn.Module, draws: int, anchor=None):
+def one_step_objective(net: torch.nn.Module, draws: int, anchor: AnchorWeights = None):
     """For a one-step network, the anchored FK objective (`training.anchored`: a frozen copy of `net` keeps the
     draws in their solution branches) with `anchor_config(anchor)`'s weights; None (the flow-matching
     objective) for a flow network, which takes no anchor."""
@@ -174,7 +178,7 @@ class FineTuner:
 
     def __init__(self, net: torch.nn.Module, packed: "PackedChains", batch_size: int = ADAPT_BATCH_SIZE,
                  lr: float = ADAPT_LR, draws: int = FINETUNE_DRAWS, ema_decay: float = FINETUNE_EMA_DECAY,
-                 seed: int = 0, loss: Optional[LossConfig] = None, name: str = "robot", anchor=None):
+                 seed: int = 0, loss: Optional[LossConfig] = None, name: str = "robot", anchor: AnchorWeights = None):
         if batch_size < 1:
             raise InvalidArgument(f"batch_size must be >= 1, got {batch_size}")
         device = next(net.parameters()).device
@@ -238,7 +242,8 @@ class FineTuner:
 def finetune_network(net: torch.nn.Module, packed: "PackedChains", steps: Optional[int] = None,
                      batch_size: Optional[int] = None, lr: float = ADAPT_LR, draws: int = FINETUNE_DRAWS,
                      ema_decay: float = FINETUNE_EMA_DECAY, seed: int = 0, loss: Optional[LossConfig] = None,
-                     progress: bool = True, name: str = "robot", anchor=None) -> tuple[torch.nn.Module, dict]:
+                     progress: bool = True, name: str = "robot",
+                     anchor: AnchorWeights = None) -> tuple[torch.nn.Module, dict]:
     """Fine-tune a copy of `net` on the one chain in `packed` for `steps` steps (None: `ADAPT_STEPS`).
 
     `net` is left unchanged. Interrupting (Ctrl-C) keeps the EMA weights of the last finished step. `anchor`: a
