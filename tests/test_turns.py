@@ -21,11 +21,20 @@ def test_calls_warm_up_then_alternate_and_keep_the_first_rounds_results():
     assert all(t >= 0 for v in times.values() for t in v)
 
 
-def test_times_measure_the_call():
+def test_times_measure_the_call(monkeypatch):
+    """Each time is the clock's advance across that call alone (a fake clock: no timing in a unit test)."""
     import time
 
-    times, _ = taking_turns({"slow": lambda: time.sleep(0.02), "fast": lambda: None}, rounds=2)
-    assert min(times["slow"]) >= 0.02 > max(times["fast"])
+    clock = [0.0]
+    monkeypatch.setattr(time, "perf_counter", lambda: clock[0])
+
+    def advance(dt):
+        def f():
+            clock[0] += dt
+        return f
+
+    times, _ = taking_turns({"slow": advance(0.5), "fast": advance(0.125)}, rounds=2)  # binary fractions: exact sums
+    assert times == {"slow": [0.5, 0.5], "fast": [0.125, 0.125]}
 
 
 def test_no_rounds_is_an_error():

@@ -1,8 +1,9 @@
 """Calls timed taking turns: a warm-up of each, then rounds whose order alternates (forwards, then backwards).
 
 These machines are shared and noisy, so a ratio of two timings means something only where both were measured in
-the same stretch of time. Every timed comparison of whole calls in the project (`morphik precision`: batches
-on one solver; `morphik seed-budget` and `scripts/batch_ratio.py`: solvers on one batch) goes through here.
+the same stretch of time. The batch timings of `morphik precision` (batches on one solver), `morphik seed-budget`
+and `scripts/batch_ratio.py` (solvers on one batch) go through here; single-target timings interleave per target
+in their own loops (`seed-budget`, `scripts/speed_order.py`, `scripts/single_target.py`).
 """
 from __future__ import annotations
 

@@ -70,7 +70,6 @@ def run(a) -> int:
                                       for c in configs})
             for c in configs:
                 okb[c].append(float(first[c].converged.mean()))
-            for c in configs:
                 thr[c].append(a.batch / np.median(tb[c]))
         print(f"{e['name']}: done", flush=True)
     u1, ub = np.median(t1[configs[0]]), np.mean(thr[configs[0]])
