@@ -69,9 +69,9 @@ def _int16_rows(x: np.ndarray) -> tuple:
 
 
 def AVX2_RULE(rows: int) -> str:
-    """How the AVX2 kernels compute a product of `rows` rows: one row as int8 weights times 16-bit inputs, up to 8
-    rows as int8 weights times float inputs, more rows in float32."""
-    return "int8+int16" if rows == 1 else "int8" if rows <= 8 else "float32"
+    """How the AVX2 kernels compute a product of `rows` rows: one row as int8 weights times 16-bit inputs, more
+    rows (any number, since 0.15) as int8 weights times float inputs."""
+    return "int8+int16" if rows == 1 else "int8"
 
 
 def _int8_rows(x: np.ndarray) -> tuple:

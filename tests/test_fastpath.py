@@ -94,7 +94,7 @@ INT8_TOL = 1e-3  # the int8 and float passes differ by a few 1e-2; the int8 kern
 def int8_kernel(isa):
     """How `_OneStepForward(isa=isa, int8=True)` computes a product of `rows` rows (onestep_kernels.cpp, `linear`):
     one row as int8 weights times 16-bit inputs; on AVX-512 VNNI every product as int8 weights times 8-bit inputs;
-    on AVX2 up to 8 rows as int8 weights times float inputs, more rows in float32."""
+    on AVX2 more rows as int8 weights times float inputs."""
     if isa == "avx512":
         return lambda rows: "int8+int8"
     return AVX2_RULE
@@ -116,10 +116,29 @@ def test_int8_kernels_match_their_numpy_reference(default_net, isa, B, S):
     ref = NumpyOneStep(default_net, chain, kernel=int8_kernel(isa))
     exact = NumpyOneStep(default_net, chain)(Tc, z)
     got, want = fast.forward(Tc, z), ref(Tc, z)
-    if B * S <= 8 or isa == "avx512":  # int8 somewhere: the reference rounds as the kernels do, not as float32
-        assert np.abs(want - exact).max() > 10 * INT8_TOL
+    assert np.abs(want - exact).max() > 10 * INT8_TOL  # the reference rounds as the kernels do, not as float32
     assert np.abs(got - want).max() <= INT8_TOL, np.abs(got - want).max()
     assert np.abs(fast.modulation(Tc) - ref.modulation(Tc)).max() <= INT8_TOL
+
+
+@pytest.mark.skipif(ISAS[-1] == "generic", reason="int8 kernels need AVX2 (x86-64)")
+@pytest.mark.parametrize("isa", ISAS[1:])
+def test_int8_seeds_do_not_depend_on_the_batch_beside_them(default_net, isa):
+    """With int8, a batch of 96 targets gives each target the seeds that calls of 3 targets give it, within float32
+    rounding: the int8 products of every row are rounded and summed the same way whatever the number of rows, and
+    only the small float32 products (the 9 pose inputs, the 9 joint outputs) follow Eigen's size-dependent order.
+    On AVX2 more than 8 rows read float32 weights until 0.15, which moved a target's seeds by up to 0.17 with
+    the size of its call."""
+    from morphik.learn.weights import weights_bytes
+
+    chain = CHAINS[7]
+    Tc, z = inputs(chain, 96, 2, seed=4)
+    data = weights_bytes(default_net.state_dict(), default_net.config_dict(), "F32")
+    fast = _core._OneStepForward(data, chain.w, chain.p, chain.lower, chain.upper, chain.M, isa=isa, int8=True)
+    whole = fast.forward(Tc, z)
+    parts = np.concatenate([fast.forward(Tc[i:i + 3], z[i:i + 3]) for i in range(0, 96, 3)])
+    assert np.abs(whole - z).max() > 0.1  # the network moved the noise
+    assert np.abs(whole - parts).max() <= 1e-5, np.abs(whole - parts).max()
 
 
 @pytest.mark.skipif(ISAS[-1] == "generic", reason="int8 kernels need AVX2 (x86-64)")

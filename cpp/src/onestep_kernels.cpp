@@ -319,6 +319,24 @@ void linear_int8(const MatF& x, const std::int8_t* q, const float* scale, const 
     default: return linear_int8_rows<8>(xd, in, q, scale, b, n_out, od);
   }
 }
+
+// out = x W + b for any number of rows through linear_int8_rows, blocks of 6 rows (two 8-column blocks each in
+// registers) and the rest in one call: float32 inputs, int8 weights widened once per block of rows. Each row sums
+// its inputs in order with one FMA each, so its results do not depend on the rows beside it.
+void linear_int8_batch(const float* x, Eigen::Index R, Eigen::Index in, const std::int8_t* q, const float* scale,
+                       const float* b, Eigen::Index n_out, float* o) {
+  Eigen::Index r = 0;
+  for (; r + 6 <= R; r += 6) linear_int8_rows<6>(x + r * in, in, q, scale, b, n_out, o + r * n_out);
+  x += r * in, o += r * n_out;
+  switch (R - r) {
+    case 1: return linear_int8_rows<1>(x, in, q, scale, b, n_out, o);
+    case 2: return linear_int8_rows<2>(x, in, q, scale, b, n_out, o);
+    case 3: return linear_int8_rows<3>(x, in, q, scale, b, n_out, o);
+    case 4: return linear_int8_rows<4>(x, in, q, scale, b, n_out, o);
+    case 5: return linear_int8_rows<5>(x, in, q, scale, b, n_out, o);
+    default: return;  // none left
+  }
+}
 #endif
 
 // A matrix of the View in every form it is kept: float32, and where set, halves or int8 with column scales.
@@ -353,6 +371,10 @@ void linear(const MatF& x, const Mat& m, const float* b, Eigen::Index n_out, Mat
   if (x.rows() <= kHalfRows && x.cols() % 4 == 0 && n_out % 8 == 0) {
     if (m.q) return linear_int8(x, m.q, m.scale, b, n_out, out, m.pairs);
     if (m.h) return linear_half(x, m.h, b, n_out, out);
+  }
+  if (m.q && x.cols() % 4 == 0 && n_out % 8 == 0) {  // more rows: the same kernels, six rows at a time
+    out.resize(x.rows(), n_out);
+    return linear_int8_batch(x.data(), x.rows(), x.cols(), m.q, m.scale, b, n_out, out.data());
   }
 #endif
   const float* w = m.w;

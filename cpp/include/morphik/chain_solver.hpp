@@ -84,8 +84,8 @@ struct SolverOptions {
                                  // "": the shipped prior beside the installed library
   int threads = 1;               // threads of sample() and batch calls (1: none started; 0: morphik's default)
   std::string isa = "auto";      // the forward pass's instruction set: auto, generic, avx2, avx512
-  bool int8 = true;              // one target's forward pass reads int8 weights (per-column scales; AVX2 and
-                                 // AVX-512): its seeds move by the rounding only; false: the weights as stored
+  bool int8 = true;              // the forward pass reads int8 weights (per-column scales; AVX2 and AVX-512):
+                                 // the seeds move by the rounding only; false: the weights as stored
 };
 
 // One solution.

@@ -101,11 +101,13 @@ class OneStepForward {
  public:
   // isa: "auto" (the fastest this CPU runs), "generic", "avx2" or "avx512". Throws std::invalid_argument when
   // the arrays' sizes disagree with `w.size` or the instruction set is not available here.
-  // int8: small batches (one target's encoder pass and head) read int8 weights with per-column scales (AVX2 and
-  // AVX-512 kernels; the generic ones keep float32): faster, the outputs within the rounding; false: exact. The
-  // AVX-512 kernels (which require VNNI) read int8 for every batch, each input row rounded to 8-bit integers
-  // on a scale of its own and the products summed exactly in 32-bit integers (vpdpbusd); a matrix whose inputs
-  // are not a multiple of 4 or outputs of 16 takes the AVX2 kernels' rule.
+  // int8: every batch reads int8 weights with per-column scales (AVX2 and AVX-512 kernels; the generic ones keep
+  // float32): faster, the outputs within the rounding; false: exact. On AVX2 one row's inputs are rounded to 16
+  // bits (vpmaddwd) and more rows stay float32, six rows per pass through the weights, so a target's seeds do not
+  // depend on the batch beside it (since 0.15; before, more than 8 rows read float32). The AVX-512 kernels (which
+  // require VNNI) round each input row to 8-bit integers on a scale of its own and sum the products exactly in
+  // 32-bit integers (vpdpbusd); a matrix whose inputs are not a multiple of 4 or outputs of 16 takes the AVX2
+  // kernels' rule.
   explicit OneStepForward(OneStepWeights w, const std::string& isa = "auto", bool int8 = false);
   OneStepForward(const OneStepForward&) = delete;
   OneStepForward& operator=(const OneStepForward&) = delete;
@@ -114,7 +116,7 @@ class OneStepForward {
   const char* isa() const { return k_.isa; }
   // Whether small batches read the weights as halves (every encoder and head matrix exactly a half, F16C kernels).
   bool reads_halves() const { return v_.ada_h != nullptr && v_.ada_q == nullptr; }
-  // Whether small batches read int8 weights (built with int8, on the AVX2 or AVX-512 kernels).
+  // Whether the pass reads int8 weights (built with int8, on the AVX2 or AVX-512 kernels).
   bool reads_int8() const { return v_.ada_q != nullptr; }
 
   // AdaLN modulation ada (B, n_mod) of canonical targets Tc (B, row-major 4x4).

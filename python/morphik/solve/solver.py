@@ -138,11 +138,11 @@ class SolverOptions:
             point) and, with `sample(turns=True)`, whole turns (2 pi k, uniformly among those within the limits).
             The same pose exactly, another configuration; for either seed source.
         bf16: run the model in torch with bfloat16 (GPUs); on the CPU the compiled float32 forward pass is faster.
-        int8: the compiled forward pass reads one target's weights as int8 with a scale per output column (x86-64
-            with AVX2; with AVX-512 VNNI every batch, its inputs rounded to 16 bits per row): they stay in a core's
-            L2 cache, so a single solve is faster, and the seeds move by the rounding only (raw accuracy unchanged
-            within noise: results/forward_int8.md). False: the weights as stored (half precision for the shipped
-            prior), bit for bit as torch within float32 rounding.
+        int8: the compiled forward pass reads the weights as int8 with a scale per output column (x86-64 with
+            AVX2, every batch since 0.15; with AVX-512 VNNI its inputs rounded to 8 bits per row): they stay in a
+            core's L2 cache, so a single solve is faster and a batch of 512 on AVX2 about 1.1x, and the seeds move
+            by the rounding only (raw accuracy unchanged within noise: results/forward_int8.md). False: the weights
+            as stored (half precision for the shipped prior), bit for bit as torch within float32 rounding.
     """
 
     samples: Optional[int] = None
