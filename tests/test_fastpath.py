@@ -121,14 +121,15 @@ def test_int8_kernels_match_their_numpy_reference(default_net, isa, B, S):
     assert np.abs(fast.modulation(Tc) - ref.modulation(Tc)).max() <= INT8_TOL
 
 
-@pytest.mark.skipif(ISAS[-1] == "generic", reason="int8 kernels need AVX2 (x86-64)")
-@pytest.mark.parametrize("isa", ISAS[1:])
-def test_int8_seeds_do_not_depend_on_the_batch_beside_them(default_net, isa):
-    """With int8, a batch of 96 targets gives each target the seeds that calls of 3 targets give it, within float32
-    rounding: the int8 products of every row are rounded and summed the same way whatever the number of rows, and
-    only the small float32 products (the 9 pose inputs, the 9 joint outputs) follow Eigen's size-dependent order.
-    On AVX2 more than 8 rows read float32 weights until 0.15, which moved a target's seeds by up to 0.17 with
-    the size of its call."""
+@pytest.mark.skipif("avx2" not in ISAS, reason="the AVX2 kernels need an x86-64 CPU with AVX2")
+def test_int8_seeds_do_not_depend_on_the_batch_beside_them(default_net):
+    """With int8 on the AVX2 kernels, a batch of 96 targets gives each target the seeds that calls of 3 targets
+    give it, within float32 rounding: the int8 products of every row are summed the same way whatever the number
+    of rows, and only the small float32 products (the 9 pose inputs, the 9 joint outputs) follow Eigen's
+    size-dependent order. Until 0.15 more than 8 rows read float32 weights, which moved a target's seeds by up to
+    0.17 with the size of its call. (The VNNI kernels round each input row to 8 bits, where a float32 rounding
+    difference can flip a step: they are held to their NumPy reference instead.)"""
+    isa = "avx2"
     from morphik.learn.weights import weights_bytes
 
     chain = CHAINS[7]
