@@ -1,4 +1,6 @@
 """The orientation diagnosis (morphik.bench.orientation): the facts its report rests on."""
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import torch
@@ -97,3 +99,33 @@ def test_finetune_weights_measures_each_variant_on_the_same_targets(monkeypatch)
     assert [r["variant"] for r in rows] == [{}, {"lambda_anchor": 0.0, "lambda_fk": 0.0}]
     assert rows[0]["before"] == rows[1]["before"]
     assert rows[1]["after"] == rows[1]["before"] and rows[0]["after"] != rows[0]["before"]
+
+
+def test_axis_distance_is_the_tips_distance_from_joint_one():
+    """A chain stretched along joint 1's axis has its tip on the axis (distance 0); one stretched sideways has it a
+    whole reach away; the catalogue's Jaco lies within 2% of its reach (results/orientation.md, section 14)."""
+    from morphik import Solver, robots
+    from morphik.bench.orientation.zero_configuration import axis_distance
+
+    def chain(tip):
+        M = np.eye(4)
+        M[:3, 3] = tip
+        return SimpleNamespace(w=np.array([[0.0, 0.0, 1.0]]), p=np.zeros((1, 3)), M=M, reach=np.linalg.norm(tip))
+
+    assert axis_distance(chain([0.0, 0.0, -1.0])) == pytest.approx(0.0, abs=1e-12)
+    assert axis_distance(chain([0.6, 0.8, 0.0])) == pytest.approx(1.0)
+    e = robots.get("kinova_jaco2_j2s6s200")
+    jaco = Solver(e.urdf, e.tip, base=e.base, seeds="uniform").canonical.chain
+    assert axis_distance(jaco) < 0.02
+
+
+def test_zero_configuration_bins_hold_every_robot_once():
+    """The generated rows count each robot in exactly one bin, with errors in range."""
+    from morphik.learn.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
+    from morphik.bench.orientation.zero_configuration import generated_rows
+
+    torch.manual_seed(0)
+    net = OneStepIK(OneStepConfig(**ONESTEP_PRESETS["tiny"])).eval()
+    rows = generated_rows(net, per_class=6, targets=2)
+    assert sum(r["robots"] for r in rows) == 12
+    assert all(0 <= r["pos"] < 200 and 0 <= r["ori"] <= 180 for r in rows)

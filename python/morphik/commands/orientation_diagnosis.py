@@ -267,6 +267,22 @@ def cmd_finetune_weights(a) -> dict:
     return {"rows": rows}
 
 
+def cmd_zero_configuration(a) -> dict:
+    from ..bench.orientation.zero_configuration import catalogue_rows, generated_rows, load_net
+
+    net = load_net(a.checkpoint)
+    gen = generated_rows(net, per_class=a.per_class, targets=a.targets)
+    print(f"### Generated robots ({a.per_class} per class, 6 and 7 DoF, {a.targets} targets each) by the distance of "
+          "the zero configuration's tip from joint 1's axis\n")
+    print(markdown_table(["distance (reach 1)", "robots", "raw pos % reach", "raw ori deg"],
+                         [[f"{r['lo']:g}-{r['hi']:g}", r["robots"], _f(r["pos"], ".2f"), _f(r["ori"])] for r in gen]))
+    cat = catalogue_rows(net, a.robots.split(","), targets=a.arm_targets)
+    print(f"\n### Catalogue arms ({a.arm_targets} targets each)\n")
+    print(markdown_table(["arm", "distance", "raw pos % reach", "raw ori deg"],
+                         [[r["robot"], _f(r["distance"], ".3f"), _f(r["pos"], ".2f"), _f(r["ori"])] for r in cat]))
+    return {"generated": gen, "catalogue": cat}
+
+
 def build_parser(prog: str = "morphik orientation-diagnosis") -> Parser:
     """The parser: one subcommand per part of the diagnosis."""
     ap = Parser(prog=prog, description=__doc__)
@@ -322,6 +338,12 @@ def build_parser(prog: str = "morphik orientation-diagnosis") -> Parser:
                    help="AnchorConfig fields per variant, e.g. lambda_anchor=1,w_ori=2 (an empty one: the defaults)")
     f.add_argument("--targets", type=int, default=64, help="raw best-of-16 targets per arm (as check.py finetune)")
     f.add_argument("--distinct-targets", type=int, default=10, help="sample(n=128) targets per arm")
+    z = sub.add_parser("zero-configuration", help="raw error against the zero configuration's tip-to-axis distance")
+    z.add_argument("--per-class", type=int, default=300, help="held-out robots per DoF class (6 and 7 DoF)")
+    z.add_argument("--targets", type=int, default=8, help="targets per generated robot")
+    z.add_argument("--robots", default="kinova_jaco2_j2s6s200,simple_humanoid_left_arm,panda,ur5",
+                   help="catalogue names, comma-separated")
+    z.add_argument("--arm-targets", type=int, default=32, help="targets per catalogue arm")
     return ap
 
 
@@ -331,7 +353,8 @@ def run(a) -> int:
 
     set_threads(1)
     data = {"metric": cmd_metric, "evaluate": cmd_evaluate, "wrist": cmd_wrist, "ratio": cmd_ratio, "signal": cmd_signal, "capacity": cmd_capacity,
-            "rule-weight": cmd_rule_weight, "finetune-weights": cmd_finetune_weights}[a.cmd](a)
+            "rule-weight": cmd_rule_weight, "finetune-weights": cmd_finetune_weights,
+            "zero-configuration": cmd_zero_configuration}[a.cmd](a)
     _write(a.out, a.cmd + (f"-{a.tag}" if getattr(a, "tag", None) else ""), {"args": {k: v for k, v in vars(a).items()}, **data})
     return 0
 
