@@ -36,7 +36,7 @@ def generated_rows(net: Any, per_class: int = 300, dofs: Sequence[int] = (6, 7),
                    bins: Sequence[float] = DISTANCE_BINS, seed: int = 0) -> list[dict]:
     """The zoo's first `per_class` held-out robots of each DoF class, binned by `axis_distance`: robots, mean
     raw position [% of reach] and orientation [deg] per bin (empty bins are left out)."""
-    from ... import zoo
+    from ...robots import zoo
 
     rng = np.random.default_rng(seed)
     dist, err = [], []
