@@ -268,9 +268,9 @@ def cmd_finetune_weights(a) -> dict:
 
 
 def cmd_zero_configuration(a) -> dict:
-    from ..bench.orientation.zero_configuration import catalogue_rows, generated_rows, load_net
+    from ..bench.orientation.zero_configuration import catalogue_rows, generated_rows
 
-    net = load_net(a.checkpoint)
+    net = _load(a.checkpoint)
     gen = generated_rows(net, per_class=a.per_class, targets=a.targets)
     print(f"### Generated robots ({a.per_class} per class, 6 and 7 DoF, {a.targets} targets each) by the distance of "
           "the zero configuration's tip from joint 1's axis\n")

@@ -6,11 +6,11 @@ error for named catalogue arms.
 """
 from __future__ import annotations
 
-from typing import Any, Optional, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["axis_distance", "DISTANCE_BINS", "generated_rows", "catalogue_rows", "load_net"]
+__all__ = ["axis_distance", "DISTANCE_BINS", "generated_rows", "catalogue_rows"]
 
 DISTANCE_BINS = (0.0, 0.05, 0.15, 0.3, 0.6, 1.1)
 """Bin edges of the tip's distance from joint 1's axis, in units of the chain's reach."""
@@ -68,13 +68,3 @@ def catalogue_rows(net: Any, names: Sequence[str], targets: int = 32, seed: int 
         rows.append({"robot": name, "distance": axis_distance(chain), "pos": pos, "ori": ori})
     return rows
 
-
-def load_net(checkpoint: Optional[Any] = None) -> Any:
-    """The network to measure: a loaded one, a checkpoint path, or the shipped prior."""
-    import torch
-
-    from ...learn.checkpoint import default_checkpoint_path, load_checkpoint
-
-    if isinstance(checkpoint, torch.nn.Module):
-        return checkpoint.eval()
-    return load_checkpoint(checkpoint or default_checkpoint_path())
