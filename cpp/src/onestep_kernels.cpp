@@ -292,9 +292,11 @@ void linear_int16x(const float* x, Eigen::Index in, const std::int8_t* q2, const
   linear_int16x_block<1>(xq, sx, in, q2, scale, b, n_out, o, j64, n_out);
 }
 
-// out = x W + b with W (in, out) row-major as int8 q and per-column scales; at most kHalfRows rows, n_out a
-// multiple of 8 (linear's rule). One row (a single target's encoder pass and modulation) takes 64 outputs per
-// block: one cache line of int8 per input row, eight accumulators.
+// out = x W + b with W (in, out) row-major as int8 q and per-column scales, any number of rows, n_out a multiple
+// of 8 (linear's rule). One row (a single target's encoder pass and modulation) takes 64 outputs per block: one
+// cache line of int8 per input row, eight accumulators. More rows go six at a time (two 8-column blocks each in
+// registers, each weight widened once for the six), the rest in one call. Each row sums its inputs in order with
+// one FMA each, so its results do not depend on the rows beside it.
 void linear_int8(const MatF& x, const std::int8_t* q, const float* scale, const float* b, Eigen::Index n_out,
                  MatF& out, std::ptrdiff_t pairs) {
   const Eigen::Index R = x.rows(), in = x.cols();
@@ -303,38 +305,21 @@ void linear_int8(const MatF& x, const std::int8_t* q, const float* scale, const 
   float* od = out.data();
   if (R == 1 && pairs != 0 && in % 2 == 0 && in <= kMaxPairedInputs)
     return linear_int16x(xd, in, q + pairs, scale, b, n_out, od);
-  switch (R) {
-    case 0: return;  // an empty batch
-    case 1: {
-      const Eigen::Index j64 = n_out / 64 * 64;
-      linear_int8_block<1, 8>(xd, in, q, scale, b, n_out, od, 0, j64);
-      return linear_int8_block<1, 1>(xd, in, q, scale, b, n_out, od, j64, n_out);
-    }
+  if (R == 1) {
+    const Eigen::Index j64 = n_out / 64 * 64;
+    linear_int8_block<1, 8>(xd, in, q, scale, b, n_out, od, 0, j64);
+    return linear_int8_block<1, 1>(xd, in, q, scale, b, n_out, od, j64, n_out);
+  }
+  Eigen::Index r = 0;
+  for (; r + 6 <= R; r += 6) linear_int8_rows<6>(xd + r * in, in, q, scale, b, n_out, od + r * n_out);
+  xd += r * in, od += r * n_out;
+  switch (R - r) {
+    case 1: return linear_int8_rows<1>(xd, in, q, scale, b, n_out, od);
     case 2: return linear_int8_rows<2>(xd, in, q, scale, b, n_out, od);
     case 3: return linear_int8_rows<3>(xd, in, q, scale, b, n_out, od);
     case 4: return linear_int8_rows<4>(xd, in, q, scale, b, n_out, od);
     case 5: return linear_int8_rows<5>(xd, in, q, scale, b, n_out, od);
-    case 6: return linear_int8_rows<6>(xd, in, q, scale, b, n_out, od);
-    case 7: return linear_int8_rows<7>(xd, in, q, scale, b, n_out, od);
-    default: return linear_int8_rows<8>(xd, in, q, scale, b, n_out, od);
-  }
-}
-
-// out = x W + b for any number of rows through linear_int8_rows, blocks of 6 rows (two 8-column blocks each in
-// registers) and the rest in one call: float32 inputs, int8 weights widened once per block of rows. Each row sums
-// its inputs in order with one FMA each, so its results do not depend on the rows beside it.
-void linear_int8_batch(const float* x, Eigen::Index R, Eigen::Index in, const std::int8_t* q, const float* scale,
-                       const float* b, Eigen::Index n_out, float* o) {
-  Eigen::Index r = 0;
-  for (; r + 6 <= R; r += 6) linear_int8_rows<6>(x + r * in, in, q, scale, b, n_out, o + r * n_out);
-  x += r * in, o += r * n_out;
-  switch (R - r) {
-    case 1: return linear_int8_rows<1>(x, in, q, scale, b, n_out, o);
-    case 2: return linear_int8_rows<2>(x, in, q, scale, b, n_out, o);
-    case 3: return linear_int8_rows<3>(x, in, q, scale, b, n_out, o);
-    case 4: return linear_int8_rows<4>(x, in, q, scale, b, n_out, o);
-    case 5: return linear_int8_rows<5>(x, in, q, scale, b, n_out, o);
-    default: return;  // none left
+    default: return;  // none left (or an empty batch)
   }
 }
 #endif
@@ -356,7 +341,8 @@ Mat stacked(const float* w, const std::uint16_t* h, const std::int8_t* q, const 
              scale ? scale + k * out : nullptr, v.q8_pairs, v.q8_quads};
 }
 
-// out = x W + b, W (in, out) row-major; a few rows read the int8 or half form where the View has one
+// out = x W + b, W (in, out) row-major; any number of rows reads the int8 form and a few rows the half form,
+// where the View has them
 void linear(const MatF& x, const Mat& m, const float* b, Eigen::Index n_out, MatF& out) {
 #if defined(__AVX512VNNI__) && defined(__AVX512BW__)
   // int8 weights in quads: every row count, each row rounded to 8 bits (VNNI beats float32 GEMM at any size); other
@@ -368,14 +354,8 @@ void linear(const MatF& x, const Mat& m, const float* b, Eigen::Index n_out, Mat
   }
 #endif
 #if defined(__F16C__) && defined(__FMA__)
-  if (x.rows() <= kHalfRows && x.cols() % 4 == 0 && n_out % 8 == 0) {
-    if (m.q) return linear_int8(x, m.q, m.scale, b, n_out, out, m.pairs);
-    if (m.h) return linear_half(x, m.h, b, n_out, out);
-  }
-  if (m.q && x.cols() % 4 == 0 && n_out % 8 == 0) {  // more rows: the same kernels, six rows at a time
-    out.resize(x.rows(), n_out);
-    return linear_int8_batch(x.data(), x.rows(), x.cols(), m.q, m.scale, b, n_out, out.data());
-  }
+  if (m.q && x.cols() % 4 == 0 && n_out % 8 == 0) return linear_int8(x, m.q, m.scale, b, n_out, out, m.pairs);
+  if (m.h && x.rows() <= kHalfRows && x.cols() % 4 == 0 && n_out % 8 == 0) return linear_half(x, m.h, b, n_out, out);
 #endif
   const float* w = m.w;
   out.noalias() = x * CMap(w, x.cols(), n_out);
