@@ -26,7 +26,8 @@
 # student and the teacher's map; untried on a GPU, costs a minute or two of compilation],
 # THREADS [4], EVAL_EVERY [500] steps, EVAL_ROBOTS [64], LOG_EVERY [10] steps, INIT [models/morphik-cpu-fast.pt;
 # empty: start from the teacher], RESUME [a last.pt to continue], PRESET [cpu-fast] and TEACHER
-# [models/morphik-cpu-xs.pt] (runs from the teacher), ZOO_PER_CLASS [zoo default], NAME [morphik-gpu],
+# [models/morphik-cpu-xs.pt] (runs from the teacher), ZOO_PER_CLASS [zoo default], STRAIGHT_SHARE [the recipe's:
+# the share of straight training robots, results/orientation.md section 15], NAME [morphik-gpu],
 # PYTHON [python3], MORPHIK_CACHE_DIR [/tmp/morphik-cache], MORPHIK_SITE [/tmp/morphik-site], FORCE_BUILD [0].
 set -euo pipefail
 START=$(date +%s)
@@ -126,6 +127,7 @@ args=(--runs "$(dirname "$OUT")" --name "$(basename "$OUT")" --export "$OUT/$NAM
 if [ "${BF16:-1}" = 1 ]; then args+=(--bf16); else args+=(--no-bf16); fi
 if [ "${COMPILE:-0}" = 1 ]; then args+=(--compile); else args+=(--no-compile); fi
 if [ -n "${ZOO_PER_CLASS:-}" ]; then args+=(--zoo-per-class "$ZOO_PER_CLASS"); fi
+if [ -n "${STRAIGHT_SHARE:-}" ]; then args+=(--straight-share "$STRAIGHT_SHARE"); fi
 if [ -n "${RESUME:-}" ] && [ "$(cd "$(dirname "$RESUME")" && pwd)/$(basename "$RESUME")" != "$OUT/last.pt" ]; then
   cp "$RESUME" "$OUT/last.pt"
 fi

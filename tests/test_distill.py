@@ -274,6 +274,28 @@ def test_cli_init_from_takes_the_exports_recipe(tmp_path, monkeypatch):
     assert load_state(tmp_path / "b" / "last.pt")["progress"]["step"] == 8
 
 
+def test_straight_share_reaches_the_training_robots_only(tmp_path, monkeypatch):
+    """`--straight-share`: recorded in the recipe, handed to the training split's zoo; the held-out split (the
+    run's evaluation, comparable across runs) stays the default zoo."""
+    from morphik.commands.distill import main
+
+    monkeypatch.setenv("MORPHIK_CACHE_DIR", str(tmp_path / "cache"))
+    calls = []
+    real = zoo.load_zoo
+
+    def spy(split="train", *a, **kw):
+        calls.append((split, kw.get("straight_share", 0.0)))
+        return real(split, *a, **kw)
+
+    monkeypatch.setattr(zoo, "load_zoo", spy)
+    assert main(["--name", "s", "--runs", str(tmp_path), "--preset", "tiny", "--teacher", str(TEACHER),
+                 "--teacher-steps", "2", "--device", "cpu", "--zoo-per-class", "204", "--eval-robots", "4",
+                 "--no-progress", "--no-bf16", "--log-every", "2", "--targets-per-step", "8", "--draws", "2",
+                 "--threads", "1", "--steps", "2", "--export", "none", "--straight-share", "0.4"]) == 0
+    assert sorted(calls) == [("heldout", 0.0), ("train", 0.4)]
+    assert load_state(tmp_path / "s" / "last.pt")["train_config"]["straight_share"] == 0.4
+
+
 def test_init_from_refuses_a_flow_model(tmp_path, pools):
     from morphik.errors import CheckpointError
 

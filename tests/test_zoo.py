@@ -211,3 +211,64 @@ def test_load_zoo_splits(tmp_path, monkeypatch):
         zoo.load_zoo("test", per_class=per)
     with pytest.raises(ValueError):
         zoo.load_zoo("train", per_class=100)
+
+
+# straight robots (opt-in) -----------------------------------------------------------------------------------
+def _axis_distance(pk, d):
+    """Distance of each robot's zero-configuration tip from its first axis (reach 1)."""
+    w, p, tip = pk.w[:, 0], pk.p[:, 0], pk.M[:, :3, 3]
+    v = tip - p
+    return np.linalg.norm(v - np.sum(v * w, axis=1, keepdims=True) * w, axis=1)
+
+
+@pytest.mark.parametrize("d", DOFS)
+def test_straight_robots_stretch_along_the_first_axis(packed, d):
+    """`straight_share=1`: canonical robots of reach 1 whose zero configuration's tip lies near the first axis,
+    far closer than the default zoo's (section 14 of results/orientation.md: Jaco's 0.01 is rare there)."""
+    n = 600
+    st = zoo.generate_packed(d, n, straight_share=1.0)
+    assert np.allclose(_links(st, d).sum(axis=1), 1.0, atol=1e-12)
+    for j in range(0, n, 60):
+        cc = st.chain(j).canonical()
+        assert abs(cc.scale - 1.0) < 1e-12
+        np.testing.assert_allclose(cc.chain.p, st.chain(j).p, atol=1e-12)
+    near, default = _axis_distance(st, d), _axis_distance(packed[d], d)
+    assert np.median(near) < 0.2 < 0.5 < np.median(default)
+    assert np.mean(near < 0.05) > 0.15 > 0.02 > np.mean(default < 0.05)
+    raw = zoo.sample_raw(d, range(n), straight_share=1.0)
+    assert raw["straight"].all() and np.all(raw["zero_link"][:, 0])   # the shoulder on the first axis
+    assert np.all(raw["lower"] == -raw["upper"])                       # limits as the default zoo's
+    assert not np.any((_dots(st, d) > 1 - 1e-12) & (_links(st, d)[:, :-1] < 1e-12))  # no two joints on one line
+
+
+@pytest.mark.parametrize("d", (7, 9))
+def test_straight_share_draws_that_share_and_leaves_the_others(packed, d):
+    """A share of 0.3 makes about 30% of the robots straight, each decided by its own index, and every other
+    robot is exactly the default zoo's."""
+    raw = zoo.sample_raw(d, range(N), straight_share=0.3)
+    assert abs(raw["straight"].mean() - 0.3) < 0.03
+    mixed = zoo.generate_packed(d, N, straight_share=0.3)
+    keep = ~raw["straight"]
+    for k in ("w", "p", "lower", "upper", "M", "radii"):
+        np.testing.assert_array_equal(getattr(mixed, k)[keep], getattr(packed[d], k)[keep])
+    assert not np.allclose(mixed.p[~keep], packed[d].p[~keep])
+    some = zoo.sample_raw(d, range(N)[::7], straight_share=0.3)["straight"]
+    np.testing.assert_array_equal(some, raw["straight"][::7])
+    assert not zoo.sample_raw(d, range(50))["straight"].any()
+
+
+def test_straight_share_is_checked_and_cached_apart(tmp_path, monkeypatch):
+    """A share outside [0, 1] is refused; a straight zoo has its own cache file, and the default's is untouched."""
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ValueError, match="straight_share"):
+            zoo.sample_raw(6, [0], straight_share=bad)
+        with pytest.raises(ValueError, match="straight_share"):
+            zoo.load_zoo("train", per_class=210, straight_share=bad)
+    monkeypatch.setenv("MORPHIK_CACHE_DIR", str(tmp_path))
+    per = 230
+    base = zoo.load_zoo("train", dofs=(6,), per_class=per)
+    st = zoo.load_zoo("train", dofs=(6,), per_class=per, straight_share=0.5)
+    assert len(os.listdir(tmp_path)) == 2
+    np.testing.assert_array_equal(st.p, zoo.generate_packed(6, per - 200, start=200, straight_share=0.5).p)
+    again = zoo.load_zoo("train", dofs=(6,), per_class=per)
+    np.testing.assert_array_equal(again.p, base.p)

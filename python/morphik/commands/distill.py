@@ -55,6 +55,9 @@ def build_parser(prog: str = "morphik distill") -> Parser:
     ap.add_argument("--pool", type=int, default=None, help="training robots (0: the whole train split)")
     ap.add_argument("--zoo-per-class", type=int, default=None,
                     help="zoo robots per DoF class (0: the zoo's default; small values for smoke runs)")
+    ap.add_argument("--straight-share", type=float, default=None,
+                    help="share of training robots drawn straight (zero configurations near the first axis, as "
+                         "Jaco's; results/orientation.md, section 15); the held-out split stays the default zoo")
     ap.add_argument("--steps", type=int, default=None)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--device", default=None, help="'auto' (CUDA when available), 'cpu', 'cuda', 'cuda:1', ...")
@@ -108,7 +111,7 @@ def run(a) -> int:
                       ("lambda_wta", "lambda_wta"), ("teacher_polish", "teacher_polish"),
                       ("teacher_exact", "teacher_exact"), ("self_polish", "self_polish"),
                       ("lambda_self", "lambda_self"),
-                      ("pool", "pool"), ("zoo_per_class", "zoo_per_class"), ("steps", "steps"),
+                      ("pool", "pool"), ("zoo_per_class", "zoo_per_class"), ("straight_share", "straight_share"), ("steps", "steps"),
                       ("threads", "threads"), ("device", "device"), ("data", "data"), ("compile", "compile"),
                       ("bf16", "bf16"), ("eval_every", "eval_every_steps"),
                       ("eval_robots", "eval_robots"), ("log_every", "log_every"), ("ckpt_every", "ckpt_every_minutes"),

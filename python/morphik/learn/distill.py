@@ -88,6 +88,8 @@ class DistillConfig:
     steps: int = 1_000_000         # upper bound; runs usually stop on time or signal
     pool: int = 0                  # training robots (prefix of the train split); 0: all
     zoo_per_class: int = 0         # zoo robots per DoF class (0: the zoo's default); the held-out split is the same
+    straight_share: float = 0.0    # share of training robots drawn straight (`morphik.robots.zoo`: zero configurations
+                                   # near the first axis, as Jaco's); the held-out split stays the default zoo
     dofs: tuple = (6, 7, 8, 9)
     collision_filter: bool = True
     threads: int = 1
@@ -437,7 +439,8 @@ def distill(cfg: DistillConfig, resume: bool = False, max_minutes: float = 0.0, 
     zoo_kw = {"per_class": cfg.zoo_per_class} if cfg.zoo_per_class > 0 else {}
     if train_pool is None:
         from ..robots.zoo import load_zoo
-        train_pool = lambda: load_zoo(split="train", dofs=cfg.dofs, **zoo_kw)  # noqa: E731
+        train_pool = lambda: load_zoo(split="train", dofs=cfg.dofs, straight_share=cfg.straight_share,  # noqa: E731
+                                      progress=progress, **zoo_kw)
     if eval_pool is None:
         from ..robots.zoo import load_zoo
         eval_pool = lambda: load_zoo(split="heldout", dofs=cfg.dofs, **zoo_kw)  # noqa: E731

@@ -23,6 +23,14 @@ Recipe (every constant below is named after its rule):
   canonical form puts the first axis point). Each link keeps roughly the heading of the one before
   (`HEADING_NOISE`), which makes arm-like chains rather than balls of wool. Every robot is then put in
   canonical form by the C++ core (`morphik._core.canonicalize`): reach 1, first axis +z.
+- **Straight robots (opt-in, `straight_share`).** The default geometry rarely puts the zero configuration's tip
+  near the first axis, as Jaco's, iiwa's or Gen3's stretched-up zero does; the prior is worst on such arms
+  (`results/orientation.md`, section 14). With `straight_share > 0` that share of robots puts the second axis
+  through the first (a zero first link), makes each orthogonal axis a roll (along the first axis) or a pitch
+  (across it), drops the links that would end at a roll axis along the first
+  (`STRAIGHT_ROLL_COS`) and aims every other link along the first axis (either sign, `STRAIGHT_HEADING_NOISE`);
+  everything else is drawn as above.
+  The default (0) draws exactly the robots it always did: the choice uses the block's spare uniforms.
 
 Robot (dof, index) depends only on (seed, dof, index), never on how many are generated or in what order:
 its random numbers come from `numpy.random.default_rng([seed, dof, index])` as one fixed-size block.
@@ -70,6 +78,11 @@ RADIUS_BASE = (0.03, 0.05)
 RADIUS_TIP_RATIO = (0.6, 0.9)
 HEADING_NOISE = 0.7
 """Std of the Gaussian added to the previous link's direction before projecting the next one."""
+STRAIGHT_HEADING_NOISE = 0.05
+"""Straight robots: std of the Gaussian added to the first axis's direction before projecting each link."""
+STRAIGHT_ROLL_COS = 0.9
+"""Straight robots: a link whose next axis is this close to the first axis's direction (|cos|) is dropped (a
+roll joint on the arm's line, as in Jaco's or iiwa's forearm), its length shared out over the other arm links."""
 
 PARALLEL, ORTHOGONAL, UNIFORM = 0, 1, 2
 
@@ -78,7 +91,7 @@ _P_REL_AFTER_ZERO = np.array([0.0, P_ORTHOGONAL, P_UNIFORM]) / (P_ORTHOGONAL + P
 _P_REL_AFTER_LINK = (np.array([P_PARALLEL, P_ORTHOGONAL, P_UNIFORM]) - P_ZERO_LINK * _P_REL_AFTER_ZERO) / (1 - P_ZERO_LINK)
 
 # Layout of the per-robot random block (slots for N_MAX joints, whatever the DoF).
-_U_WRIST, _U_REL, _U_ZERO, _U_GAMMA, _U_HALF, _U_PHI, _U_WLEN, _U_RAD = 0, 1, 10, 19, 37, 46, 55, 57
+_U_WRIST, _U_REL, _U_ZERO, _U_GAMMA, _U_HALF, _U_PHI, _U_WLEN, _U_RAD, _U_STRAIGHT = 0, 1, 10, 19, 37, 46, 55, 57, 59
 _N_UNIFORM = 64
 _G_SPHERE, _G_HEADING, _G_QUAT = 0, 27, 57
 _N_NORMAL = 64
@@ -117,13 +130,33 @@ def _quaternion_matrix(q: np.ndarray) -> np.ndarray:
     return quaternion_matrix(q, scalar_first=True)
 
 
-def sample_raw(dof: int, indices: Iterable[int], seed: int = 0) -> dict:
+def _straight_orthogonal(prev: np.ndarray, phi: np.ndarray, ortho: np.ndarray) -> np.ndarray:
+    """Straight robots' orthogonal axes: along the first axis (a roll joint) or across it (a pitch joint), as in
+    arms built on one line; `phi` (R,) in [0, 2 pi) picks which and its sign. After an axis along z: `ortho`."""
+    roll = _project_out(np.broadcast_to([0.0, 0.0, 1.0], prev.shape), prev)
+    norm = np.linalg.norm(roll, axis=1, keepdims=True)
+    roll = roll / np.maximum(norm, 1e-300)
+    pitch = np.cross(prev, roll)
+    sign = np.where((phi % np.pi < np.pi / 2)[:, None], 1.0, -1.0)
+    pick = np.where((phi < np.pi)[:, None], roll, pitch) * sign
+    return np.where(norm > 1e-6, pick, ortho)
+
+
+def _check_share(straight_share: float) -> float:
+    share = float(straight_share)
+    if not 0.0 <= share <= 1.0:
+        raise InvalidArgument(f"straight_share must be in [0, 1], got {straight_share}")
+    return share
+
+
+def sample_raw(dof: int, indices: Iterable[int], seed: int = 0, straight_share: float = 0.0) -> dict:
     """The robots (dof, indices) before canonicalisation, with the labels of every random choice.
 
     Returns a dict of arrays over the R robots: `w, p (R,n,3)`, `lower, upper, radii (R,n)`, `M (R,4,4)`,
     `link_lengths (R,n)` (canonical path segments, tool last), `zero_link (R,n) bool`, `relation (R,n) int`
-    (PARALLEL / ORTHOGONAL / UNIFORM for joints 1.., -1 for joint 0), `wrist (R,) bool`.
+    (PARALLEL / ORTHOGONAL / UNIFORM for joints 1.., -1 for joint 0), `wrist (R,) bool`, `straight (R,) bool`.
     """
+    share = _check_share(straight_share)
     if not MIN_DOF <= dof <= MAX_DOF:
         raise InvalidArgument(f"dof must be in [{MIN_DOF}, {MAX_DOF}], got {dof}")
     idx = np.asarray(list(indices) if not isinstance(indices, np.ndarray) else indices, dtype=np.int64).reshape(-1)
@@ -132,6 +165,8 @@ def sample_raw(dof: int, indices: Iterable[int], seed: int = 0) -> dict:
     n, R = dof, len(idx)
     U, G = _random_blocks(dof, idx, seed)
     rows = np.arange(R)
+    straight = U[:, _U_STRAIGHT] < share
+    straight_dir = np.where((U[:, _U_STRAIGHT + 1] < 0.5)[:, None], 1.0, -1.0) * np.array([0.0, 0.0, 1.0])
 
     wrist = (U[:, _U_WRIST] < P_WRIST) if dof in WRIST_DOFS else np.zeros(R, dtype=bool)
     is_wrist_joint = np.zeros((R, n), dtype=bool)
@@ -143,6 +178,7 @@ def sample_raw(dof: int, indices: Iterable[int], seed: int = 0) -> dict:
     zero = U[:, _U_ZERO:_U_ZERO + n] < P_ZERO_LINK
     ug = U[:, _U_GAMMA:_U_GAMMA + 2 * n].reshape(R, n, 2)
     gamma = -np.log1p(-ug[..., 0]) - np.log1p(-ug[..., 1])  # Gamma(DIRICHLET_ALPHA = 2) = sum of two Exp(1)
+    zero[:, 0] |= straight  # straight robots: the shoulder on the first axis (so joint 1 is never parallel to it)
     arm_zero = zero & is_arm_link
     all_zero = ~np.any(is_arm_link & ~arm_zero, axis=1)
     if np.any(all_zero):  # at least one arm link must carry length: un-zero the largest draw
@@ -171,8 +207,19 @@ def sample_raw(dof: int, indices: Iterable[int], seed: int = 0) -> dict:
     for i in range(1, n):
         a, b = _perpendicular_basis(w[:, i - 1])
         ortho = np.cos(phi[:, i:i + 1]) * a + np.sin(phi[:, i:i + 1]) * b
+        ortho = np.where(straight[:, None], _straight_orthogonal(w[:, i - 1], phi[:, i], ortho), ortho)
         rel = relation[:, i:i + 1]
         w[:, i] = np.where(rel == PARALLEL, w[:, i - 1], np.where(rel == ORTHOGONAL, ortho, sphere[:, i]))
+
+    if np.any(straight):  # a link ending at an axis along the first one would have to leave it sideways: drop it
+        roll = np.zeros((R, n), dtype=bool)
+        roll[:, :n - 1] = (np.abs(w[:, 1:, 2]) > STRAIGHT_ROLL_COS) & (relation[:, 1:] != PARALLEL)
+        roll &= straight[:, None] & is_arm_link & ~zero
+        arm = np.where(is_arm_link & ~roll, L, 0.0)
+        total = arm.sum(axis=1)
+        ok = roll.any(axis=1) & (total > 0)
+        L[ok] = np.where(is_arm_link[ok], arm[ok] / total[ok, None] * arm_total[ok, None], L[ok])
+        zero[ok] |= roll[ok]
 
     # axis points ----------------------------------------------------------------------------------
     not_par = relation[:, 1:] != PARALLEL
@@ -185,15 +232,17 @@ def sample_raw(dof: int, indices: Iterable[int], seed: int = 0) -> dict:
     heading_noise = G[:, _G_HEADING:_G_HEADING + 3 * (n + 1)].reshape(R, n + 1, 3) * HEADING_NOISE
     p = np.zeros((R, n, 3))
     heading = normal.copy()
+    straight_noise = heading_noise * (STRAIGHT_HEADING_NOISE / HEADING_NOISE)
     for i in range(n - 1):
-        d = _project_out(heading + heading_noise[:, i], w[:, i + 1])
+        aim = np.where(straight[:, None], straight_dir + straight_noise[:, i], heading + heading_noise[:, i])
+        d = _project_out(aim, w[:, i + 1])
         dn = np.linalg.norm(d, axis=1, keepdims=True)
         fallback = _unit(_project_out(np.cross(w[:, i + 1], heading_noise[:, i] + [0.3, 0.5, 0.7]), w[:, i + 1]))
         d = np.where(dn > 1e-6, d / np.maximum(dn, 1e-300), fallback)
         d = np.where((i < first)[:, None], normal, d)  # the common normal up to the first non-parallel axis
         p[:, i + 1] = p[:, i] + L[:, i:i + 1] * d
         heading = np.where((L[:, i] > 0)[:, None], d, heading)
-    d_tool = heading + heading_noise[:, n]
+    d_tool = np.where(straight[:, None], straight_dir + straight_noise[:, n], heading + heading_noise[:, n])
     d_tool = np.where(planar[:, None], _project_out(d_tool, w[:, 0]), d_tool)  # all axes parallel: keep it planar
     tool = p[:, n - 1] + L[:, n - 1:n] * _unit(d_tool)
     M = np.zeros((R, 4, 4))
@@ -209,14 +258,14 @@ def sample_raw(dof: int, indices: Iterable[int], seed: int = 0) -> dict:
     tip = RADIUS_TIP_RATIO[0] + (RADIUS_TIP_RATIO[1] - RADIUS_TIP_RATIO[0]) * U[:, _U_RAD + 1]
     radii = r0[:, None] * (1.0 - (1.0 - tip[:, None]) * np.arange(n)[None, :] / (n - 1))
     return dict(w=w, p=p, lower=-half, upper=half, M=M, radii=radii, link_lengths=L, zero_link=zero,
-                relation=relation, wrist=wrist)
+                relation=relation, wrist=wrist, straight=straight)
 
 
-def generate_packed(dof: int, count: int, seed: int = 0, start: int = 0) -> PackedChains:
+def generate_packed(dof: int, count: int, seed: int = 0, start: int = 0, straight_share: float = 0.0) -> PackedChains:
     """Robots `start .. start+count-1` of class `dof`, canonical (reach 1), packed to N_MAX slots."""
     if count < 0 or start < 0:
         raise InvalidArgument("count and start must be non-negative")
-    raw = sample_raw(dof, np.arange(start, start + count), seed)
+    raw = sample_raw(dof, np.arange(start, start + count), seed, straight_share)
     R, n = count, dof
     out = PackedChains(np.zeros((R, N_MAX, 3)), np.zeros((R, N_MAX, 3)), np.zeros((R, N_MAX)), np.zeros((R, N_MAX)),
                        np.zeros((R, 4, 4)), np.full(R, n, dtype=np.int64), np.zeros((R, N_MAX)))
@@ -230,9 +279,9 @@ def generate_packed(dof: int, count: int, seed: int = 0, start: int = 0) -> Pack
     return out
 
 
-def generate(dof: int, count: int, seed: int = 0, start: int = 0) -> list[Chain]:
+def generate(dof: int, count: int, seed: int = 0, start: int = 0, straight_share: float = 0.0) -> list[Chain]:
     """Robots `start .. start+count-1` of class `dof` as canonical `Chain`s of reach 1, named `zoo-<dof>-<index>`."""
-    packed = generate_packed(dof, count, seed, start)
+    packed = generate_packed(dof, count, seed, start, straight_share)
     chains = []
     for j in range(count):
         c = packed.chain(j)
@@ -242,8 +291,9 @@ def generate(dof: int, count: int, seed: int = 0, start: int = 0) -> list[Chain]
 
 
 # the cached zoo -----------------------------------------------------------------------------------
-def _class_path(dof: int, per_class: int, seed: int) -> str:
-    return os.path.join(cache_dir(), f"zoo-v{GENERATOR_VERSION}-seed{seed}-n{per_class}-dof{dof}.npz")
+def _class_path(dof: int, per_class: int, seed: int, straight_share: float = 0.0) -> str:
+    straight = f"-straight{straight_share:g}" if straight_share > 0 else ""
+    return os.path.join(cache_dir(), f"zoo-v{GENERATOR_VERSION}-seed{seed}-n{per_class}-dof{dof}{straight}.npz")
 
 
 def _save_class(path: str, packed: PackedChains, dof: int) -> None:
@@ -271,8 +321,9 @@ def _load_class(path: str) -> Optional[PackedChains]:
         return None
 
 
-def _zoo_class(dof: int, per_class: int, seed: int, cache: bool, progress: bool) -> PackedChains:
-    path = _class_path(dof, per_class, seed)
+def _zoo_class(dof: int, per_class: int, seed: int, cache: bool, progress: bool,
+               straight_share: float = 0.0) -> PackedChains:
+    path = _class_path(dof, per_class, seed, straight_share)
     if cache and os.path.exists(path):
         packed = _load_class(path)
         if packed is not None and len(packed) == per_class:
@@ -283,7 +334,8 @@ def _zoo_class(dof: int, per_class: int, seed: int, cache: bool, progress: bool)
         from tqdm import tqdm
 
         starts = tqdm(starts, desc=f"zoo {dof}-DoF", unit="chunk")
-    packed = PackedChains.concatenate([generate_packed(dof, min(chunk, per_class - s), seed, s) for s in starts])
+    packed = PackedChains.concatenate([generate_packed(dof, min(chunk, per_class - s), seed, s, straight_share)
+                                      for s in starts])
     if cache:
         _save_class(path, packed, dof)
     return packed
@@ -307,15 +359,17 @@ def split_ids(split: str = "train", dofs: Sequence[int] = DOFS, per_class: int =
 
 
 def load_zoo(split: str = "train", dofs: Sequence[int] = DOFS, per_class: int = DEFAULT_PER_CLASS, seed: int = 0,
-             cache: bool = True, progress: bool = False) -> PackedChains:
+             cache: bool = True, progress: bool = False, straight_share: float = 0.0) -> PackedChains:
     """The zoo's `split` ("train" or "heldout") as PackedChains, ordered as `split_ids` says.
 
     Generates each class once (about 10 s per 100,000 robots) and caches it under `cache_dir()`; concurrent
     processes (DDP ranks) may race on a miss, and each writes the same file atomically.
     The held-out robots are the same for every `per_class`; robot (dof, index) is the same in every split size.
+    `straight_share > 0` draws that share of the robots straight (see the module's docstring), cached apart.
     """
+    share = _check_share(straight_share)
     dof_ids, index_ids = split_ids(split, dofs, per_class)
-    parts = {d: _zoo_class(d, per_class, seed, cache, progress) for d in dict.fromkeys(int(x) for x in dofs)}
+    parts = {d: _zoo_class(d, per_class, seed, cache, progress, share) for d in dict.fromkeys(int(x) for x in dofs)}
     pos = {d: k for k, d in enumerate(parts)}
     offsets = np.cumsum([0] + [len(parts[d]) for d in parts])
     allp = PackedChains.concatenate(list(parts.values()))
