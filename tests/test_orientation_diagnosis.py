@@ -127,5 +127,32 @@ def test_zero_configuration_bins_hold_every_robot_once():
     torch.manual_seed(0)
     net = OneStepIK(OneStepConfig(**ONESTEP_PRESETS["tiny"])).eval()
     rows = generated_rows(net, per_class=6, targets=2)
-    assert sum(r["robots"] for r in rows) == 12
+    bins, total = [r for r in rows if not r.get("all")], rows[-1]
+    assert sum(r["robots"] for r in bins) == 12 and total["all"] and total["robots"] == 12
     assert all(0 <= r["pos"] < 200 and 0 <= r["ori"] <= 180 for r in rows)
+    assert total["pos"] == pytest.approx(sum(r["pos"] * r["robots"] for r in bins) / 12)
+
+
+def test_straight_rows_pair_priors_on_the_same_robots_and_targets():
+    """Part 15: straight held-out robots lie nearer their first axis than the default ones; the same seed gives
+    the same numbers for the same prior and other numbers for another; the catalogue splits at NEAR_AXIS (Jaco
+    near, UR5 far)."""
+    from morphik.learn.onestep import ONESTEP_PRESETS, OneStepConfig, OneStepIK
+    from morphik.bench.orientation.zero_configuration import NEAR_AXIS, straight_rows
+
+    nets = []
+    for k in (0, 1):
+        torch.manual_seed(k)
+        net = OneStepIK(OneStepConfig(**ONESTEP_PRESETS["tiny"])).eval()
+        with torch.no_grad():   # AdaLN-Zero starts every head at the identity: give each net its own function
+            for p in net.parameters():
+                p.normal_(0.0, 0.2)
+        nets.append(net)
+    names = ["kinova_jaco2_j2s6s200", "ur5"]
+    a, again, b = (straight_rows(n, names, per_class=3, targets=2, arm_targets=2) for n in (nets[0], nets[0], nets[1]))
+    assert a == again and a != b
+    assert a["generated"][-1]["robots"] == 12
+    assert [r["robot"] for r in a["catalogue"]] == names
+    assert a["catalogue"][0]["distance"] < NEAR_AXIS <= a["catalogue"][1]["distance"]
+    assert a["summary"]["near"]["arms"] == 1 and a["summary"]["far"]["arms"] == 1
+    assert a["summary"]["near"]["pos"] == a["catalogue"][0]["pos"]

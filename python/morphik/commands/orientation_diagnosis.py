@@ -271,7 +271,7 @@ def cmd_zero_configuration(a) -> dict:
     from ..bench.orientation.zero_configuration import catalogue_rows, generated_rows
 
     net = _load(a.checkpoint)
-    gen = generated_rows(net, per_class=a.per_class, targets=a.targets)
+    gen = [r for r in generated_rows(net, per_class=a.per_class, targets=a.targets) if not r.get("all")]
     print(f"### Generated robots ({a.per_class} per class, 6 and 7 DoF, {a.targets} targets each) by the distance of "
           "the zero configuration's tip from joint 1's axis\n")
     print(markdown_table(["distance (reach 1)", "robots", "raw pos % reach", "raw ori deg"],
@@ -281,6 +281,36 @@ def cmd_zero_configuration(a) -> dict:
     print(markdown_table(["arm", "distance", "raw pos % reach", "raw ori deg"],
                          [[r["robot"], _f(r["distance"], ".3f"), _f(r["pos"], ".2f"), _f(r["ori"])] for r in cat]))
     return {"generated": gen, "catalogue": cat}
+
+
+def cmd_straight(a) -> dict:
+    from .. import robots
+    from ..bench.orientation.zero_configuration import NEAR_AXIS, straight_rows
+
+    names = a.robots.split(",") if a.robots else [e.name for e in robots.catalogue(sources=["example-robot-data"],
+                                                                                      distinct=True)]
+    cks = a.checkpoints or [None]
+    res = {str(ck): straight_rows(_load(ck), names, per_class=a.per_class, targets=a.targets,
+                                  arm_targets=a.arm_targets, seed=a.seed) for ck in cks}
+    heads = ["", *[os.path.basename(str(ck)) if ck else "shipped" for ck in cks]]
+    first = next(iter(res.values()))
+    print(f"### Straight generated robots ({a.per_class} per class, 6-9 DoF, {a.targets} targets each; raw pos % / "
+          "ori deg) by the zero configuration's tip-to-axis distance\n")
+    rows = []
+    for k, r in enumerate(first["generated"]):
+        label = "all" if r.get("all") else f"{r['lo']:g}-{r['hi']:g}"
+        rows.append([f"{label} ({r['robots']})", *[f"{_f(v['generated'][k]['pos'], '.2f')} / {_f(v['generated'][k]['ori'])}"
+                                                    for v in res.values()]])
+    print(markdown_table(heads, rows))
+    print(f"\n### Catalogue arms ({a.arm_targets} targets each; near: distance < {NEAR_AXIS:g})\n")
+    rows = [[f"{key} ({first['summary'][key]['arms']} arms)",
+             *[f"{_f(v['summary'][key]['pos'], '.2f')} / {_f(v['summary'][key]['ori'])}" for v in res.values()]]
+            for key in ("near", "far", "all")]
+    rows += [[f"{r['robot']} ({r['distance']:.2f})", *[f"{_f(v['catalogue'][j]['pos'], '.2f')} / {_f(v['catalogue'][j]['ori'])}"
+                                                        for v in res.values()]]
+             for j, r in enumerate(first["catalogue"]) if r["distance"] < NEAR_AXIS]
+    print(markdown_table(heads, rows))
+    return res
 
 
 def build_parser(prog: str = "morphik orientation-diagnosis") -> Parser:
@@ -344,6 +374,13 @@ def build_parser(prog: str = "morphik orientation-diagnosis") -> Parser:
     z.add_argument("--robots", default="kinova_jaco2_j2s6s200,simple_humanoid_left_arm,panda,ur5",
                    help="catalogue names, comma-separated")
     z.add_argument("--arm-targets", type=int, default=32, help="targets per catalogue arm")
+    st = sub.add_parser("straight", help="priors on straight generated robots and on arms near their first axis")
+    st.add_argument("checkpoints", nargs="*", help="exports to compare on the same robots and targets (none: shipped)")
+    st.add_argument("--per-class", type=int, default=50, help="straight held-out robots per DoF class (6-9 DoF)")
+    st.add_argument("--targets", type=int, default=8, help="targets per generated robot")
+    st.add_argument("--robots", default="", help="catalogue names, comma-separated (default: the distinct "
+                                                 "example-robot-data arms)")
+    st.add_argument("--arm-targets", type=int, default=32, help="targets per catalogue arm")
     return ap
 
 
@@ -354,7 +391,7 @@ def run(a) -> int:
     set_threads(1)
     data = {"metric": cmd_metric, "evaluate": cmd_evaluate, "wrist": cmd_wrist, "ratio": cmd_ratio, "signal": cmd_signal, "capacity": cmd_capacity,
             "rule-weight": cmd_rule_weight, "finetune-weights": cmd_finetune_weights,
-            "zero-configuration": cmd_zero_configuration}[a.cmd](a)
+            "zero-configuration": cmd_zero_configuration, "straight": cmd_straight}[a.cmd](a)
     _write(a.out, a.cmd + (f"-{a.tag}" if getattr(a, "tag", None) else ""), {"args": {k: v for k, v in vars(a).items()}, **data})
     return 0
 

@@ -2,7 +2,8 @@
 worst arm; its canonical zero configuration (each joint at the middle of its range) stretches the arm down joint
 1's axis, a configuration the generator rarely makes. This measures the prior's raw best-of-16 on generated
 robots binned by the distance of the zero configuration's tip from joint 1's axis, and the same distance and
-error for named catalogue arms.
+error for named catalogue arms; part 15 (`straight_rows`) compares priors on the generator's straight robots
+(`morphik.robots.zoo`, `straight_share`) and on the example-robot-data arms split by that distance.
 """
 from __future__ import annotations
 
@@ -10,10 +11,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["axis_distance", "DISTANCE_BINS", "generated_rows", "catalogue_rows"]
+__all__ = ["axis_distance", "DISTANCE_BINS", "NEAR_AXIS", "generated_rows", "catalogue_rows", "straight_rows"]
 
 DISTANCE_BINS = (0.0, 0.05, 0.15, 0.3, 0.6, 1.1)
 """Bin edges of the tip's distance from joint 1's axis, in units of the chain's reach."""
+NEAR_AXIS = 0.3
+"""A catalogue arm whose zero configuration's tip lies closer than this to joint 1's axis counts as near it."""
 
 
 def axis_distance(chain: Any) -> float:
@@ -33,15 +36,16 @@ def _raw(net: Any, chain: Any, targets: int, rng: np.random.Generator) -> tuple[
 
 
 def generated_rows(net: Any, per_class: int = 300, dofs: Sequence[int] = (6, 7), targets: int = 8,
-                   bins: Sequence[float] = DISTANCE_BINS, seed: int = 0) -> list[dict]:
+                   bins: Sequence[float] = DISTANCE_BINS, seed: int = 0, straight_share: float = 0.0) -> list[dict]:
     """The zoo's first `per_class` held-out robots of each DoF class, binned by `axis_distance`: robots, mean
-    raw position [% of reach] and orientation [deg] per bin (empty bins are left out)."""
+    raw position [% of reach] and orientation [deg] per bin (empty bins are left out). `straight_share=1`: the
+    same indices drawn straight (never in any training split: indices below 200 are held out)."""
     from ...robots import zoo
 
     rng = np.random.default_rng(seed)
     dist, err = [], []
     for d in dofs:
-        for chain in zoo.generate(int(d), per_class, seed=0, start=0):
+        for chain in zoo.generate(int(d), per_class, seed=0, start=0, straight_share=straight_share):
             dist.append(axis_distance(chain))
             err.append(_raw(net, chain, targets, rng))
     dist, err = np.array(dist), np.array(err)
@@ -51,6 +55,9 @@ def generated_rows(net: Any, per_class: int = 300, dofs: Sequence[int] = (6, 7),
         if m.any():
             rows.append({"lo": lo, "hi": hi, "robots": int(m.sum()), "pos": float(err[m, 0].mean()),
                          "ori": float(err[m, 1].mean())})
+    if len(dist):
+        rows.append({"lo": float(bins[0]), "hi": float(bins[-1]), "robots": len(dist), "pos": float(err[:, 0].mean()),
+                     "ori": float(err[:, 1].mean()), "all": True})
     return rows
 
 
@@ -68,3 +75,18 @@ def catalogue_rows(net: Any, names: Sequence[str], targets: int = 32, seed: int 
         rows.append({"robot": name, "distance": axis_distance(chain), "pos": pos, "ori": ori})
     return rows
 
+
+
+def straight_rows(net: Any, names: Sequence[str], per_class: int = 50, targets: int = 8, arm_targets: int = 32,
+                  seed: int = 0) -> dict:
+    """One prior on straight generated robots (`per_class` of each of 6-9 DoF, binned as `generated_rows`) and on
+    the catalogue arms `names`, summarised apart for arms nearer than `NEAR_AXIS` to their first axis. The same
+    `seed` gives every prior the same robots and targets."""
+    gen = generated_rows(net, per_class=per_class, dofs=(6, 7, 8, 9), targets=targets, seed=seed, straight_share=1.0)
+    cat = catalogue_rows(net, names, targets=arm_targets, seed=seed)
+    groups = {"near": [r for r in cat if r["distance"] < NEAR_AXIS], "far": [r for r in cat if r["distance"] >= NEAR_AXIS]}
+    summary = {k: {"arms": len(v), "pos": float(np.mean([r["pos"] for r in v])) if v else float("nan"),
+                   "ori": float(np.mean([r["ori"] for r in v])) if v else float("nan")} for k, v in groups.items()}
+    summary["all"] = {"arms": len(cat), "pos": float(np.mean([r["pos"] for r in cat])),
+                      "ori": float(np.mean([r["ori"] for r in cat]))}
+    return {"generated": gen, "catalogue": cat, "summary": summary}
