@@ -294,20 +294,19 @@ def cmd_straight(a) -> dict:
                                   arm_targets=a.arm_targets, seed=a.seed) for ck in cks}
     heads = ["", *[os.path.basename(str(ck)) if ck else "shipped" for ck in cks]]
     first = next(iter(res.values()))
+
+    def cells(pick) -> list[str]:  # one "pos / ori" cell per prior, `pick` choosing the row of each result
+        return [f"{_f(pick(v)['pos'], '.2f')} / {_f(pick(v)['ori'])}" for v in res.values()]
+
     print(f"### Straight generated robots ({a.per_class} per class, 6-9 DoF, {a.targets} targets each; raw pos % / "
           "ori deg) by the zero configuration's tip-to-axis distance\n")
-    rows = []
-    for k, r in enumerate(first["generated"]):
-        label = "all" if r.get("all") else f"{r['lo']:g}-{r['hi']:g}"
-        rows.append([f"{label} ({r['robots']})", *[f"{_f(v['generated'][k]['pos'], '.2f')} / {_f(v['generated'][k]['ori'])}"
-                                                    for v in res.values()]])
+    rows = [[("all" if r.get("all") else f"{r['lo']:g}-{r['hi']:g}") + f" ({r['robots']})",
+             *cells(lambda v, k=k: v["generated"][k])] for k, r in enumerate(first["generated"])]
     print(markdown_table(heads, rows))
     print(f"\n### Catalogue arms ({a.arm_targets} targets each; near: distance < {NEAR_AXIS:g})\n")
-    rows = [[f"{key} ({first['summary'][key]['arms']} arms)",
-             *[f"{_f(v['summary'][key]['pos'], '.2f')} / {_f(v['summary'][key]['ori'])}" for v in res.values()]]
+    rows = [[f"{key} ({first['summary'][key]['arms']} arms)", *cells(lambda v, key=key: v["summary"][key])]
             for key in ("near", "far", "all")]
-    rows += [[f"{r['robot']} ({r['distance']:.2f})", *[f"{_f(v['catalogue'][j]['pos'], '.2f')} / {_f(v['catalogue'][j]['ori'])}"
-                                                        for v in res.values()]]
+    rows += [[f"{r['robot']} ({r['distance']:.2f})", *cells(lambda v, j=j: v["catalogue"][j])]
              for j, r in enumerate(first["catalogue"]) if r["distance"] < NEAR_AXIS]
     print(markdown_table(heads, rows))
     return res

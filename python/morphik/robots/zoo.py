@@ -207,7 +207,8 @@ def sample_raw(dof: int, indices: Iterable[int], seed: int = 0, straight_share: 
     for i in range(1, n):
         a, b = _perpendicular_basis(w[:, i - 1])
         ortho = np.cos(phi[:, i:i + 1]) * a + np.sin(phi[:, i:i + 1]) * b
-        ortho = np.where(straight[:, None], _straight_orthogonal(w[:, i - 1], phi[:, i], ortho), ortho)
+        if np.any(straight):
+            ortho = np.where(straight[:, None], _straight_orthogonal(w[:, i - 1], phi[:, i], ortho), ortho)
         rel = relation[:, i:i + 1]
         w[:, i] = np.where(rel == PARALLEL, w[:, i - 1], np.where(rel == ORTHOGONAL, ortho, sphere[:, i]))
 

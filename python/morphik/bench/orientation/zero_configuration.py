@@ -76,6 +76,13 @@ def catalogue_rows(net: Any, names: Sequence[str], targets: int = 32, seed: int 
     return rows
 
 
+def _mean_errors(rows: Sequence[dict]) -> dict:
+    """Arms, mean position and orientation of catalogue rows (NaN for none)."""
+    if not rows:
+        return {"arms": 0, "pos": float("nan"), "ori": float("nan")}
+    return {"arms": len(rows), "pos": float(np.mean([r["pos"] for r in rows])),
+            "ori": float(np.mean([r["ori"] for r in rows]))}
+
 
 def straight_rows(net: Any, names: Sequence[str], per_class: int = 50, targets: int = 8, arm_targets: int = 32,
                   seed: int = 0) -> dict:
@@ -84,9 +91,6 @@ def straight_rows(net: Any, names: Sequence[str], per_class: int = 50, targets: 
     `seed` gives every prior the same robots and targets."""
     gen = generated_rows(net, per_class=per_class, dofs=(6, 7, 8, 9), targets=targets, seed=seed, straight_share=1.0)
     cat = catalogue_rows(net, names, targets=arm_targets, seed=seed)
-    groups = {"near": [r for r in cat if r["distance"] < NEAR_AXIS], "far": [r for r in cat if r["distance"] >= NEAR_AXIS]}
-    summary = {k: {"arms": len(v), "pos": float(np.mean([r["pos"] for r in v])) if v else float("nan"),
-                   "ori": float(np.mean([r["ori"] for r in v])) if v else float("nan")} for k, v in groups.items()}
-    summary["all"] = {"arms": len(cat), "pos": float(np.mean([r["pos"] for r in cat])),
-                      "ori": float(np.mean([r["ori"] for r in cat]))}
+    summary = {"near": _mean_errors([r for r in cat if r["distance"] < NEAR_AXIS]),
+               "far": _mean_errors([r for r in cat if r["distance"] >= NEAR_AXIS]), "all": _mean_errors(cat)}
     return {"generated": gen, "catalogue": cat, "summary": summary}
